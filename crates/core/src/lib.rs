@@ -1,0 +1,32 @@
+//! Core types of aoifusion: a [`Recording`] of UWB ranges ([`RangeSample`]), IMU samples
+//! ([`ImuSample`]) and a reference trajectory ([`TruthSample`]) to fixed [`Anchor`]s, plus
+//! the [`Trajectory`] type every estimator returns.
+//!
+//! Frames: positions are in a local ENU frame (x east, y north, z up), metres. IMU samples
+//! are in the body frame (`_b`): specific force in m/s^2 (reads +9.81 on z when level and at
+//! rest), angular rate in rad/s. Times are seconds on one clock shared by all sensors.
+
+pub mod recording;
+pub mod trajectory;
+pub mod twr;
+pub mod units;
+
+pub use recording::{
+    Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, TwrRaw,
+    Units,
+};
+pub use trajectory::Trajectory;
+
+/// A 3-vector of f64 (position in m, velocity in m/s, ... as the name of the field says).
+pub type Vec3 = nalgebra::Vector3<f64>;
+/// A 3x3 matrix of f64 (rotations, covariances).
+pub type Mat3 = nalgebra::Matrix3<f64>;
+
+/// One reference position sample (RTK-GNSS or simulator truth), local ENU frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthSample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Position of the UWB antenna, local ENU, m.
+    pub pos_m: Vec3,
+}

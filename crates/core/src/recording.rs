@@ -1,0 +1,154 @@
+//! The in-memory form of a recording (see docs/recording-format.md for the files).
+
+use serde::{Deserialize, Serialize};
+
+use crate::{TruthSample, Vec3};
+
+/// Anchor identifier: a non-negative integer, unique within a recording.
+pub type AnchorId = u32;
+
+/// A fixed UWB anchor, local ENU frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Anchor {
+    /// Identifier used in `uwb.csv`.
+    pub id: AnchorId,
+    /// Antenna position, m.
+    pub pos_m: Vec3,
+}
+
+/// Raw AltDS-TWR durations of one exchange (Neirynck et al.), seconds.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TwrRaw {
+    /// Round-trip time measured at the initiator (poll tx to response rx), s.
+    pub ra_s: f64,
+    /// Round-trip time measured at the responder (response tx to final rx), s.
+    pub rb_s: f64,
+    /// Reply delay at the initiator (response rx to final tx), s.
+    pub da_s: f64,
+    /// Reply delay at the responder (poll rx to response tx), s.
+    pub db_s: f64,
+}
+
+/// One UWB two-way-ranging result.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeSample {
+    /// Time of the range, s.
+    pub t_s: f64,
+    /// Anchor ranged to.
+    pub anchor_id: AnchorId,
+    /// Measured distance, m.
+    pub range_m: f64,
+    /// Optional raw AltDS-TWR durations behind `range_m`.
+    pub raw: Option<TwrRaw>,
+}
+
+/// One IMU sample in the body frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuSample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Specific force, body frame, m/s^2 (+g on the up axis at rest).
+    pub accel_b_mps2: Vec3,
+    /// Angular rate, body frame, rad/s.
+    pub gyro_b_radps: Vec3,
+}
+
+/// Nominal sensor rates, Hz (0 where a sensor is absent).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SensorRates {
+    /// UWB ranging rate per anchor, Hz.
+    pub uwb_hz: f64,
+    /// IMU rate, Hz (0 when the recording has no IMU).
+    pub imu_hz: f64,
+    /// Reference trajectory rate, Hz.
+    pub truth_hz: f64,
+}
+
+/// Units declared by a recording; only these values are accepted.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Units {
+    /// Must be "s".
+    pub time: String,
+    /// Must be "m" (ranges and positions).
+    pub length: String,
+    /// Must be "m/s^2".
+    pub accel: String,
+    /// Must be "rad/s".
+    pub gyro: String,
+}
+
+impl Default for Units {
+    fn default() -> Self {
+        Self { time: "s".into(), length: "m".into(), accel: "m/s^2".into(), gyro: "rad/s".into() }
+    }
+}
+
+/// Contents of `recording.toml`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingMeta {
+    /// Human-readable name.
+    pub name: String,
+    /// Frame of positions: must be "local-enu".
+    pub frame: String,
+    /// Optional geodetic origin of the local frame: [lat_deg, lon_deg, alt_m].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub origin_lla: Option<[f64; 3]>,
+    /// Nominal rates.
+    pub rates: SensorRates,
+    /// Declared units.
+    #[serde(default)]
+    pub units: Units,
+    /// Whether `imu.csv` is present.
+    pub has_imu: bool,
+    /// Known initial heading of the body x axis, rad from east towards north (optional;
+    /// estimated from UWB fixes when absent).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_yaw0_rad: Option<f64>,
+    /// Free text: where the data came from (simulator scenario and seed, importer, ...).
+    #[serde(default)]
+    pub source: String,
+}
+
+/// A whole recording: metadata, anchors and the three sensor streams, each sorted by time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// Metadata from `recording.toml`.
+    pub meta: RecordingMeta,
+    /// Anchors, in file order.
+    pub anchors: Vec<Anchor>,
+    /// UWB ranges, non-decreasing time.
+    pub uwb: Vec<RangeSample>,
+    /// IMU samples, strictly increasing time (empty when `meta.has_imu` is false).
+    pub imu: Vec<ImuSample>,
+    /// Reference positions, strictly increasing time.
+    pub truth: Vec<TruthSample>,
+}
+
+impl Recording {
+    /// Index of an anchor id in `anchors`, if present.
+    pub fn anchor_index(&self, id: AnchorId) -> Option<usize> {
+        self.anchors.iter().position(|a| a.id == id)
+    }
+
+    /// The reference as a [`crate::Trajectory`].
+    pub fn truth_trajectory(&self) -> crate::Trajectory {
+        crate::Trajectory::new(
+            self.truth.iter().map(|s| s.t_s).collect(),
+            self.truth.iter().map(|s| s.pos_m).collect(),
+        )
+    }
+
+    /// Time span covered by UWB and IMU samples together, s (start, end).
+    pub fn sensor_span_s(&self) -> Option<(f64, f64)> {
+        let times = self.uwb.iter().map(|s| s.t_s).chain(self.imu.iter().map(|s| s.t_s));
+        let mut span: Option<(f64, f64)> = None;
+        for t in times {
+            span = Some(match span {
+                None => (t, t),
+                Some((a, b)) => (a.min(t), b.max(t)),
+            });
+        }
+        span
+    }
+}

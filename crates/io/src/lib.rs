@@ -1,0 +1,20 @@
+//! Reading, writing and validating recordings (the folder format of
+//! `docs/recording-format.md`), and importers of public datasets.
+//!
+//! [`read_recording`] parses and validates a folder in one pass and returns either the
+//! [`aoifusion_core::Recording`] with its [`Warning`]s, or a [`RecordingError`] that lists
+//! every problem found, each naming file, line and column. [`write_recording`] writes the
+//! same format back; a round trip is exact. [`summarize`] computes what `aoifusion validate`
+//! prints.
+
+pub mod error;
+pub mod hanyang;
+pub mod reader;
+pub mod summary;
+mod table;
+pub mod writer;
+
+pub use error::{InputError, RecordingError, Warning};
+pub use reader::{read_recording, ReadOutcome};
+pub use summary::{summarize, RecordingSummary};
+pub use writer::write_recording;

@@ -1,0 +1,186 @@
+//! Reads and validates a recording folder.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use aoifusion_core::{Anchor, ImuSample, RangeSample, Recording, RecordingMeta, TruthSample, TwrRaw, Units, Vec3};
+
+use crate::error::{InputError, RecordingError, Warning};
+use crate::table::{check_time_order, read_numeric_table, NumTable};
+
+/// File names inside a recording folder.
+pub const META_FILE: &str = "recording.toml";
+/// Anchor list.
+pub const ANCHORS_FILE: &str = "anchors.csv";
+/// UWB ranges.
+pub const UWB_FILE: &str = "uwb.csv";
+/// IMU samples.
+pub const IMU_FILE: &str = "imu.csv";
+/// Reference trajectory.
+pub const TRUTH_FILE: &str = "truth.csv";
+
+/// A recording read without errors, with what was noticed on the way.
+#[derive(Debug, Clone)]
+pub struct ReadOutcome {
+    /// The recording.
+    pub recording: Recording,
+    /// Warnings (nothing is dropped without one).
+    pub warnings: Vec<Warning>,
+}
+
+/// Reads the recording in `dir`, validating every file; returns all problems found.
+pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
+    let mut problems = Vec::new();
+    let mut warnings = Vec::new();
+    if !dir.is_dir() {
+        problems.push(InputError::file(dir, "recording folder does not exist or is not a folder"));
+        return Err(RecordingError { problems });
+    }
+    let meta = read_meta(&dir.join(META_FILE), &mut problems);
+    let anchors = read_anchors(&dir.join(ANCHORS_FILE), &mut problems);
+    let uwb = read_uwb(&dir.join(UWB_FILE), &anchors, &mut problems);
+    let has_imu = meta.as_ref().map(|m| m.has_imu).unwrap_or(true);
+    let imu_path = dir.join(IMU_FILE);
+    let imu = if has_imu {
+        read_imu(&imu_path, &mut problems)
+    } else {
+        if imu_path.exists() {
+            warnings.push(Warning { file: imu_path, message: "has_imu = false in recording.toml, so this file is ignored".into() });
+        }
+        Vec::new()
+    };
+    let truth = read_truth(&dir.join(TRUTH_FILE), &mut problems);
+    if !problems.is_empty() {
+        return Err(RecordingError { problems });
+    }
+    let meta = meta.expect("meta is Some when there are no problems");
+    Ok(ReadOutcome { recording: Recording { meta, anchors, uwb, imu, truth }, warnings })
+}
+
+/// Parses and checks `recording.toml`.
+fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMeta> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) => {
+            problems.push(InputError::file(path, format!("cannot read: {e}")));
+            return None;
+        }
+    };
+    let meta: RecordingMeta = match toml::from_str(&text) {
+        Ok(m) => m,
+        Err(e) => {
+            let line = e.span().map(|s| text[..s.start].lines().count().max(1) as u64);
+            problems.push(InputError { file: path.into(), line, column: None, message: e.message().to_string() });
+            return None;
+        }
+    };
+    let before = problems.len();
+    if meta.frame != "local-enu" {
+        problems.push(InputError { file: path.into(), line: None, column: Some("frame".into()), message: format!("frame `{}` is not supported; use \"local-enu\"", meta.frame) });
+    }
+    let want = Units::default();
+    let checks = [("units.time", &meta.units.time, &want.time), ("units.length", &meta.units.length, &want.length), ("units.accel", &meta.units.accel, &want.accel), ("units.gyro", &meta.units.gyro, &want.gyro)];
+    for (field, got, want) in checks {
+        if got != want {
+            problems.push(InputError { file: path.into(), line: None, column: Some(field.into()), message: format!("unit `{got}` is not supported; convert the data to `{want}`") });
+        }
+    }
+    let rates = [("rates.uwb_hz", meta.rates.uwb_hz), ("rates.imu_hz", meta.rates.imu_hz), ("rates.truth_hz", meta.rates.truth_hz)];
+    for (field, v) in rates {
+        if !(v.is_finite() && v >= 0.0) {
+            problems.push(InputError { file: path.into(), line: None, column: Some(field.into()), message: format!("rate {v} must be a finite number >= 0") });
+        }
+    }
+    (problems.len() == before).then_some(meta)
+}
+
+/// Reads `anchors.csv`: id, x, y, z; ids unique non-negative integers.
+fn read_anchors(path: &Path, problems: &mut Vec<InputError>) -> Vec<Anchor> {
+    let Some(table) = read_numeric_table(path, &["id", "x", "y", "z"], &[], problems) else { return Vec::new() };
+    let mut first_line: HashMap<u32, u64> = HashMap::new();
+    let mut anchors = Vec::new();
+    for row in &table.rows {
+        let Some(id) = as_id(row.values[0]) else {
+            problems.push(InputError::at(path, row.line, "id", format!("anchor id {} is not a non-negative integer", row.values[0])));
+            continue;
+        };
+        if let Some(first) = first_line.get(&id) {
+            problems.push(InputError::at(path, row.line, "id", format!("duplicate anchor id {id} (first at line {first})")));
+            continue;
+        }
+        first_line.insert(id, row.line);
+        anchors.push(Anchor { id, pos_m: Vec3::new(row.values[1], row.values[2], row.values[3]) });
+    }
+    anchors
+}
+
+/// Reads `uwb.csv`: t, anchor_id, range_m and optional raw AltDS-TWR durations.
+fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> Vec<RangeSample> {
+    let Some(table) = read_numeric_table(path, &["t", "anchor_id", "range_m"], &["ra_s", "rb_s", "da_s", "db_s"], problems) else { return Vec::new() };
+    check_time_order(path, "t", &table.rows, false, problems);
+    let has_raw = table.present.iter().all(|&p| p);
+    let mut out = Vec::with_capacity(table.rows.len());
+    for row in &table.rows {
+        let v = &row.values;
+        let Some(anchor_id) = as_id(v[1]) else {
+            problems.push(InputError::at(path, row.line, "anchor_id", format!("anchor id {} is not a non-negative integer", v[1])));
+            continue;
+        };
+        if !anchors.is_empty() && !anchors.iter().any(|a| a.id == anchor_id) {
+            problems.push(InputError::at(path, row.line, "anchor_id", format!("unknown anchor {anchor_id} (not in anchors.csv)")));
+            continue;
+        }
+        if v[2] < 0.0 {
+            problems.push(InputError::at(path, row.line, "range_m", format!("negative range {}", v[2])));
+            continue;
+        }
+        let raw = (has_raw && v[3..7].iter().all(|x| x.is_finite())).then(|| TwrRaw { ra_s: v[3], rb_s: v[4], da_s: v[5], db_s: v[6] });
+        out.push(RangeSample { t_s: v[0], anchor_id, range_m: v[2], raw });
+    }
+    out
+}
+
+/// Reads `imu.csv`: t, ax, ay, az (m/s^2), gx, gy, gz (rad/s), with a plausibility check of
+/// the units.
+fn read_imu(path: &Path, problems: &mut Vec<InputError>) -> Vec<ImuSample> {
+    let cols = ["t", "ax", "ay", "az", "gx", "gy", "gz"];
+    let Some(table) = read_numeric_table(path, &cols, &[], problems) else { return Vec::new() };
+    check_time_order(path, "t", &table.rows, true, problems);
+    check_imu_units(path, &table, problems);
+    table
+        .rows
+        .iter()
+        .map(|r| {
+            let v = &r.values;
+            ImuSample { t_s: v[0], accel_b_mps2: Vec3::new(v[1], v[2], v[3]), gyro_b_radps: Vec3::new(v[4], v[5], v[6]) }
+        })
+        .collect()
+}
+
+/// Rejects accelerations that look like g rather than m/s^2 and rates that look like deg/s.
+fn check_imu_units(path: &Path, table: &NumTable, problems: &mut Vec<InputError>) {
+    if table.rows.is_empty() {
+        return;
+    }
+    let n = table.rows.len() as f64;
+    let mean_norm = table.rows.iter().map(|r| Vec3::new(r.values[1], r.values[2], r.values[3]).norm()).sum::<f64>() / n;
+    if !(3.0..=30.0).contains(&mean_norm) {
+        problems.push(InputError { file: path.into(), line: None, column: Some("ax/ay/az".into()), message: format!("mean |acceleration| is {mean_norm:.3}, not about 9.81: the values are not specific force in m/s^2 (in g? then multiply by 9.80665)") });
+    }
+    let max_rate = table.rows.iter().map(|r| Vec3::new(r.values[4], r.values[5], r.values[6]).norm()).fold(0.0, f64::max);
+    if max_rate > 35.0 {
+        problems.push(InputError { file: path.into(), line: None, column: Some("gx/gy/gz".into()), message: format!("angular rate reaches {max_rate:.1}: looks like deg/s, expected rad/s") });
+    }
+}
+
+/// Reads `truth.csv`: t, x, y, z.
+fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
+    let Some(table) = read_numeric_table(path, &["t", "x", "y", "z"], &[], problems) else { return Vec::new() };
+    check_time_order(path, "t", &table.rows, true, problems);
+    table.rows.iter().map(|r| TruthSample { t_s: r.values[0], pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]) }).collect()
+}
+
+/// A float that is a non-negative integer id.
+fn as_id(v: f64) -> Option<u32> {
+    (v >= 0.0 && v.fract() == 0.0 && v <= u32::MAX as f64).then_some(v as u32)
+}

@@ -1,0 +1,135 @@
+//! The summary `aoifusion validate` prints for a valid recording.
+
+use std::collections::BTreeSet;
+use std::fmt;
+
+use aoifusion_core::{AnchorId, Recording};
+
+/// Statistics of one sensor stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StreamStats {
+    /// Number of samples.
+    pub count: usize,
+    /// Samples per second over the stream's own span (per anchor for UWB).
+    pub rate_hz: f64,
+}
+
+/// A span without any UWB range, s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gap {
+    /// Last range before the gap, s.
+    pub from_s: f64,
+    /// First range after it, s.
+    pub to_s: f64,
+}
+
+/// What `validate` reports about a recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingSummary {
+    /// Recording name.
+    pub name: String,
+    /// Span of all sensor and reference samples, s.
+    pub duration_s: f64,
+    /// UWB ranges; `rate_hz` is per anchor that was seen.
+    pub uwb: StreamStats,
+    /// IMU samples (count 0 when absent).
+    pub imu: StreamStats,
+    /// Reference samples.
+    pub truth: StreamStats,
+    /// Anchors with their number of ranges.
+    pub anchors: Vec<(AnchorId, [f64; 3], usize)>,
+    /// Epoch length used to count visible anchors, s (1 / uwb rate).
+    pub epoch_s: f64,
+    /// Share of epochs with k distinct anchors ranged, k = 0..=number of anchors.
+    pub visible_share: Vec<f64>,
+    /// UWB gaps longer than `gap_threshold_s`.
+    pub gaps: Vec<Gap>,
+    /// Threshold for a gap, s.
+    pub gap_threshold_s: f64,
+}
+
+/// Summarizes a recording; epochs are 1 / `meta.rates.uwb_hz` long (20 Hz if the rate is 0).
+pub fn summarize(rec: &Recording) -> RecordingSummary {
+    let span = |ts: &[f64]| if ts.len() > 1 { ts[ts.len() - 1] - ts[0] } else { 0.0 };
+    let rate = |n: usize, dur: f64| if dur > 0.0 { (n.saturating_sub(1)) as f64 / dur } else { 0.0 };
+    let uwb_t: Vec<f64> = rec.uwb.iter().map(|s| s.t_s).collect();
+    let imu_t: Vec<f64> = rec.imu.iter().map(|s| s.t_s).collect();
+    let truth_t: Vec<f64> = rec.truth.iter().map(|s| s.t_s).collect();
+    let all: Vec<f64> = uwb_t.iter().chain(&imu_t).chain(&truth_t).copied().collect();
+    let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let duration_s = if hi > lo { hi - lo } else { 0.0 };
+
+    let seen: BTreeSet<AnchorId> = rec.uwb.iter().map(|s| s.anchor_id).collect();
+    let uwb_rate = rate(rec.uwb.len(), span(&uwb_t)) / seen.len().max(1) as f64;
+    let anchors = rec.anchors.iter().map(|a| (a.id, [a.pos_m.x, a.pos_m.y, a.pos_m.z], rec.uwb.iter().filter(|s| s.anchor_id == a.id).count())).collect();
+
+    let uwb_hz = if rec.meta.rates.uwb_hz > 0.0 { rec.meta.rates.uwb_hz } else { 20.0 };
+    let epoch_s = 1.0 / uwb_hz;
+    let visible_share = visible_share(rec, lo, hi, epoch_s);
+    let gap_threshold_s = 1.0;
+    let mut gaps = Vec::new();
+    for w in uwb_t.windows(2) {
+        if w[1] - w[0] > gap_threshold_s {
+            gaps.push(Gap { from_s: w[0], to_s: w[1] });
+        }
+    }
+    RecordingSummary {
+        name: rec.meta.name.clone(),
+        duration_s,
+        uwb: StreamStats { count: rec.uwb.len(), rate_hz: uwb_rate },
+        imu: StreamStats { count: rec.imu.len(), rate_hz: rate(imu_t.len(), span(&imu_t)) },
+        truth: StreamStats { count: rec.truth.len(), rate_hz: rate(truth_t.len(), span(&truth_t)) },
+        anchors,
+        epoch_s,
+        visible_share,
+        gaps,
+        gap_threshold_s,
+    }
+}
+
+/// Share of epochs of length `epoch_s` in [lo, hi] with k distinct anchors ranged.
+fn visible_share(rec: &Recording, lo: f64, hi: f64, epoch_s: f64) -> Vec<f64> {
+    let n_anchors = rec.anchors.len();
+    if !(hi > lo) {
+        return vec![0.0; n_anchors + 1];
+    }
+    let n_epochs = ((hi - lo) / epoch_s).ceil().max(1.0) as usize;
+    let mut seen: Vec<BTreeSet<AnchorId>> = vec![BTreeSet::new(); n_epochs];
+    for s in &rec.uwb {
+        let k = (((s.t_s - lo) / epoch_s) as usize).min(n_epochs - 1);
+        seen[k].insert(s.anchor_id);
+    }
+    let mut counts = vec![0usize; n_anchors + 1];
+    for set in &seen {
+        counts[set.len().min(n_anchors)] += 1;
+    }
+    counts.iter().map(|&c| c as f64 / n_epochs as f64).collect()
+}
+
+impl fmt::Display for RecordingSummary {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "recording `{}`: valid", self.name)?;
+        writeln!(f, "  duration        {:.2} s", self.duration_s)?;
+        writeln!(f, "  uwb             {} ranges, {:.2} Hz per anchor", self.uwb.count, self.uwb.rate_hz)?;
+        writeln!(f, "  imu             {} samples, {:.2} Hz", self.imu.count, self.imu.rate_hz)?;
+        writeln!(f, "  reference       {} samples, {:.2} Hz", self.truth.count, self.truth.rate_hz)?;
+        writeln!(f, "  anchors         {}", self.anchors.len())?;
+        for (id, p, n) in &self.anchors {
+            writeln!(f, "    {id:>4}  ({:9.3}, {:9.3}, {:8.3}) m  {n} ranges", p[0], p[1], p[2])?;
+        }
+        writeln!(f, "  anchors ranged per {:.3} s epoch (share of epochs):", self.epoch_s)?;
+        for (k, share) in self.visible_share.iter().enumerate() {
+            writeln!(f, "    {k}: {:5.1} %", share * 100.0)?;
+        }
+        if self.gaps.is_empty() {
+            writeln!(f, "  gaps            none longer than {:.1} s", self.gap_threshold_s)?;
+        } else {
+            writeln!(f, "  gaps            {} longer than {:.1} s (no range from any anchor):", self.gaps.len(), self.gap_threshold_s)?;
+            for g in &self.gaps {
+                writeln!(f, "    {:.2} s .. {:.2} s ({:.2} s)", g.from_s, g.to_s, g.to_s - g.from_s)?;
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,64 @@
+//! Writes a recording folder; floats are written in Rust's shortest round-trip form, so a
+//! write followed by a read gives back the same numbers.
+
+use std::fs;
+use std::io::Write;
+use std::path::Path;
+
+use aoifusion_core::Recording;
+
+use crate::reader::{ANCHORS_FILE, IMU_FILE, META_FILE, TRUTH_FILE, UWB_FILE};
+
+/// Writes `rec` into `dir` (created if needed), replacing the five files.
+pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
+    fs::create_dir_all(dir)?;
+    let meta = toml::to_string_pretty(&rec.meta).map_err(std::io::Error::other)?;
+    fs::write(dir.join(META_FILE), format!("# aoifusion recording, see docs/recording-format.md\n{meta}"))?;
+
+    let mut w = buffered(&dir.join(ANCHORS_FILE))?;
+    writeln!(w, "id,x,y,z")?;
+    for a in &rec.anchors {
+        writeln!(w, "{},{},{},{}", a.id, a.pos_m.x, a.pos_m.y, a.pos_m.z)?;
+    }
+    w.flush()?;
+
+    let mut w = buffered(&dir.join(UWB_FILE))?;
+    let has_raw = rec.uwb.iter().any(|s| s.raw.is_some());
+    if has_raw {
+        writeln!(w, "t,anchor_id,range_m,ra_s,rb_s,da_s,db_s")?;
+    } else {
+        writeln!(w, "t,anchor_id,range_m")?;
+    }
+    for s in &rec.uwb {
+        write!(w, "{},{},{}", s.t_s, s.anchor_id, s.range_m)?;
+        if has_raw {
+            match s.raw {
+                Some(r) => write!(w, ",{},{},{},{}", r.ra_s, r.rb_s, r.da_s, r.db_s)?,
+                None => write!(w, ",,,,")?,
+            }
+        }
+        writeln!(w)?;
+    }
+    w.flush()?;
+
+    if rec.meta.has_imu {
+        let mut w = buffered(&dir.join(IMU_FILE))?;
+        writeln!(w, "t,ax,ay,az,gx,gy,gz")?;
+        for s in &rec.imu {
+            let (a, g) = (s.accel_b_mps2, s.gyro_b_radps);
+            writeln!(w, "{},{},{},{},{},{},{}", s.t_s, a.x, a.y, a.z, g.x, g.y, g.z)?;
+        }
+        w.flush()?;
+    }
+
+    let mut w = buffered(&dir.join(TRUTH_FILE))?;
+    writeln!(w, "t,x,y,z")?;
+    for s in &rec.truth {
+        writeln!(w, "{},{},{},{}", s.t_s, s.pos_m.x, s.pos_m.y, s.pos_m.z)?;
+    }
+    w.flush()
+}
+
+fn buffered(path: &Path) -> std::io::Result<std::io::BufWriter<fs::File>> {
+    Ok(std::io::BufWriter::new(fs::File::create(path)?))
+}
