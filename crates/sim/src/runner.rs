@@ -92,7 +92,9 @@ fn run_uwb(s: &Scenario, path: &CableCarPath, anchors: &[Anchor], rng: &mut ChaC
         candidates.truncate(vis.max_visible);
         candidates.sort_by_key(|c| c.0); // slots in anchor order
         for (slot, &(i, _)) in candidates.iter().enumerate() {
-            let t_s = t_epoch + slot as f64 * r.slot_s;
+            // the round ends at the next epoch boundary, so it falls into one grid step and
+            // its ranges are at most a few slots older than that step's time
+            let t_s = t_epoch + 1.0 / r.rate_hz - (candidates.len() - slot - 1) as f64 * r.slot_s;
             let true_m = (path.position(t_s) - anchors[i].pos_m).norm();
             let measured_m = (true_m + range_error(r, true_m, nlos[i].bad, rng)).max(0.0);
             let (range_m, raw) = if r.raw_twr {

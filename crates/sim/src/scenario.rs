@@ -324,7 +324,7 @@ mod tests {
 
     #[test]
     fn bad_values_are_named() {
-        let text = NORDKETTE_TOML.replace("range_limit_m = 210.0", "range_limit_m = -1.0");
+        let text = NORDKETTE_TOML.replace("range_limit_m = 380.0", "range_limit_m = -1.0");
         let err = Scenario::from_toml_str(&text, "x.toml").unwrap_err().to_string();
         assert!(err.contains("visibility.range_limit_m"), "{err}");
         let text = NORDKETTE_TOML.replace("sag_m = 15.0", "sag_m = \"a\"");

@@ -1,0 +1,281 @@
+//! Subcommand implementations.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use aoifusion_core::Recording;
+use aoifusion_eval::pipeline::{evaluate_all, prepare, run_methods, Method, PipelineConfig, Prepared};
+use aoifusion_eval::protocol::MetricsRow;
+use aoifusion_eval::tables;
+use aoifusion_io::{read_recording, summarize, write_recording};
+use aoifusion_preprocess::GridConfig;
+use aoifusion_sim::Scenario;
+use serde::Serialize;
+
+use crate::{Cli, Command, EvalArgs, ScenarioAction, ScenarioArgs, SourceArgs};
+
+/// Runs the parsed command.
+pub fn dispatch(cli: Cli) -> Result<()> {
+    match cli.command {
+        Command::Validate { dir } => validate(&dir),
+        Command::Simulate { scenario, seed, out } => simulate(&scenario, seed, &out),
+        Command::Scenario { action: ScenarioAction::Show { name } } => {
+            print!("{}", Scenario::builtin_toml(&name)?);
+            Ok(())
+        }
+        Command::Scenario { action: ScenarioAction::List } => {
+            println!("nordkette  the AvaRange cable-car experiment (default)");
+            Ok(())
+        }
+        Command::Run { source, seed, methods, eval, out } => run(&source, seed, &methods, &eval, &out),
+        Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
+    }
+}
+
+fn load_scenario(args: &ScenarioArgs) -> Result<Scenario> {
+    Ok(match &args.scenario_file {
+        Some(path) => Scenario::from_path(path)?,
+        None => Scenario::builtin(&args.scenario)?,
+    })
+}
+
+/// Reads a recording, printing its warnings; errors list every problem.
+fn load_recording(dir: &Path) -> Result<Recording> {
+    match read_recording(dir) {
+        Ok(outcome) => {
+            for w in &outcome.warnings {
+                eprintln!("{w}");
+            }
+            Ok(outcome.recording)
+        }
+        Err(e) => bail!("{e}"),
+    }
+}
+
+fn validate(dir: &Path) -> Result<()> {
+    let rec = load_recording(dir)?;
+    print!("{}", summarize(&rec));
+    Ok(())
+}
+
+fn simulate(args: &ScenarioArgs, seed: u64, out: &Path) -> Result<()> {
+    let scenario = load_scenario(args)?;
+    let rec = aoifusion_sim::simulate(&scenario, seed)?;
+    write_recording(out, &rec).with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    eprintln!("wrote {} ({} ranges, {} IMU samples, {} reference samples)", out.display(), rec.uwb.len(), rec.imu.len(), rec.truth.len());
+    Ok(())
+}
+
+fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
+    let mut out = Vec::new();
+    for n in names.iter().map(|s| s.trim()).filter(|s| !s.is_empty()) {
+        let m: Method = n.parse().map_err(anyhow::Error::msg)?;
+        if !out.contains(&m) {
+            out.push(m);
+        }
+    }
+    if out.is_empty() {
+        bail!("--methods names no method");
+    }
+    Ok(out)
+}
+
+fn pipeline_config(eval: &EvalArgs) -> Result<PipelineConfig> {
+    if eval.window == 0 {
+        bail!("--window must be at least 1 step");
+    }
+    if !(eval.grid_hz.is_finite() && eval.grid_hz > 0.0) {
+        bail!("--grid-hz must be a positive number");
+    }
+    Ok(PipelineConfig { grid: GridConfig { rate_hz: eval.grid_hz }, window_steps: eval.window, ..PipelineConfig::default() })
+}
+
+/// Where `run` got its recording.
+#[derive(Serialize)]
+struct Provenance {
+    command: String,
+    source: String,
+    seed: Option<u64>,
+    methods: Vec<String>,
+    grid_hz: f64,
+    window_steps: usize,
+    grid_steps: usize,
+    split_steps: [usize; 3],
+    test_start_s: f64,
+    test_end_s: f64,
+    share_steps_below_4_anchors: f64,
+    imu: Option<ImuReport>,
+    wall_time_s: f64,
+}
+
+#[derive(Serialize)]
+struct ImuReport {
+    rest_end_s: f64,
+    gyro_bias_b_radps: [f64; 3],
+    accel_bias_b_mps2: [f64; 3],
+    yaw0_rad: f64,
+    yaw0_declared: bool,
+    bias_a0_mps2: Option<[f64; 3]>,
+    bias_a1_mps3: Option<[f64; 3]>,
+    bias_skipped: Option<String>,
+}
+
+fn stage(n: usize, total: usize, what: &str, start: &Instant) {
+    eprintln!("[{n}/{total}] {what} ({:.1} s)", start.elapsed().as_secs_f64());
+}
+
+fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path) -> Result<()> {
+    let start = Instant::now();
+    let methods = parse_methods(methods)?;
+    let cfg = pipeline_config(eval)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let (rec, source_name, seed_used) = match (&source.recording, &source.scenario_file) {
+        (Some(dir), _) => {
+            stage(1, 5, &format!("reading {}", dir.display()), &start);
+            (load_recording(dir)?, dir.display().to_string(), None)
+        }
+        (None, file) => {
+            let args = ScenarioArgs { scenario: source.scenario.clone().unwrap_or_else(|| "nordkette".into()), scenario_file: file.clone() };
+            let scenario = load_scenario(&args)?;
+            stage(1, 5, &format!("simulating scenario `{}` with seed {seed}", scenario.name), &start);
+            let rec = aoifusion_sim::simulate(&scenario, seed)?;
+            let dir = out.join("recording");
+            write_recording(&dir, &rec).with_context(|| format!("cannot write {}", dir.display()))?;
+            std::fs::write(out.join("scenario.toml"), scenario.to_toml())?;
+            (rec, format!("scenario {}", scenario.name), Some(seed))
+        }
+    };
+    stage(2, 5, "preprocessing (grid, multilateration, IMU calibration, bias optimization)", &start);
+    let prep = prepare(&rec, &cfg)?;
+    if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
+        eprintln!("warning: acceleration bias optimization skipped: {info}");
+    }
+    stage(3, 5, &format!("estimating: {}", methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")), &start);
+    let estimates = run_methods(&prep, &methods, &cfg)?;
+    stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
+    let evaluated = evaluate_all(&prep, &estimates, &cfg);
+    let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
+    stage(5, 5, &format!("writing {}", out.display()), &start);
+    tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
+    tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
+    let md = tables::metrics_markdown(&rows);
+    std::fs::write(out.join("metrics.md"), &md)?;
+    tables::write_errors_csv(&out.join("errors.csv"), &prep.grid, &evaluated)?;
+    tables::write_fixes_csv(&out.join("fixes_uwb-only.csv"), &prep.grid, &prep.uwb.fixes)?;
+    for e in &estimates {
+        tables::write_trajectory_csv(&out.join(format!("trajectory_{}.csv", e.method)), &prep.grid, e)?;
+    }
+    let prov = provenance(&prep, &source_name, seed_used, &methods, &cfg, start.elapsed().as_secs_f64());
+    std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&prov)? + "\n")?;
+    print!("{md}");
+    eprintln!("done in {:.2} s; outputs in {}", start.elapsed().as_secs_f64(), out.display());
+    Ok(())
+}
+
+fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Method], cfg: &PipelineConfig, wall_time_s: f64) -> Provenance {
+    let visible = prep.grid.visible_count();
+    let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len().max(1) as f64;
+    let v3 = |v: aoifusion_core::Vec3| [v.x, v.y, v.z];
+    let imu = prep.imu.as_ref().map(|i| ImuReport {
+        rest_end_s: i.calibration.rest_end_s,
+        gyro_bias_b_radps: v3(i.calibration.gyro_bias_b_radps),
+        accel_bias_b_mps2: v3(i.calibration.accel_bias_b_mps2),
+        yaw0_rad: i.yaw0_rad,
+        yaw0_declared: i.yaw0_declared,
+        bias_a0_mps2: i.bias.map(|b| v3(b.a0_mps2)),
+        bias_a1_mps3: i.bias.map(|b| v3(b.a1_mps3)),
+        bias_skipped: i.bias_skipped.clone(),
+    });
+    let s = &prep.split;
+    Provenance {
+        command: std::env::args().collect::<Vec<_>>().join(" "),
+        source: source.to_string(),
+        seed,
+        methods: methods.iter().map(|m| m.name().to_string()).collect(),
+        grid_hz: cfg.grid.rate_hz,
+        window_steps: cfg.window_steps,
+        grid_steps: prep.grid.len(),
+        split_steps: [s.train.len(), s.val.len(), s.test.len()],
+        test_start_s: prep.grid.t_s.get(s.test.start).copied().unwrap_or(f64::NAN),
+        test_end_s: prep.grid.t_s.last().copied().unwrap_or(f64::NAN),
+        share_steps_below_4_anchors: below,
+        imu,
+        wall_time_s,
+    }
+}
+
+/// Parses `A..B` or `a,b,c`.
+fn parse_seeds(text: &str) -> Result<Vec<u64>> {
+    if let Some((a, b)) = text.split_once("..") {
+        let (a, b): (u64, u64) = (a.trim().parse().context("bad --seeds start")?, b.trim().parse().context("bad --seeds end")?);
+        if b <= a {
+            bail!("--seeds {text}: the end must be greater than the start");
+        }
+        return Ok((a..b).collect());
+    }
+    text.split(',').map(|s| s.trim().parse::<u64>().with_context(|| format!("bad seed `{s}` in --seeds"))).collect()
+}
+
+#[derive(Serialize)]
+struct SweepRow {
+    seed: u64,
+    share_steps_below_4_anchors: f64,
+    #[serde(flatten)]
+    row: MetricsRow,
+}
+
+fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, eval: &EvalArgs, json: Option<&Path>) -> Result<()> {
+    let scenario = load_scenario(args)?;
+    let seeds = parse_seeds(seeds)?;
+    let methods = parse_methods(methods)?;
+    let cfg = pipeline_config(eval)?;
+    if !["absolute", "window-relative"].contains(&protocol) {
+        bail!("--protocol must be `absolute` or `window-relative`");
+    }
+    let bar = indicatif::ProgressBar::new(seeds.len() as u64);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} seeds, {elapsed} elapsed, eta {eta}").expect("valid template"));
+    let mut rows = Vec::new();
+    for &seed in &seeds {
+        let rec = aoifusion_sim::simulate(&scenario, seed)?;
+        let prep = prepare(&rec, &cfg)?;
+        let estimates = run_methods(&prep, &methods, &cfg)?;
+        let visible = prep.grid.visible_count();
+        let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len() as f64;
+        for (row, _) in evaluate_all(&prep, &estimates, &cfg).into_iter().filter(|(r, _)| r.protocol == protocol) {
+            rows.push(SweepRow { seed, share_steps_below_4_anchors: below, row });
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!("scenario `{}`, protocol `{protocol}`, seeds {:?}", scenario.name, seeds);
+    println!("{:<10} {:>5} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6}", "method", "seed", "RMSE", "MAE", "P50", "P95", "P99", "RMSE x", "RMSE y", "RMSE z", "coverage", "<4 anc");
+    for r in &rows {
+        let m = &r.row;
+        println!("{:<10} {:>5} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>8.3} {:>6.3}", m.method, r.seed, m.rmse_m, m.mae_m, m.p50_m, m.p95_m, m.p99_m, m.rmse_x_m, m.rmse_y_m, m.rmse_z_m, m.coverage, r.share_steps_below_4_anchors);
+    }
+    for m in &methods {
+        let sel: Vec<&SweepRow> = rows.iter().filter(|r| r.row.method == m.name()).collect();
+        let stat = |f: &dyn Fn(&SweepRow) -> f64| {
+            let v: Vec<f64> = sel.iter().map(|r| f(r)).collect();
+            let mean = v.iter().sum::<f64>() / v.len() as f64;
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt();
+            format!("{mean:.3} ± {sd:.3}")
+        };
+        println!(
+            "{:<10} mean ± sd: RMSE {}  P95 {}  RMSE x {}  y {}  z {}  coverage {}  <4 anchors {}",
+            m.name(),
+            stat(&|r| r.row.rmse_m),
+            stat(&|r| r.row.p95_m),
+            stat(&|r| r.row.rmse_x_m),
+            stat(&|r| r.row.rmse_y_m),
+            stat(&|r| r.row.rmse_z_m),
+            stat(&|r| r.row.coverage),
+            stat(&|r| r.share_steps_below_4_anchors)
+        );
+    }
+    if let Some(path) = json {
+        std::fs::write(path, serde_json::to_string_pretty(&rows)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,35 @@
+//! Classical estimators on a [`aoifusion_preprocess::TimeGrid`]:
+//! [`multilateration`] (Levenberg-Marquardt fix with GDOP and covariance),
+//! [`uwb_only`] (a fix wherever at least four anchors were ranged in a step, held in
+//! between) and [`lc_akf`] (the paper's loosely coupled adaptive Kalman filter).
+//!
+//! Every estimator returns an [`Estimate`]: one optional position per grid step.
+
+pub mod lc_akf;
+pub mod multilateration;
+pub mod uwb_only;
+
+use aoifusion_core::Vec3;
+
+/// An estimator's output on a grid: position per step, `None` where it has none yet.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Estimate {
+    /// Method name as used in outputs (`uwb-only`, `lc-akf`, ...).
+    pub method: String,
+    /// Estimated position per grid step, local ENU, m.
+    pub pos_m: Vec<Option<Vec3>>,
+    /// Steps where the method had a measurement-based estimate (e.g. a fresh fix), for
+    /// coverage; all true for filters once initialized.
+    pub covered: Vec<bool>,
+}
+
+/// Errors of the estimators.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    /// The method needs data the recording lacks.
+    #[error("method `{method}` needs {what}, which this recording does not have")]
+    MissingInput { method: &'static str, what: &'static str },
+    /// Parameters out of range.
+    #[error("{0}")]
+    InvalidParameter(String),
+}

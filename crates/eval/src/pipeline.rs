@@ -1,0 +1,234 @@
+//! The end-to-end pipeline: recording -> time grid (+ IMU calibration, strapdown and bias
+//! optimization) -> estimators -> metrics rows on the test segment.
+
+use std::fmt;
+use std::str::FromStr;
+
+use aoifusion_core::{Recording, Vec3};
+use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
+use aoifusion_estimate::multilateration::MultilaterationConfig;
+use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
+use aoifusion_estimate::{Estimate, EstimateError};
+use aoifusion_preprocess::bias::{optimize_accel_bias_displacement, AccelBiasFit};
+use aoifusion_preprocess::imu::{calibrate, strapdown, yaw_alignment_rad, ImuCalibration, NavSample, RestDetector};
+use aoifusion_preprocess::{GridConfig, PreprocessError, SequenceSplit, SplitFractions, TimeGrid};
+
+use crate::protocol::{evaluate, MetricsRow, Protocol, StepError};
+
+/// An estimator selectable with `--methods`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// UWB-only multilateration.
+    UwbOnly,
+    /// Loosely coupled adaptive Kalman filter.
+    LcAkf,
+}
+
+impl Method {
+    /// All methods, in table order.
+    pub const ALL: [Method; 2] = [Method::UwbOnly, Method::LcAkf];
+
+    /// Output name.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Method::UwbOnly => "uwb-only",
+            Method::LcAkf => "lc-akf",
+        }
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+            format!("unknown method `{s}` (available: {})", names.join(", "))
+        })
+    }
+}
+
+/// Pipeline settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PipelineConfig {
+    /// Time grid.
+    pub grid: GridConfig,
+    /// Sequence split.
+    pub split: SplitFractions,
+    /// Window length of the window-relative protocol, steps (default 200).
+    pub window_steps: usize,
+    /// Multilateration.
+    pub multilateration: MultilaterationConfig,
+    /// LC-AKF.
+    pub lc_akf: LcAkfConfig,
+    /// Rest detection for the IMU calibration and bias optimization.
+    pub rest: RestDetector,
+    /// Fixes averaged at each end of the motion for the bias optimization (default 20).
+    pub bias_fixes: usize,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), lc_akf: LcAkfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
+    }
+}
+
+/// What the IMU preprocessing found, for reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImuPreprocessing {
+    /// Static calibration.
+    pub calibration: ImuCalibration,
+    /// Heading used, rad, and whether it came from the recording (else from UWB fixes).
+    pub yaw0_rad: f64,
+    /// True when `yaw0_rad` was declared by the recording.
+    pub yaw0_declared: bool,
+    /// Fitted acceleration bias, when a trailing rest and enough fixes allowed it.
+    pub bias: Option<AccelBiasFit>,
+    /// Why the bias optimization was skipped, if it was.
+    pub bias_skipped: Option<String>,
+}
+
+/// A recording prepared for the estimators.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    /// The grid (with IMU features when the recording has an IMU).
+    pub grid: TimeGrid,
+    /// UWB-only fixes (also the LC-AKF's position measurements).
+    pub uwb: UwbOnly,
+    /// IMU preprocessing summary.
+    pub imu: Option<ImuPreprocessing>,
+    /// Train/validation/test split of the grid steps.
+    pub split: SequenceSplit,
+}
+
+/// Pipeline errors.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PipelineError {
+    /// Preprocessing failed.
+    #[error("preprocessing: {0}")]
+    Preprocess(#[from] PreprocessError),
+    /// An estimator failed.
+    #[error("{0}")]
+    Estimate(#[from] EstimateError),
+}
+
+/// Builds the grid, runs multilateration and, with an IMU, calibrates, integrates and
+/// bias-corrects the accelerations and attaches them to the grid.
+pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, PipelineError> {
+    let mut grid = TimeGrid::from_recording(rec, cfg.grid)?;
+    let uwb = uwb_only(&grid, &cfg.multilateration);
+    let split = SequenceSplit::new(grid.len(), cfg.split)?;
+    let imu = if rec.meta.has_imu && !rec.imu.is_empty() {
+        let (nav, info) = imu_navigation(rec, &grid, &uwb, cfg)?;
+        grid.attach_imu(&nav);
+        Some(info)
+    } else {
+        None
+    };
+    Ok(Prepared { grid, uwb, imu, split })
+}
+
+/// Fresh fixes as (time, position).
+fn fix_times(grid: &TimeGrid, uwb: &UwbOnly) -> Vec<(f64, Vec3)> {
+    uwb.fixes.iter().enumerate().filter_map(|(k, f)| f.map(|f| (grid.t_s[k], f.pos_m))).collect()
+}
+
+/// Calibration, heading, strapdown and bias optimization.
+fn imu_navigation(rec: &Recording, grid: &TimeGrid, uwb: &UwbOnly, cfg: &PipelineConfig) -> Result<(Vec<NavSample>, ImuPreprocessing), PipelineError> {
+    let fixes = fix_times(grid, uwb);
+    let (yaw0, declared) = match rec.meta.imu_yaw0_rad {
+        Some(y) => (y, true),
+        None => (estimate_yaw(rec, &fixes, cfg)?, false),
+    };
+    let cal = calibrate(&rec.imu, yaw0, &cfg.rest)?;
+    let mut nav = strapdown(&rec.imu, &cal);
+    let (bias, bias_skipped) = match fit_bias(rec, &nav, &cal, &fixes, cfg) {
+        Ok(fit) => (Some(fit), None),
+        Err(why) => (None, Some(why)),
+    };
+    if let Some(fit) = &bias {
+        for s in nav.iter_mut().filter(|s| s.t_s >= fit.t0_s) {
+            s.acc_n_mps2 = fit.apply(s.t_s, s.acc_n_mps2);
+        }
+    }
+    Ok((nav, ImuPreprocessing { calibration: cal, yaw0_rad: yaw0, yaw0_declared: declared, bias, bias_skipped }))
+}
+
+/// Heading from UWB fixes when the recording does not declare it: the yaw that best aligns
+/// the yaw-0 strapdown displacements with the fixes' displacements over the first 60 s of fixes.
+fn estimate_yaw(rec: &Recording, fixes: &[(f64, Vec3)], cfg: &PipelineConfig) -> Result<f64, PipelineError> {
+    let cal = calibrate(&rec.imu, 0.0, &cfg.rest)?;
+    let nav = strapdown(&rec.imu, &cal);
+    let Some(&(t_first, p_first)) = fixes.first() else { return Ok(0.0) };
+    let at = |t: f64| nav[nav.partition_point(|s| s.t_s < t).min(nav.len() - 1)].pos_n_m;
+    let base = at(t_first);
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    for &(t, p) in fixes.iter().filter(|(t, _)| *t - t_first <= 60.0) {
+        a.push(at(t) - base);
+        b.push(p - p_first);
+    }
+    Ok(yaw_alignment_rad(&a, &b))
+}
+
+/// Bias optimization between the end of the leading rest and the start of the trailing
+/// rest, with the displacement between the mean of the first and of the last
+/// `cfg.bias_fixes` fixes inside that window.
+fn fit_bias(rec: &Recording, nav: &[NavSample], cal: &ImuCalibration, fixes: &[(f64, Vec3)], cfg: &PipelineConfig) -> Result<AccelBiasFit, String> {
+    let trailing = cfg.rest.trailing_rest(&rec.imu);
+    if trailing == 0 {
+        return Err("no rest at the end of the IMU data".into());
+    }
+    let (i0, i1) = (cal.rest_samples.saturating_sub(1), nav.len() - trailing);
+    if i1 <= i0 + 2 {
+        return Err("no motion between the rests".into());
+    }
+    let window = &nav[i0..=i1];
+    let (t_a, t_b) = (window[0].t_s, window[window.len() - 1].t_s);
+    let inside: Vec<&(f64, Vec3)> = fixes.iter().filter(|(t, _)| *t >= t_a && *t <= t_b).collect();
+    let k = cfg.bias_fixes.max(1);
+    if inside.len() < 2 * k {
+        return Err(format!("only {} UWB fixes during the motion, {} needed", inside.len(), 2 * k));
+    }
+    let idx = |t: f64| window.partition_point(|s| s.t_s < t).min(window.len() - 1);
+    let early: Vec<usize> = inside[..k].iter().map(|(t, _)| idx(*t)).collect();
+    let late: Vec<usize> = inside[inside.len() - k..].iter().map(|(t, _)| idx(*t)).collect();
+    let mean = |v: &[&(f64, Vec3)]| v.iter().map(|(_, p)| *p).sum::<Vec3>() / v.len() as f64;
+    let displacement = mean(&inside[inside.len() - k..]) - mean(&inside[..k]);
+    let t: Vec<f64> = window.iter().map(|s| s.t_s).collect();
+    let acc: Vec<Vec3> = window.iter().map(|s| s.acc_n_mps2).collect();
+    optimize_accel_bias_displacement(&t, &acc, &early, &late, displacement).map_err(|e| e.to_string())
+}
+
+/// Runs the chosen methods.
+pub fn run_methods(prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) -> Result<Vec<Estimate>, PipelineError> {
+    methods
+        .iter()
+        .map(|m| match m {
+            Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
+            Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
+        })
+        .collect()
+}
+
+/// Rows and per-step errors of every estimate, both protocols, on the test segment.
+pub fn evaluate_all(prep: &Prepared, estimates: &[Estimate], cfg: &PipelineConfig) -> Vec<(MetricsRow, Vec<StepError>)> {
+    let protocols = [Protocol::Absolute, Protocol::WindowRelative(cfg.window_steps)];
+    protocols.iter().flat_map(|&p| estimates.iter().map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_names_parse_and_unknown_ones_are_listed() {
+        assert_eq!("lc-akf".parse::<Method>().unwrap(), Method::LcAkf);
+        let err = "kalman".parse::<Method>().unwrap_err();
+        assert!(err.contains("uwb-only") && err.contains("lc-akf"), "{err}");
+    }
+}

@@ -1,0 +1,165 @@
+//! The two evaluation protocols of SPEC section 3, applied to every method on the same test
+//! segment:
+//! - `absolute`: e_t = p_hat_t - p_t over the test segment;
+//! - `window-relative` (the paper's test protocol): the segment is tiled by non-overlapping
+//!   windows of T steps (the last may be shorter); in a window starting at t0,
+//!   e_t = (p_hat_t - p_hat_t0) - (p_t - p_t0), i.e. every estimate is re-anchored at the
+//!   window's true start. A window whose start has no estimate or no reference is skipped.
+//!
+//! Only steps the method covers (a fresh fix for UWB-only; every step once a filter is
+//! initialized) and that have a reference count; `coverage` is their share of the segment.
+
+use std::ops::Range;
+
+use aoifusion_core::Vec3;
+use aoifusion_estimate::Estimate;
+use aoifusion_preprocess::TimeGrid;
+use serde::{Deserialize, Serialize};
+
+use crate::metrics::{error_stats, ErrorStats};
+
+/// An evaluation protocol.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Protocol {
+    /// Absolute trajectory error over the segment.
+    Absolute,
+    /// Window-relative error with windows of this many steps.
+    WindowRelative(usize),
+}
+
+impl Protocol {
+    /// Name used in outputs.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Protocol::Absolute => "absolute",
+            Protocol::WindowRelative(_) => "window-relative",
+        }
+    }
+}
+
+/// One evaluated step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepError {
+    /// Grid step index.
+    pub step: usize,
+    /// Error vector, m.
+    pub err_m: Vec3,
+}
+
+/// Per-step errors of `est` on `segment` under `protocol`.
+pub fn step_errors(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, protocol: Protocol) -> Vec<StepError> {
+    let usable = |k: usize| est.covered[k] && est.pos_m[k].is_some() && grid.truth_m[k].is_some();
+    match protocol {
+        Protocol::Absolute => segment.filter(|&k| usable(k)).map(|k| StepError { step: k, err_m: est.pos_m[k].unwrap() - grid.truth_m[k].unwrap() }).collect(),
+        Protocol::WindowRelative(window) => {
+            let window = window.max(1);
+            let mut out = Vec::new();
+            let mut t0 = segment.start;
+            while t0 < segment.end {
+                let end = (t0 + window).min(segment.end);
+                if let (Some(e0), Some(p0)) = (est.pos_m[t0], grid.truth_m[t0]) {
+                    for k in (t0..end).filter(|&k| usable(k)) {
+                        let rel_est = est.pos_m[k].unwrap() - e0;
+                        let rel_true = grid.truth_m[k].unwrap() - p0;
+                        out.push(StepError { step: k, err_m: rel_est - rel_true });
+                    }
+                }
+                t0 = end;
+            }
+            out
+        }
+    }
+}
+
+/// One row of metrics.json / metrics.csv.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Method name.
+    pub method: String,
+    /// Protocol name.
+    pub protocol: String,
+    /// RMSE of the 3D error, m.
+    pub rmse_m: f64,
+    /// Mean 3D error, m.
+    pub mae_m: f64,
+    /// Median 3D error, m.
+    pub p50_m: f64,
+    /// 95th percentile, m.
+    pub p95_m: f64,
+    /// 99th percentile, m.
+    pub p99_m: f64,
+    /// RMSE along x, m.
+    pub rmse_x_m: f64,
+    /// RMSE along y, m.
+    pub rmse_y_m: f64,
+    /// RMSE along z, m.
+    pub rmse_z_m: f64,
+    /// Share of the segment's steps that were evaluated.
+    pub coverage: f64,
+    /// Number of evaluated steps.
+    pub n_steps: usize,
+}
+
+impl MetricsRow {
+    /// A row from statistics (NaN metrics when nothing could be evaluated).
+    pub fn new(method: &str, protocol: Protocol, stats: Option<ErrorStats>, segment_len: usize) -> Self {
+        let s = stats.unwrap_or(ErrorStats { rmse_m: f64::NAN, mae_m: f64::NAN, p50_m: f64::NAN, p95_m: f64::NAN, p99_m: f64::NAN, rmse_x_m: f64::NAN, rmse_y_m: f64::NAN, rmse_z_m: f64::NAN, n: 0 });
+        Self {
+            method: method.to_string(),
+            protocol: protocol.name().to_string(),
+            rmse_m: s.rmse_m,
+            mae_m: s.mae_m,
+            p50_m: s.p50_m,
+            p95_m: s.p95_m,
+            p99_m: s.p99_m,
+            rmse_x_m: s.rmse_x_m,
+            rmse_y_m: s.rmse_y_m,
+            rmse_z_m: s.rmse_z_m,
+            coverage: if segment_len > 0 { s.n as f64 / segment_len as f64 } else { 0.0 },
+            n_steps: s.n,
+        }
+    }
+}
+
+/// Evaluates `est` on `segment` under `protocol`: the row and the per-step errors.
+pub fn evaluate(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, protocol: Protocol) -> (MetricsRow, Vec<StepError>) {
+    let len = segment.len();
+    let errors = step_errors(est, grid, segment, protocol);
+    let vecs: Vec<Vec3> = errors.iter().map(|e| e.err_m).collect();
+    (MetricsRow::new(&est.method, protocol, error_stats(&vecs), len), errors)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid_with_truth(truth: Vec<Vec3>) -> TimeGrid {
+        let n = truth.len();
+        TimeGrid { dt_s: 1.0, t_s: (0..n).map(|k| k as f64).collect(), anchor_ids: vec![], anchor_pos_m: vec![], range_m: vec![vec![]; n], mask: vec![vec![]; n], aoi_steps: vec![vec![]; n], held_range_m: vec![vec![]; n], imu: None, truth_m: truth.into_iter().map(Some).collect(), merged_ranges: 0 }
+    }
+
+    #[test]
+    fn a_constant_offset_vanishes_window_relative_but_not_absolute() {
+        let truth: Vec<Vec3> = (0..10).map(|k| Vec3::new(k as f64, 0.0, 0.0)).collect();
+        let grid = grid_with_truth(truth.clone());
+        let est = Estimate { method: "m".into(), pos_m: truth.iter().map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0))).collect(), covered: vec![true; 10] };
+        let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
+        let (rel, _) = evaluate(&est, &grid, 4..10, Protocol::WindowRelative(3));
+        assert!((abs.rmse_m - 2.0).abs() < 1e-12 && abs.coverage == 1.0 && abs.n_steps == 6);
+        assert!(rel.rmse_m.abs() < 1e-12 && rel.n_steps == 6);
+    }
+
+    #[test]
+    fn drift_restarts_at_each_window_and_coverage_counts_only_covered_steps() {
+        // estimate drifts by 1 m per step in y
+        let truth: Vec<Vec3> = (0..6).map(|_| Vec3::zeros()).collect();
+        let grid = grid_with_truth(truth);
+        let mut est = Estimate { method: "m".into(), pos_m: (0..6).map(|k| Some(Vec3::new(0.0, k as f64, 0.0))).collect(), covered: vec![true; 6] };
+        let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));
+        let ys: Vec<f64> = errs.iter().map(|e| e.err_m.y).collect();
+        assert_eq!(ys, vec![0.0, 1.0, 2.0, 0.0, 1.0, 2.0]);
+        est.covered[1] = false;
+        let (row, _) = evaluate(&est, &grid, 0..6, Protocol::Absolute);
+        assert!((row.coverage - 5.0 / 6.0).abs() < 1e-12);
+    }
+}
