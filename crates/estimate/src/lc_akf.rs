@@ -25,28 +25,37 @@ pub struct LcAkfConfig {
     pub sigma_jerk_mps3: f64,
     /// Innovation window N for the adaptive R (default 20).
     pub window: usize,
-    /// Initial UWB position noise sigma, m (default 0.5), used until N innovations exist.
+    /// Initial UWB position noise sigma, m (default 2.0), used until N innovations exist.
     pub sigma_uwb0_m: f64,
     /// Initial acceleration noise sigma, m/s^2 (default 0.05).
     pub sigma_acc0_mps2: f64,
     /// Floor on the adapted UWB variance per axis, m^2 (default 0.01).
     pub var_uwb_floor_m2: f64,
-    /// Floor on the adapted acceleration variance per axis, (m/s^2)^2 (default 1e-4).
+    /// Floor on the adapted acceleration variance per axis, (m/s^2)^2 (default 2.5e-3: the
+    /// residual accelerometer bias after calibration is a few 0.01 m/s^2, and a tighter floor
+    /// makes the filter overconfident during UWB outages).
     pub var_acc_floor: f64,
-    /// GDOP at which the UWB noise starts to be inflated: alpha(g) = max(1, g / gdop_ref)
-    /// (default 2.0).
+    /// Cap on the adapted (unscaled) UWB variance per axis, m^2 (default 25).
+    pub var_uwb_cap_m2: f64,
+    /// Cap on the adapted acceleration variance per axis, (m/s^2)^2 (default 1).
+    pub var_acc_cap: f64,
+    /// GDOP above which the UWB noise is inflated: alpha(g) = clamp(g / gdop_ref, 1, 10)
+    /// (default 10, a typical GDOP of the default scenario's four-anchor fixes).
     pub gdop_ref: f64,
 }
 
 impl Default for LcAkfConfig {
     fn default() -> Self {
-        Self { sigma_jerk_mps3: 2.0, window: 20, sigma_uwb0_m: 0.5, sigma_acc0_mps2: 0.05, var_uwb_floor_m2: 0.01, var_acc_floor: 1e-4, gdop_ref: 2.0 }
+        Self { sigma_jerk_mps3: 2.0, window: 20, sigma_uwb0_m: 2.0, sigma_acc0_mps2: 0.05, var_uwb_floor_m2: 0.01, var_acc_floor: 2.5e-3, var_uwb_cap_m2: 25.0, var_acc_cap: 1.0, gdop_ref: 10.0 }
     }
 }
 
-/// GDOP scaling factor alpha(g) = max(1, g / g_ref).
+/// Largest GDOP scaling factor.
+pub const GDOP_SCALE_MAX: f64 = 10.0;
+
+/// GDOP scaling factor alpha(g) = clamp(g / g_ref, 1, GDOP_SCALE_MAX).
 pub fn gdop_scale(gdop: f64, gdop_ref: f64) -> f64 {
-    if gdop.is_finite() { (gdop / gdop_ref).max(1.0) } else { 1e3 }
+    if gdop.is_finite() { (gdop / gdop_ref).clamp(1.0, GDOP_SCALE_MAX) } else { GDOP_SCALE_MAX }
 }
 
 /// F for the constant-acceleration model with step dt.
@@ -84,32 +93,38 @@ fn selector(block: usize) -> Mat39 {
 }
 
 /// Adaptive measurement noise from a window of innovations.
+///
+/// Innovations are stored divided by the GDOP scale alpha of their update, so that the
+/// window estimates the unscaled R (the scaling is applied once, at the update).
 struct AdaptiveR {
     innovations: VecDeque<Vec3>,
     window: usize,
     r0: M3,
     floor: f64,
+    cap: f64,
 }
 
 impl AdaptiveR {
-    fn new(window: usize, sigma0: f64, floor: f64) -> Self {
-        Self { innovations: VecDeque::new(), window, r0: M3::identity() * sigma0 * sigma0, floor }
+    fn new(window: usize, sigma0: f64, floor: f64, cap: f64) -> Self {
+        Self { innovations: VecDeque::new(), window, r0: M3::identity() * sigma0 * sigma0, floor, cap }
     }
 
-    /// R_k = C_hat - H P H^T, kept positive definite by flooring its diagonal.
-    fn current(&self, hph: &M3) -> M3 {
+    /// R_k = C_hat - H P H^T (unscaled), kept positive definite by flooring its diagonal and
+    /// bounded by `cap` so that a burst of large innovations cannot switch the sensor off.
+    fn current(&self, hph_unscaled: &M3) -> M3 {
         if self.innovations.len() < self.window.max(2) {
             return self.r0;
         }
         let n = self.innovations.len() as f64;
         // C_hat = 1/(N-1) sum y y^T
         let c: M3 = self.innovations.iter().map(|y| y * y.transpose()).sum::<M3>() / (n - 1.0);
-        let r = c - hph;
-        M3::from_diagonal(&Vec3::new(r[(0, 0)].max(self.floor), r[(1, 1)].max(self.floor), r[(2, 2)].max(self.floor)))
+        let r = c - hph_unscaled;
+        let clamp = |v: f64| v.max(self.floor).min(self.cap);
+        M3::from_diagonal(&Vec3::new(clamp(r[(0, 0)]), clamp(r[(1, 1)]), clamp(r[(2, 2)])))
     }
 
-    fn push(&mut self, y: Vec3) {
-        self.innovations.push_back(y);
+    fn push(&mut self, y_unscaled: Vec3) {
+        self.innovations.push_back(y_unscaled);
         while self.innovations.len() > self.window {
             self.innovations.pop_front();
         }
@@ -129,10 +144,10 @@ impl Kf {
         self.p = f * self.p * f.transpose() + q;
     }
 
-    /// Update with z = H x + v; R from `adaptive`, scaled by `scale^2`.
+    /// Update with z = H x + v; R from `adaptive`, scaled by `scale^2` (the GDOP factor).
     fn update(&mut self, h: &Mat39, z: Vec3, adaptive: &mut AdaptiveR, scale: f64) {
         let hph: M3 = h * self.p * h.transpose();
-        let r = adaptive.current(&hph) * (scale * scale);
+        let r = adaptive.current(&(hph / (scale * scale))) * (scale * scale);
         // y = z - H x, S = H P H^T + R, K = P H^T S^-1
         let y = z - h * self.x;
         let s = hph + r;
@@ -142,7 +157,7 @@ impl Kf {
         // Joseph form keeps P symmetric and positive definite: (I-KH) P (I-KH)^T + K R K^T
         let ikh = Mat9::identity() - k * h;
         self.p = ikh * self.p * ikh.transpose() + k * r * k.transpose();
-        adaptive.push(y);
+        adaptive.push(y / scale);
     }
 }
 
@@ -155,8 +170,8 @@ pub fn lc_akf(grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &LcAkfConfig) -> Resu
     let f = transition(grid.dt_s);
     let q = process_noise(grid.dt_s, cfg.sigma_jerk_mps3);
     let (h_pos, h_acc) = (selector(0), selector(2));
-    let mut r_uwb = AdaptiveR::new(cfg.window, cfg.sigma_uwb0_m, cfg.var_uwb_floor_m2);
-    let mut r_acc = AdaptiveR::new(cfg.window, cfg.sigma_acc0_mps2, cfg.var_acc_floor);
+    let mut r_uwb = AdaptiveR::new(cfg.window, cfg.sigma_uwb0_m, cfg.var_uwb_floor_m2, cfg.var_uwb_cap_m2);
+    let mut r_acc = AdaptiveR::new(cfg.window, cfg.sigma_acc0_mps2, cfg.var_acc_floor, cfg.var_acc_cap);
     let mut kf: Option<Kf> = None;
     let mut pos = Vec::with_capacity(grid.len());
     for k in 0..grid.len() {
