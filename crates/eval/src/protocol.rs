@@ -7,7 +7,8 @@
 //!   window's true start. A window whose start has no estimate or no reference is skipped.
 //!
 //! Only steps the method covers (a fresh fix for UWB-only; every step once a filter is
-//! initialized) and that have a reference count; `coverage` is their share of the segment.
+//! initialized) and that have a reference count; `coverage` is their share of the segment's
+//! steps that have a reference.
 
 use std::ops::Range;
 
@@ -94,7 +95,7 @@ pub struct MetricsRow {
     pub rmse_y_m: f64,
     /// RMSE along z, m.
     pub rmse_z_m: f64,
-    /// Share of the segment's steps that were evaluated.
+    /// Share of the segment's steps with a reference that were evaluated.
     pub coverage: f64,
     /// Number of evaluated steps.
     pub n_steps: usize,
@@ -122,8 +123,9 @@ impl MetricsRow {
 }
 
 /// Evaluates `est` on `segment` under `protocol`: the row and the per-step errors.
+/// Coverage is relative to the segment's steps that have a reference.
 pub fn evaluate(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, protocol: Protocol) -> (MetricsRow, Vec<StepError>) {
-    let len = segment.len();
+    let len = segment.clone().filter(|&k| grid.truth_m[k].is_some()).count();
     let errors = step_errors(est, grid, segment, protocol);
     let vecs: Vec<Vec3> = errors.iter().map(|e| e.err_m).collect();
     (MetricsRow::new(&est.method, protocol, error_stats(&vecs), len), errors)

@@ -33,6 +33,10 @@ pub struct StaticFile {
     pub samples: Vec<StaticSample>,
     /// Number of summary rows ("Distance Mean", ...) skipped.
     pub summary_rows: usize,
+    /// Number of rows with every cell empty (seen in near-empty long-range files), skipped.
+    pub blank_rows: usize,
+    /// Rows with a garbled cell (seen in the real files), skipped and reported here.
+    pub bad_rows: Vec<InputError>,
 }
 
 /// Height of the tag in the static measurements, m.
@@ -61,18 +65,30 @@ pub fn read_static_file(path: &Path) -> Result<StaticFile, InputError> {
     let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_, _>>()?;
     let mut samples = Vec::new();
     let mut summary_rows = 0;
+    let mut blank_rows = 0;
+    let mut bad_rows = Vec::new();
     for rec in reader.records() {
         let rec = rec.map_err(|e| InputError::file(path, format!("unreadable row: {e}")))?;
         let line = rec.position().map(|p| p.line()).unwrap_or(0);
-        if rec.len() < headers.len() {
-            summary_rows += 1; // "Distance Mean,10.07" style rows
+        let first = rec.get(0).unwrap_or("").trim();
+        if rec.len() < headers.len() || first.ends_with(" Mean") || first.ends_with(" Std") {
+            summary_rows += 1; // "Distance Mean,10.07" rows, sometimes padded with commas
+            continue;
+        }
+        if rec.iter().all(|c| c.trim().is_empty()) {
+            blank_rows += 1;
             continue;
         }
         let mut v = [0.0; 8];
-        for (k, &i) in idx.iter().enumerate() {
+        let parsed: Result<(), InputError> = idx.iter().enumerate().try_for_each(|(k, &i)| {
             v[k] = rec[i].trim().parse::<f64>().map_err(|_| InputError::at(path, line, names[k], format!("value `{}` is not a number", &rec[i])))?;
+            Ok(())
+        });
+        if let Err(e) = parsed {
+            bad_rows.push(e);
+            continue;
         }
         samples.push(StaticSample { t_s: v[0], distance_m: v[1], rtd_init_ticks: v[2], rtd_resp_ticks: v[3], raw_ts_ticks: [v[4], v[5], v[6], v[7]] });
     }
-    Ok(StaticFile { anchor_height_m, horizontal_m, true_range_m, samples, summary_rows })
+    Ok(StaticFile { anchor_height_m, horizontal_m, true_range_m, samples, summary_rows, blank_rows, bad_rows })
 }

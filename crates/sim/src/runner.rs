@@ -209,7 +209,8 @@ mod tests {
         let rec = simulate(&s, 0).unwrap();
         let mut per_epoch = std::collections::HashMap::new();
         for r in &rec.uwb {
-            *per_epoch.entry((r.t_s * s.ranging.rate_hz).floor() as i64).or_insert(0) += 1;
+            // a round ends on the next epoch boundary: (k/rate, (k+1)/rate]
+            *per_epoch.entry((r.t_s * s.ranging.rate_hz - 1e-6).floor() as i64).or_insert(0) += 1;
         }
         assert!(per_epoch.values().all(|&n| n <= s.visibility.max_visible));
         assert!(per_epoch.values().any(|&n| n == s.visibility.max_visible));
