@@ -105,6 +105,7 @@ struct Provenance {
     test_start_s: f64,
     test_end_s: f64,
     share_steps_below_4_anchors: f64,
+    ranges_merged_into_one_step: usize,
     imu: Option<ImuReport>,
     wall_time_s: f64,
 }
@@ -200,6 +201,7 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Metho
         test_start_s: prep.grid.t_s.get(s.test.start).copied().unwrap_or(f64::NAN),
         test_end_s: prep.grid.t_s.last().copied().unwrap_or(f64::NAN),
         share_steps_below_4_anchors: below,
+        ranges_merged_into_one_step: prep.grid.merged_ranges,
         imu,
         wall_time_s,
     }

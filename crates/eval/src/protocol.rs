@@ -4,7 +4,9 @@
 //! - `window-relative` (the paper's test protocol): the segment is tiled by non-overlapping
 //!   windows of T steps (the last may be shorter); in a window starting at t0,
 //!   e_t = (p_hat_t - p_hat_t0) - (p_t - p_t0), i.e. every estimate is re-anchored at the
-//!   window's true start. A window whose start has no estimate or no reference is skipped.
+//!   window's true start. Where the window's first step is not covered (UWB-only without a
+//!   fresh fix there), the window is anchored at its first covered step instead, so that a
+//!   stale held fix does not offset the whole window.
 //!
 //! Only steps the method covers (a fresh fix for UWB-only; every step once a filter is
 //! initialized) and that have a reference count; `coverage` is their share of the segment's
@@ -58,8 +60,11 @@ pub fn step_errors(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, proto
             let mut t0 = segment.start;
             while t0 < segment.end {
                 let end = (t0 + window).min(segment.end);
-                if let (Some(e0), Some(p0)) = (est.pos_m[t0], grid.truth_m[t0]) {
-                    for k in (t0..end).filter(|&k| usable(k)) {
+                // anchor at the window's first covered step (its start for a filter; for
+                // UWB-only the first fresh fix, not a stale held one)
+                if let Some(ta) = (t0..end).find(|&k| usable(k)) {
+                    let (e0, p0) = (est.pos_m[ta].unwrap(), grid.truth_m[ta].unwrap());
+                    for k in (ta..end).filter(|&k| usable(k)) {
                         let rel_est = est.pos_m[k].unwrap() - e0;
                         let rel_true = grid.truth_m[k].unwrap() - p0;
                         out.push(StepError { step: k, err_m: rel_est - rel_true });

@@ -50,6 +50,9 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         Vec::new()
     };
     let truth = read_truth(&dir.join(TRUTH_FILE), &mut problems);
+    if let Some(w) = check_raw_consistency(&dir.join(UWB_FILE), &uwb) {
+        warnings.push(w);
+    }
     if !problems.is_empty() {
         return Err(RecordingError { problems });
     }
@@ -178,6 +181,20 @@ fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
     let Some(table) = read_numeric_table(path, &["t", "x", "y", "z"], &[], problems) else { return Vec::new() };
     check_time_order(path, "t", &table.rows, true, problems);
     table.rows.iter().map(|r| TruthSample { t_s: r.values[0], pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]) }).collect()
+}
+
+/// Largest accepted difference between `range_m` and the range recomputed from the raw
+/// AltDS-TWR durations, m.
+pub const RAW_RANGE_TOLERANCE_M: f64 = 0.05;
+
+/// Warns (with a count) when `range_m` disagrees with c * T_f from the raw durations.
+fn check_raw_consistency(path: &Path, uwb: &[RangeSample]) -> Option<Warning> {
+    let with_raw: Vec<(&RangeSample, f64)> = uwb.iter().filter_map(|s| s.raw.map(|r| (s, aoifusion_core::units::SPEED_OF_LIGHT_MPS * aoifusion_core::twr::alt_ds_tof_s(&r)))).collect();
+    let off = with_raw.iter().filter(|(s, d)| (s.range_m - d).abs() > RAW_RANGE_TOLERANCE_M).count();
+    (off > 0).then(|| Warning {
+        file: path.into(),
+        message: format!("{off} of {} ranges differ from c * T_f of their raw AltDS-TWR durations by more than {RAW_RANGE_TOLERANCE_M} m; range_m is used as given", with_raw.len()),
+    })
 }
 
 /// A float that is a non-negative integer id.

@@ -52,7 +52,15 @@ fn write_then_read_is_exact() {
     let dir = written();
     let back = read_recording(dir.path()).unwrap();
     assert_eq!(back.recording, sample_recording());
-    assert!(back.warnings.is_empty());
+}
+
+#[test]
+fn ranges_that_disagree_with_their_raw_durations_are_counted_in_a_warning() {
+    let dir = written();
+    let back = read_recording(dir.path()).unwrap();
+    // the sample's raw fields do not match its ranges: every raw row is counted
+    assert_eq!(back.warnings.len(), 1, "{:?}", back.warnings);
+    assert!(back.warnings[0].message.starts_with("40 of 40 ranges differ"), "{}", back.warnings[0]);
 }
 
 #[test]
@@ -65,7 +73,7 @@ fn recording_without_imu_round_trips_and_ignores_a_stray_imu_file_with_a_warning
     assert_eq!(read_recording(dir.path()).unwrap().recording, rec);
     fs::write(dir.path().join("imu.csv"), "t,ax\n").unwrap();
     let out = read_recording(dir.path()).unwrap();
-    assert_eq!(out.warnings.len(), 1);
+    assert!(out.warnings.iter().any(|w| w.message.contains("has_imu = false")), "{:?}", out.warnings);
 }
 
 #[test]

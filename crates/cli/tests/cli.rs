@@ -1,0 +1,100 @@
+//! The real binary in a temporary folder: the main job, validation, scenarios, errors.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn aoifusion(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_aoifusion")).args(args).output().expect("the binary runs")
+}
+
+fn text(o: &Output) -> String {
+    format!("status {:?}\n--- stdout\n{}\n--- stderr\n{}", o.status.code(), String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+#[test]
+fn run_writes_every_documented_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&["run", "--scenario", "nordkette", "--seed", "2", "--methods", "uwb-only,lc-akf", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["metrics.json", "metrics.csv", "metrics.md", "errors.csv", "trajectory_uwb-only.csv", "trajectory_lc-akf.csv", "fixes_uwb-only.csv", "run.json", "scenario.toml", "recording/uwb.csv"] {
+        assert!(out.join(f).is_file(), "missing {f}\n{}", text(&o));
+    }
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    assert_eq!(rows.len(), 4);
+    for key in ["method", "protocol", "rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m", "rmse_z_m", "coverage"] {
+        assert!(rows.iter().all(|r| r.get(key).is_some()), "rows lack {key}");
+    }
+    let protocols: Vec<&str> = rows.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
+    assert!(protocols.contains(&"absolute") && protocols.contains(&"window-relative"));
+    let md = std::fs::read_to_string(out.join("metrics.md")).unwrap();
+    assert!(md.contains("| uwb-only |") && md.contains("| lc-akf |"));
+    // same seed, same numbers
+    let again = dir.path().join("again");
+    assert!(aoifusion(&["run", "--seed", "2", "--out", again.to_str().unwrap()]).status.success());
+    assert_eq!(std::fs::read_to_string(out.join("metrics.json")).unwrap(), std::fs::read_to_string(again.join("metrics.json")).unwrap());
+    // and the simulated recording runs again from disk with the same result
+    let from_disk = dir.path().join("disk");
+    let o = aoifusion(&["run", "--recording", out.join("recording").to_str().unwrap(), "--out", from_disk.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(out.join("metrics.json")).unwrap(), std::fs::read_to_string(from_disk.join("metrics.json")).unwrap());
+}
+
+#[test]
+fn simulate_then_validate_prints_a_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["simulate", "--scenario", "nordkette", "--seed", "5", "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = aoifusion(&["validate", rec.to_str().unwrap()]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && out.contains("valid") && out.contains("400.00 Hz") && out.contains("4:"), "{}", text(&o));
+}
+
+#[test]
+fn validate_lists_every_problem_and_fails() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    assert!(aoifusion(&["simulate", "--seed", "1", "--out", rec.to_str().unwrap()]).status.success());
+    let uwb = std::fs::read_to_string(rec.join("uwb.csv")).unwrap();
+    let mut lines: Vec<String> = uwb.lines().map(String::from).collect();
+    lines[2] = "0.1,77,12.0,,,,".into();
+    lines[5] = "0.2,1,-1.0,,,,".into();
+    std::fs::write(rec.join("uwb.csv"), lines.join("\n")).unwrap();
+    let o = aoifusion(&["validate", rec.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("uwb.csv:3: column `anchor_id`: unknown anchor 77"), "{}", text(&o));
+    assert!(err.contains("uwb.csv:6: column `range_m`: negative range"), "{}", text(&o));
+}
+
+#[test]
+fn scenario_show_round_trips_through_scenario_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = aoifusion(&["scenario", "show", "nordkette"]);
+    assert!(o.status.success());
+    let toml = String::from_utf8_lossy(&o.stdout).replace("range_limit_m = 380.0", "range_limit_m = 300.0");
+    let file = dir.path().join("mine.toml");
+    std::fs::write(&file, toml).unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["simulate", "--scenario-file", file.to_str().unwrap(), "--seed", "3", "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+}
+
+#[test]
+fn user_errors_are_clear() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o");
+    let o = aoifusion(&["run", "--methods", "uwb-only,magic", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown method `magic` (available: uwb-only, lc-akf)"), "{}", text(&o));
+    let o = aoifusion(&["simulate", "--scenario", "everest", "--out", out.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `everest`"), "{}", text(&o));
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "name = 1\n").unwrap();
+    let o = aoifusion(&["simulate", "--scenario-file", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.toml"), "{}", text(&o));
+    assert!(!Path::new(&out).join("metrics.json").exists());
+}
