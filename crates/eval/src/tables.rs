@@ -60,6 +60,7 @@ pub fn write_errors_csv(path: &Path, grid: &TimeGrid, evaluated: &[(MetricsRow, 
 
 /// Writes one estimate: step, t, x, y, z (empty before the first estimate), covered, and the
 /// reference at the step.
+#[allow(clippy::needless_range_loop)] // k indexes several per-step vectors at once
 pub fn write_trajectory_csv(path: &Path, grid: &TimeGrid, est: &Estimate) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(fs::File::create(path)?);
     writeln!(w, "step,t,x,y,z,covered,ref_x,ref_y,ref_z,anchors_ranged")?;

@@ -91,7 +91,7 @@ pub fn summarize(rec: &Recording) -> RecordingSummary {
 /// Share of epochs of length `epoch_s` in [lo, hi] with k distinct anchors ranged.
 fn visible_share(rec: &Recording, lo: f64, hi: f64, epoch_s: f64) -> Vec<f64> {
     let n_anchors = rec.anchors.len();
-    if !(hi > lo) {
+    if hi.partial_cmp(&lo) != Some(std::cmp::Ordering::Greater) {
         return vec![0.0; n_anchors + 1];
     }
     let n_epochs = ((hi - lo) / epoch_s).ceil().max(1.0) as usize;

@@ -294,7 +294,7 @@ impl Scenario {
             if !self.anchors.iter().any(|a| a.id == o.anchor) {
                 return bad("visibility.occlusions.anchor", &format!("unknown anchor {}", o.anchor));
             }
-            if !(o.from <= o.to) {
+            if o.from.is_nan() || o.to.is_nan() || o.from > o.to {
                 return bad("visibility.occlusions", "from must be <= to");
             }
         }
