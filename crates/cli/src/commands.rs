@@ -13,13 +13,15 @@ use aoifusion_preprocess::GridConfig;
 use aoifusion_sim::Scenario;
 use serde::Serialize;
 
-use crate::{Cli, Command, EvalArgs, ScenarioAction, ScenarioArgs, SourceArgs};
+use crate::{Cli, Command, EvalArgs, ImportDataset, ScenarioAction, ScenarioArgs, SourceArgs};
 
 /// Runs the parsed command.
 pub fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Validate { dir } => validate(&dir),
         Command::Simulate { scenario, seed, out } => simulate(&scenario, seed, &out),
+        Command::Residuals { recording, static_dir, lag_s, bin_m, json } => residuals(recording.as_deref(), static_dir.as_deref(), lag_s, bin_m, json.as_deref()),
+        Command::Import { dataset: ImportDataset::Hanyang { run, trajectory, out } } => import_hanyang(&run, trajectory.as_deref(), &out),
         Command::Scenario { action: ScenarioAction::Show { name } } => {
             print!("{}", Scenario::builtin_toml(&name)?);
             Ok(())
@@ -67,6 +69,61 @@ fn simulate(args: &ScenarioArgs, seed: u64, out: &Path) -> Result<()> {
     Ok(())
 }
 
+fn print_residual_table(title: &str, rows: &[aoifusion_eval::residuals::ResidualStats]) {
+    println!("{title}");
+    println!("{:<28} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8}", "group", "n", "mean", "median", "std", "P95|r|", "P99|r|", "outliers");
+    for r in rows {
+        println!("{:<28} {:>7} {:>8.3} {:>8.3} {:>7.3} {:>8.3} {:>8.3} {:>7.2}%", r.group, r.n, r.mean_m, r.median_m, r.std_m, r.p95_abs_m, r.p99_abs_m, 100.0 * r.outlier_share);
+    }
+}
+
+fn residuals(recording: Option<&Path>, static_dir: Option<&Path>, lag_s: f64, bin_m: f64, json: Option<&Path>) -> Result<()> {
+    use aoifusion_eval::residuals::{recording_residuals, static_residuals, stats_by_distance, stats_by_group};
+    if !(bin_m.is_finite() && bin_m > 0.0) {
+        bail!("--bin-m must be a positive number");
+    }
+    let (res, note) = match (recording, static_dir) {
+        (Some(dir), _) => {
+            let rec = load_recording(dir)?;
+            let (res, outside) = recording_residuals(&rec, lag_s);
+            (res, serde_json::json!({ "recording": dir.display().to_string(), "lag_s": lag_s, "ranges_outside_reference_span": outside }))
+        }
+        (None, Some(dir)) => {
+            let (res, report) = static_residuals(dir).map_err(anyhow::Error::msg)?;
+            eprintln!("{} files, {} empty, {} summary rows and {} blank rows skipped, {} garbled rows skipped", report.files, report.empty_files.len(), report.summary_rows, report.blank_rows, report.garbled_rows.len());
+            for g in &report.garbled_rows {
+                eprintln!("  skipped: {g}");
+            }
+            (res, serde_json::to_value(&report)?)
+        }
+        (None, None) => bail!("give --recording DIR or --static DIR"),
+    };
+    if res.is_empty() {
+        bail!("no residual could be computed");
+    }
+    let groups = stats_by_group(&res);
+    let by_distance = stats_by_distance(&res, bin_m);
+    print_residual_table("residuals (range minus reference distance), m", &groups);
+    println!();
+    print_residual_table(&format!("by distance ({bin_m} m bins)"), &by_distance);
+    if let Some(path) = json {
+        let doc = serde_json::json!({ "source": note, "outlier_threshold_m": aoifusion_eval::residuals::OUTLIER_M, "groups": groups, "by_distance": by_distance });
+        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Result<()> {
+    let imported = aoifusion_io::hanyang::import_dynamic_run(run, trajectory).map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_recording(out, &imported.recording).with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    let per_anchor: Vec<String> = imported.ranges_per_anchor.iter().map(|(id, n)| format!("{id}: {n}")).collect();
+    eprintln!("wrote {} (trajectory {}, ranges per anchor {}, {} reference samples, no IMU)", out.display(), imported.trajectory, per_anchor.join(", "), imported.recording.truth.len());
+    if imported.out_of_order > 0 {
+        eprintln!("warning: {} ranges had a sensor stamp before the previous row of their file; they were sorted into place", imported.out_of_order);
+    }
+    Ok(())
+}
+
 fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
     let mut out = Vec::new();
     for n in names.iter().map(|s| s.trim()).filter(|s| !s.is_empty()) {
@@ -81,14 +138,33 @@ fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
     Ok(out)
 }
 
-fn pipeline_config(eval: &EvalArgs) -> Result<PipelineConfig> {
+/// Settings for a recording: the grid rate defaults to its UWB rate.
+fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineConfig> {
     if eval.window == 0 {
         bail!("--window must be at least 1 step");
     }
-    if !(eval.grid_hz.is_finite() && eval.grid_hz > 0.0) {
+    let uwb_hz = rec.map(|r| r.meta.rates.uwb_hz).filter(|&r| r > 0.0).unwrap_or(20.0);
+    let grid_hz = eval.grid_hz.unwrap_or(uwb_hz);
+    if !(grid_hz.is_finite() && grid_hz > 0.0) {
         bail!("--grid-hz must be a positive number");
     }
-    Ok(PipelineConfig { grid: GridConfig { rate_hz: eval.grid_hz }, window_steps: eval.window, ..PipelineConfig::default() })
+    let mut cfg = PipelineConfig { grid: GridConfig { rate_hz: grid_hz }, window_steps: eval.window, ..PipelineConfig::default() };
+    cfg.robust.max_range_age_steps = eval.range_age;
+    if eval.no_gate {
+        cfg.robust.gate_m = None;
+    }
+    if eval.no_huber {
+        cfg.robust.huber_k_m = None;
+    }
+    cfg.robust.three_anchor_fixes = eval.three_anchor;
+    if let Some(v) = &eval.height_prior {
+        let (z, sigma) = (v[0], v[1]);
+        if !(z.is_finite() && sigma.is_finite() && sigma > 0.0) {
+            bail!("--height-prior Z,SIGMA needs a finite Z and a SIGMA > 0");
+        }
+        cfg.robust.height_prior = Some((z, sigma));
+    }
+    Ok(cfg)
 }
 
 /// Where `run` got its recording.
@@ -129,7 +205,7 @@ fn stage(n: usize, total: usize, what: &str, start: &Instant) {
 fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path) -> Result<()> {
     let start = Instant::now();
     let methods = parse_methods(methods)?;
-    let cfg = pipeline_config(eval)?;
+    pipeline_config(eval, None)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (rec, source_name, seed_used) = match (&source.recording, &source.scenario_file) {
         (Some(dir), _) => {
@@ -147,6 +223,7 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
             (rec, format!("scenario {}", scenario.name), Some(seed))
         }
     };
+    let cfg = pipeline_config(eval, Some(&rec))?;
     stage(2, 5, "preprocessing (grid, multilateration, IMU calibration, bias optimization)", &start);
     let prep = prepare(&rec, &cfg)?;
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
@@ -231,7 +308,7 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
     let scenario = load_scenario(args)?;
     let seeds = parse_seeds(seeds)?;
     let methods = parse_methods(methods)?;
-    let cfg = pipeline_config(eval)?;
+    let cfg = pipeline_config(eval, None)?;
     if !["absolute", "window-relative"].contains(&protocol) {
         bail!("--protocol must be `absolute` or `window-relative`");
     }

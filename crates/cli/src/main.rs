@@ -35,6 +35,30 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Range residuals (range minus reference distance) with statistics per anchor or
+    /// condition and by distance.
+    Residuals {
+        /// A recording (residuals against its reference).
+        #[arg(long, conflicts_with = "static_dir")]
+        recording: Option<PathBuf>,
+        /// The Hanyang `Static_measurements` folder (true range from folder and file names).
+        #[arg(long = "static")]
+        static_dir: Option<PathBuf>,
+        /// Shift range times by this much before comparing, s (recordings only).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        lag_s: f64,
+        /// Width of the distance bins, m.
+        #[arg(long, default_value_t = 10.0)]
+        bin_m: f64,
+        /// Also write the statistics as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Import a public dataset into the recording format.
+    Import {
+        #[command(subcommand)]
+        dataset: ImportDataset,
+    },
     /// Built-in scenarios.
     Scenario {
         #[command(subcommand)]
@@ -47,7 +71,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, lc-akf).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -75,6 +99,22 @@ enum Command {
         /// Also write the rows as JSON here.
         #[arg(long)]
         json: Option<PathBuf>,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum ImportDataset {
+    /// One dynamic run of the Hanyang outdoor UWB dataset (ranges and RTK reference, no IMU).
+    Hanyang {
+        /// The run folder, e.g. ../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_A/Case_1.
+        #[arg(long)]
+        run: PathBuf,
+        /// Trajectory letter for the authors' scoring (A or B); read from the path by default.
+        #[arg(long)]
+        trajectory: Option<String>,
+        /// Output recording folder.
+        #[arg(long)]
+        out: PathBuf,
     },
 }
 
@@ -121,9 +161,25 @@ struct EvalArgs {
     /// Window length of the window-relative protocol, grid steps.
     #[arg(long, default_value_t = 200)]
     window: usize,
-    /// Time-grid rate, Hz.
-    #[arg(long, default_value_t = 20.0)]
-    grid_hz: f64,
+    /// Time-grid rate, Hz (default: the recording's UWB rate, 20 Hz if it has none).
+    #[arg(long)]
+    grid_hz: Option<f64>,
+    /// uwb-robust: height prior `Z,SIGMA` in m (known tag height; off by default; the method
+    /// is then named uwb-robust+z).
+    #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
+    height_prior: Option<Vec<f64>>,
+    /// uwb-robust: oldest held range used, grid steps.
+    #[arg(long, default_value_t = 0)]
+    range_age: u32,
+    /// uwb-robust: turn the innovation gate off.
+    #[arg(long)]
+    no_gate: bool,
+    /// uwb-robust: turn the Huber loss off.
+    #[arg(long)]
+    no_huber: bool,
+    /// uwb-robust: with --height-prior, allow three-anchor fixes while tracking.
+    #[arg(long)]
+    three_anchor: bool,
 }
 
 fn main() {

@@ -12,8 +12,8 @@ pub mod twr;
 pub mod units;
 
 pub use recording::{
-    Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, TwrRaw,
-    Units,
+    Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates,
+    TwrRaw, Units,
 };
 pub use trajectory::Trajectory;
 

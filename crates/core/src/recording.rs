@@ -89,7 +89,8 @@ impl Default for Units {
 pub struct RecordingMeta {
     /// Human-readable name.
     pub name: String,
-    /// Frame of positions: must be "local-enu".
+    /// Frame of positions: "local-enu", or "local" for any right-handed Cartesian frame with
+    /// z up (e.g. a dataset's anchor frame rotated from ENU).
     pub frame: String,
     /// Optional geodetic origin of the local frame: [lat_deg, lon_deg, alt_m].
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -108,6 +109,19 @@ pub struct RecordingMeta {
     /// Free text: where the data came from (simulator scenario and seed, importer, ...).
     #[serde(default)]
     pub source: String,
+    /// A dataset-specific scoring protocol to report beside ours (set by importers).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scoring: Option<ScoringHint>,
+}
+
+/// Names a dataset's own scoring protocol, e.g. the Hanyang authors' segment rule.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScoringHint {
+    /// Protocol name, e.g. "hanyang".
+    pub protocol: String,
+    /// Protocol parameter, e.g. the Hanyang trajectory "A" or "B".
+    pub variant: String,
 }
 
 /// A whole recording: metadata, anchors and the three sensor streams, each sorted by time.

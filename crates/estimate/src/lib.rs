@@ -7,6 +7,7 @@
 
 pub mod lc_akf;
 pub mod multilateration;
+pub mod robust;
 pub mod uwb_only;
 
 use aoifusion_core::Vec3;

@@ -3,9 +3,11 @@
 //! method), [`tables`] (metrics.json / .csv / .md and per-step CSVs) and [`pipeline`]
 //! (recording -> grid -> estimators -> rows).
 
+pub mod hanyang;
 pub mod metrics;
 pub mod pipeline;
 pub mod protocol;
+pub mod residuals;
 pub mod tables;
 
 pub use metrics::ErrorStats;

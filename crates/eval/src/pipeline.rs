@@ -4,9 +4,10 @@
 use std::fmt;
 use std::str::FromStr;
 
-use aoifusion_core::{Recording, Vec3};
+use aoifusion_core::{Recording, ScoringHint, TruthSample, Vec3};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
+use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
 use aoifusion_estimate::{Estimate, EstimateError};
 use aoifusion_preprocess::bias::{optimize_accel_bias_displacement, AccelBiasFit};
@@ -20,18 +21,21 @@ use crate::protocol::{evaluate, MetricsRow, Protocol, StepError};
 pub enum Method {
     /// UWB-only multilateration.
     UwbOnly,
+    /// Robust multilateration for real data (held ranges, gate, Huber, optional height prior).
+    UwbRobust,
     /// Loosely coupled adaptive Kalman filter.
     LcAkf,
 }
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 2] = [Method::UwbOnly, Method::LcAkf];
+    pub const ALL: [Method; 3] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf];
 
     /// Output name.
     pub fn name(&self) -> &'static str {
         match self {
             Method::UwbOnly => "uwb-only",
+            Method::UwbRobust => "uwb-robust",
             Method::LcAkf => "lc-akf",
         }
     }
@@ -64,6 +68,8 @@ pub struct PipelineConfig {
     pub window_steps: usize,
     /// Multilateration.
     pub multilateration: MultilaterationConfig,
+    /// Robust multilateration (`uwb-robust`).
+    pub robust: RobustConfig,
     /// LC-AKF.
     pub lc_akf: LcAkfConfig,
     /// Rest detection for the IMU calibration and bias optimization.
@@ -74,7 +80,7 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), lc_akf: LcAkfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
+        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
     }
 }
 
@@ -104,16 +110,20 @@ pub struct Prepared {
     pub imu: Option<ImuPreprocessing>,
     /// Train/validation/test split of the grid steps.
     pub split: SequenceSplit,
+    /// The recording's reference samples (for dataset protocols that use them directly).
+    pub truth: Vec<TruthSample>,
+    /// The recording's dataset scoring hint, if any.
+    pub scoring: Option<ScoringHint>,
 }
 
 /// Pipeline errors.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PipelineError {
     /// Preprocessing failed.
-    #[error("preprocessing: {0}")]
+    #[error(transparent)]
     Preprocess(#[from] PreprocessError),
     /// An estimator failed.
-    #[error("{0}")]
+    #[error(transparent)]
     Estimate(#[from] EstimateError),
 }
 
@@ -130,7 +140,7 @@ pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, Pipeli
     } else {
         None
     };
-    Ok(Prepared { grid, uwb, imu, split })
+    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone() })
 }
 
 /// Fresh fixes as (time, position).
@@ -210,15 +220,35 @@ pub fn run_methods(prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) ->
         .iter()
         .map(|m| match m {
             Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
+            Method::UwbRobust => Ok(uwb_robust(&prep.grid, &cfg.robust).estimate),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
         })
         .collect()
 }
 
-/// Rows and per-step errors of every estimate, both protocols, on the test segment.
+/// Rows and per-step errors of every estimate: both protocols on the test segment and, for
+/// a recording with the `hanyang` scoring hint, the authors' scoring (`hanyang`), its
+/// lag-corrected variant (`hanyang-lag`) and our absolute protocol over the whole run
+/// (`absolute-run`). Classical methods fit nothing, so scoring them on the whole run is fair;
+/// learned methods must not be scored there on a run they trained on.
 pub fn evaluate_all(prep: &Prepared, estimates: &[Estimate], cfg: &PipelineConfig) -> Vec<(MetricsRow, Vec<StepError>)> {
     let protocols = [Protocol::Absolute, Protocol::WindowRelative(cfg.window_steps)];
-    protocols.iter().flat_map(|&p| estimates.iter().map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))).collect()
+    let mut out: Vec<(MetricsRow, Vec<StepError>)> = protocols.iter().flat_map(|&p| estimates.iter().map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))).collect();
+    if let Some(hint) = prep.scoring.as_ref().filter(|h| h.protocol == "hanyang") {
+        for e in estimates {
+            let points: Vec<(f64, Vec3)> = (0..prep.grid.len()).filter(|&k| e.covered[k]).filter_map(|k| e.pos_m[k].map(|p| (prep.grid.t_s[k], p))).collect();
+            for (name, lag) in [("hanyang", 0.0), ("hanyang-lag", crate::hanyang::DEFAULT_LAG_S)] {
+                let errs = crate::hanyang::errors(&points, &prep.truth, &hint.variant, lag);
+                // coverage: scored estimates per grid step inside the scored span
+                let steps = crate::hanyang::segment(&prep.truth, &hint.variant).map_or(0, |(a, b)| prep.grid.t_s.iter().filter(|&&t| t + lag >= a && t + lag <= b).count());
+                out.push((MetricsRow::named(&e.method, name, crate::metrics::error_stats(&errs), steps), Vec::new()));
+            }
+            let (mut row, errs) = evaluate(e, &prep.grid, 0..prep.grid.len(), Protocol::Absolute);
+            row.protocol = "absolute-run".into();
+            out.push((row, errs));
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -229,6 +259,6 @@ mod tests {
     fn method_names_parse_and_unknown_ones_are_listed() {
         assert_eq!("lc-akf".parse::<Method>().unwrap(), Method::LcAkf);
         let err = "kalman".parse::<Method>().unwrap_err();
-        assert!(err.contains("uwb-only") && err.contains("lc-akf"), "{err}");
+        assert!(err.contains("uwb-only") && err.contains("uwb-robust") && err.contains("lc-akf"), "{err}");
     }
 }

@@ -100,6 +100,8 @@ pub struct MetricsRow {
     pub rmse_y_m: f64,
     /// RMSE along z, m.
     pub rmse_z_m: f64,
+    /// RMSE of the horizontal (x, y) error, m.
+    pub rmse_2d_m: f64,
     /// Share of the segment's steps with a reference that were evaluated.
     pub coverage: f64,
     /// Number of evaluated steps.
@@ -109,10 +111,15 @@ pub struct MetricsRow {
 impl MetricsRow {
     /// A row from statistics (NaN metrics when nothing could be evaluated).
     pub fn new(method: &str, protocol: Protocol, stats: Option<ErrorStats>, segment_len: usize) -> Self {
+        Self::named(method, protocol.name(), stats, segment_len)
+    }
+
+    /// A row for a protocol given by name (e.g. a dataset's own scoring).
+    pub fn named(method: &str, protocol: &str, stats: Option<ErrorStats>, segment_len: usize) -> Self {
         let s = stats.unwrap_or(ErrorStats { rmse_m: f64::NAN, mae_m: f64::NAN, p50_m: f64::NAN, p95_m: f64::NAN, p99_m: f64::NAN, rmse_x_m: f64::NAN, rmse_y_m: f64::NAN, rmse_z_m: f64::NAN, n: 0 });
         Self {
             method: method.to_string(),
-            protocol: protocol.name().to_string(),
+            protocol: protocol.to_string(),
             rmse_m: s.rmse_m,
             mae_m: s.mae_m,
             p50_m: s.p50_m,
@@ -121,6 +128,7 @@ impl MetricsRow {
             rmse_x_m: s.rmse_x_m,
             rmse_y_m: s.rmse_y_m,
             rmse_z_m: s.rmse_z_m,
+            rmse_2d_m: (s.rmse_x_m.powi(2) + s.rmse_y_m.powi(2)).sqrt(),
             coverage: if segment_len > 0 { s.n as f64 / segment_len as f64 } else { 0.0 },
             n_steps: s.n,
         }

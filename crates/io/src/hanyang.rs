@@ -92,3 +92,124 @@ pub fn read_static_file(path: &Path) -> Result<StaticFile, InputError> {
     }
     Ok(StaticFile { anchor_height_m, horizontal_m, true_range_m, samples, summary_rows, blank_rows, bad_rows })
 }
+
+/// Height of the tag antenna above the reference trajectory's z, m (dataset README).
+pub const TAG_HEIGHT_ABOVE_REFERENCE_M: f64 = 1.0;
+
+/// What the importer noticed about a dynamic run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImportedRun {
+    /// The recording (no IMU).
+    pub recording: aoifusion_core::Recording,
+    /// Trajectory letter, "A" or "B".
+    pub trajectory: String,
+    /// Ranges per anchor id.
+    pub ranges_per_anchor: Vec<(u32, usize)>,
+    /// Range rows whose sensor stamp was earlier than the previous row of the same file
+    /// (kept, sorted into place).
+    pub out_of_order: usize,
+}
+
+/// Reads one `Dynamic_measurements/{LOS,NLOS}/Trajectory_X/Case_N` folder: the `A<id>.csv`
+/// range files (sensor stamp as time), the anchors' positions (constant within a file) and
+/// `trajectory.csv` as the reference with the 1.0 m antenna height added to z. The trajectory
+/// letter comes from the folder name unless `trajectory` is given.
+pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<ImportedRun, crate::RecordingError> {
+    use aoifusion_core::{Anchor, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates, TruthSample, Units, Vec3};
+    let fail = |p: InputError| crate::RecordingError { problems: vec![p] };
+    if !dir.is_dir() {
+        return Err(fail(InputError::file(dir, "run folder does not exist or is not a folder")));
+    }
+    let letter = match trajectory {
+        Some(t) => t.to_string(),
+        None => dir
+            .ancestors()
+            .filter_map(|a| a.file_name().and_then(|n| n.to_str()))
+            .find_map(|n| n.strip_prefix("Trajectory_").map(str::to_string))
+            .ok_or_else(|| fail(InputError::file(dir, "cannot tell the trajectory from the path (no `Trajectory_A` or `Trajectory_B` folder above it); pass --trajectory A|B")))?,
+    };
+    if letter != "A" && letter != "B" {
+        return Err(fail(InputError::file(dir, format!("trajectory `{letter}` is not A or B"))));
+    }
+    let mut range_files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| fail(InputError::file(dir, format!("cannot list: {e}"))))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('A') && n.ends_with(".csv") && n[1..n.len() - 4].parse::<u32>().is_ok()))
+        .collect();
+    range_files.sort();
+    let traj_path = dir.join("trajectory.csv");
+    let mut problems = Vec::new();
+    if range_files.is_empty() {
+        problems.push(InputError::file(dir, "no range files `A<id>.csv`: this is not a Hanyang dynamic run folder"));
+    }
+    if !traj_path.is_file() {
+        problems.push(InputError::file(&traj_path, "file is missing: this is not a Hanyang dynamic run folder"));
+    }
+    if !problems.is_empty() {
+        return Err(crate::RecordingError { problems });
+    }
+
+    let mut anchors = Vec::new();
+    let mut uwb = Vec::new();
+    let mut ranges_per_anchor = Vec::new();
+    let mut out_of_order = 0;
+    let cols = ["field.stamp", "field.id", "field.x", "field.y", "field.z", "field.distanceFromTag"];
+    for path in &range_files {
+        let Some(table) = crate::table::read_numeric_table(path, &cols, &[], &mut problems) else { continue };
+        let Some(first) = table.rows.first() else { continue };
+        let id = first.values[1] as u32;
+        let pos = [first.values[2], first.values[3], first.values[4]];
+        let mut last_t = f64::NEG_INFINITY;
+        for row in &table.rows {
+            let v = &row.values;
+            if v[1] as u32 != id {
+                problems.push(InputError::at(path, row.line, "field.id", format!("anchor id {} differs from the file's first row ({id})", v[1])));
+                continue;
+            }
+            if [v[2], v[3], v[4]] != pos {
+                problems.push(InputError::at(path, row.line, "field.x", "anchor position changes within the file"));
+                continue;
+            }
+            if v[5] < 0.0 {
+                problems.push(InputError::at(path, row.line, "field.distanceFromTag", format!("negative range {}", v[5])));
+                continue;
+            }
+            let t = v[0] * 1e-9;
+            if t < last_t {
+                out_of_order += 1;
+            }
+            last_t = t;
+            uwb.push(RangeSample { t_s: t, anchor_id: id, range_m: v[5], raw: None });
+        }
+        if anchors.iter().any(|a: &Anchor| a.id == id) {
+            problems.push(InputError::file(path, format!("anchor id {id} also appears in another range file")));
+        }
+        anchors.push(Anchor { id, pos_m: Vec3::from(pos) });
+        ranges_per_anchor.push((id, table.rows.len()));
+    }
+    let truth: Vec<TruthSample> = match crate::table::read_numeric_table(&traj_path, &["timestamp", "x", "y", "z"], &[], &mut problems) {
+        Some(t) => {
+            crate::table::check_time_order(&traj_path, "timestamp", &t.rows, true, &mut problems);
+            t.rows.iter().map(|r| TruthSample { t_s: r.values[0] * 1e-9, pos_m: Vec3::new(r.values[1], r.values[2], r.values[3] + TAG_HEIGHT_ABOVE_REFERENCE_M) }).collect()
+        }
+        None => Vec::new(),
+    };
+    if !problems.is_empty() {
+        return Err(crate::RecordingError { problems });
+    }
+    uwb.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    let name = dir.iter().rev().take(3).collect::<Vec<_>>().into_iter().rev().map(|s| s.to_string_lossy()).collect::<Vec<_>>().join("/");
+    let meta = RecordingMeta {
+        name: format!("hanyang {name}"),
+        frame: "local".into(),
+        origin_lla: None,
+        rates: SensorRates { uwb_hz: 10.0, imu_hz: 0.0, truth_hz: 8.0 },
+        units: Units::default(),
+        has_imu: false,
+        imu_yaw0_rad: None,
+        source: format!("aoifusion import hanyang --run {} (Hanyang outdoor UWB dataset, Apache-2.0; the IMU of the original is not available here; reference z includes the 1.0 m antenna height)", dir.display()),
+        scoring: Some(ScoringHint { protocol: "hanyang".into(), variant: letter.clone() }),
+    };
+    Ok(ImportedRun { recording: Recording { meta, anchors, uwb, imu: Vec::new(), truth }, trajectory: letter, ranges_per_anchor, out_of_order })
+}

@@ -78,8 +78,8 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
         }
     };
     let before = problems.len();
-    if meta.frame != "local-enu" {
-        problems.push(InputError { file: path.into(), line: None, column: Some("frame".into()), message: format!("frame `{}` is not supported; use \"local-enu\"", meta.frame) });
+    if meta.frame != "local-enu" && meta.frame != "local" {
+        problems.push(InputError { file: path.into(), line: None, column: Some("frame".into()), message: format!("frame `{}` is not supported; use \"local-enu\" or \"local\" (any right-handed Cartesian frame with z up)", meta.frame) });
     }
     let want = Units::default();
     let checks = [("units.time", &meta.units.time, &want.time), ("units.length", &meta.units.length, &want.length), ("units.accel", &meta.units.accel, &want.accel), ("units.gyro", &meta.units.gyro, &want.gyro)];

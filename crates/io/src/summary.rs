@@ -112,7 +112,11 @@ impl fmt::Display for RecordingSummary {
         writeln!(f, "recording `{}`: valid", self.name)?;
         writeln!(f, "  duration        {:.2} s", self.duration_s)?;
         writeln!(f, "  uwb             {} ranges, {:.2} Hz per anchor", self.uwb.count, self.uwb.rate_hz)?;
-        writeln!(f, "  imu             {} samples, {:.2} Hz", self.imu.count, self.imu.rate_hz)?;
+        if self.imu.count == 0 {
+            writeln!(f, "  imu             none")?;
+        } else {
+            writeln!(f, "  imu             {} samples, {:.2} Hz", self.imu.count, self.imu.rate_hz)?;
+        }
         writeln!(f, "  reference       {} samples, {:.2} Hz", self.truth.count, self.truth.rate_hz)?;
         writeln!(f, "  anchors         {}", self.anchors.len())?;
         for (id, p, n) in &self.anchors {

@@ -19,7 +19,7 @@ fn sample_recording() -> Recording {
     }
     let imu = (0..800).map(|k| ImuSample { t_s: k as f64 / 400.0, accel_b_mps2: Vec3::new(0.01, -0.02, 9.81 + 1e-3 * (k % 7) as f64), gyro_b_radps: Vec3::new(1e-3, 0.0, -2e-3 / 3.0) }).collect();
     let truth = (0..21).map(|k| TruthSample { t_s: k as f64 * 0.1, pos_m: Vec3::new(0.1 * k as f64, 1.0 / 3.0, 0.0) }).collect();
-    let meta = RecordingMeta { name: "unit".into(), frame: "local-enu".into(), origin_lla: Some([47.3, 11.38, 1900.0]), rates: SensorRates { uwb_hz: 20.0, imu_hz: 400.0, truth_hz: 10.0 }, units: Units::default(), has_imu: true, imu_yaw0_rad: Some(0.25), source: "test".into() };
+    let meta = RecordingMeta { name: "unit".into(), frame: "local-enu".into(), origin_lla: Some([47.3, 11.38, 1900.0]), rates: SensorRates { uwb_hz: 20.0, imu_hz: 400.0, truth_hz: 10.0 }, units: Units::default(), has_imu: true, imu_yaw0_rad: Some(0.25), source: "test".into(), scoring: None };
     Recording { meta, anchors, uwb, imu, truth }
 }
 

@@ -197,7 +197,7 @@ mod tests {
 
     fn recording(uwb: Vec<RangeSample>) -> Recording {
         Recording {
-            meta: RecordingMeta { name: "t".into(), frame: "local-enu".into(), origin_lla: None, rates: SensorRates { uwb_hz: 10.0, imu_hz: 0.0, truth_hz: 1.0 }, units: Units::default(), has_imu: false, imu_yaw0_rad: None, source: String::new() },
+            meta: RecordingMeta { name: "t".into(), frame: "local-enu".into(), origin_lla: None, rates: SensorRates { uwb_hz: 10.0, imu_hz: 0.0, truth_hz: 1.0 }, units: Units::default(), has_imu: false, imu_yaw0_rad: None, source: String::new(), scoring: None },
             anchors: vec![Anchor { id: 7, pos_m: Vec3::zeros() }, Anchor { id: 9, pos_m: Vec3::x() }],
             uwb,
             imu: vec![],

@@ -36,6 +36,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         has_imu: true,
         imu_yaw0_rad: Some(path.heading_rad()),
         source: format!("aoifusion simulate --scenario {} --seed {seed}", scenario.name),
+        scoring: None,
     };
     Ok(Recording { meta, anchors, uwb, imu, truth })
 }
