@@ -246,7 +246,7 @@ mod tests {
         let anchors = layout()[..3].to_vec();
         let truth = Vec3::new(7.0, 9.0, 1.0);
         let ranges: Vec<f64> = anchors.iter().map(|a| (truth - a).norm()).collect();
-        let cfg = RobustConfig { height_prior: Some((1.0, 0.1)), ..Default::default() };
+        let cfg = RobustConfig { height_prior: Some((1.0, 0.1)), three_anchor_fixes: true, ..Default::default() };
         assert_eq!(cfg.min_ranges(true), 3);
         assert_eq!(cfg.min_ranges(false), 4);
         let fix = solve_robust(&anchors, &ranges, Vec3::new(5.0, 5.0, 1.0), &cfg).unwrap();
