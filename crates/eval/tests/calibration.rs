@@ -36,7 +36,7 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
     let cfg = PipelineConfig::default();
     let rec = simulate(&s, 21).unwrap();
     let prep = prepare(&rec, &cfg).unwrap();
-    let estimates = run_methods(&prep, &Method::ALL, &cfg).unwrap();
+    let estimates = run_methods(&prep, &[Method::UwbOnly, Method::LcAkf], &cfg).unwrap();
     // trivial baseline: the anchors' centroid, whatever the data
     let centroid = prep.grid.anchor_pos_m.iter().sum::<Vec3>() / prep.grid.anchor_pos_m.len() as f64;
     let n = prep.grid.len();
