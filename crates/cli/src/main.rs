@@ -169,7 +169,7 @@ struct EvalArgs {
     #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
     height_prior: Option<Vec<f64>>,
     /// uwb-robust: oldest held range used, grid steps.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 1)]
     range_age: u32,
     /// uwb-robust: turn the innovation gate off.
     #[arg(long)]

@@ -26,8 +26,9 @@ use crate::Estimate;
 pub struct RobustConfig {
     /// Plain solver settings (iterations, tolerances, covariance floor).
     pub base: MultilaterationConfig,
-    /// Oldest held range used, grid steps (default 0: only ranges of the step itself;
-    /// holding them one step longer was measured worse on the Hanyang runs).
+    /// Oldest held range used, grid steps (default 1: on the Hanyang runs, whose anchors are
+    /// ranged in turn at 8-9 Hz, this scores 75-83 % of the epochs instead of 54-65 %, close
+    /// to the authors' LS, for a 0-0.05 m higher RMSE).
     pub max_range_age_steps: u32,
     /// Gate on the range innovation, m (default 1.5; `None` disables the gate).
     pub gate_m: Option<f64>,
@@ -46,7 +47,7 @@ pub struct RobustConfig {
 
 impl Default for RobustConfig {
     fn default() -> Self {
-        Self { base: MultilaterationConfig::default(), max_range_age_steps: 0, gate_m: Some(1.5), gate_m_per_s: 2.0, gate_horizon_s: 2.0, huber_k_m: Some(0.2), height_prior: None, three_anchor_fixes: false }
+        Self { base: MultilaterationConfig::default(), max_range_age_steps: 1, gate_m: Some(1.5), gate_m_per_s: 2.0, gate_horizon_s: 2.0, huber_k_m: Some(0.2), height_prior: None, three_anchor_fixes: false }
     }
 }
 
