@@ -98,3 +98,29 @@ fn user_errors_are_clear() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("bad.toml"), "{}", text(&o));
     assert!(!Path::new(&out).join("metrics.json").exists());
 }
+
+#[test]
+fn import_hanyang_then_run_writes_the_authors_protocol() {
+    let run = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_B/Case_3");
+    if !run.is_dir() {
+        eprintln!("skipped: {} not found", run.display());
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["import", "hanyang", "--run", run.to_str().unwrap(), "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = aoifusion(&["validate", rec.to_str().unwrap()]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("imu             none"), "{}", text(&o));
+    let out = dir.path().join("out");
+    let o = aoifusion(&["run", "--recording", rec.to_str().unwrap(), "--methods", "uwb-only,uwb-robust", "--height-prior", "1.0", "0.3", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let has = |m: &str, p: &str| rows.as_array().unwrap().iter().any(|r| r["method"] == m && r["protocol"] == p);
+    assert!(has("uwb-robust+z", "hanyang") && has("uwb-only", "hanyang-lag") && has("uwb-only", "absolute-run"));
+    let o = aoifusion(&["run", "--recording", rec.to_str().unwrap(), "--methods", "lc-akf", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("needs an IMU"), "{}", text(&o));
+    let o = aoifusion(&["residuals", "--recording", rec.to_str().unwrap()]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("anchor 12"), "{}", text(&o));
+}
