@@ -163,7 +163,23 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
             bail!("--height-prior Z,SIGMA needs a finite Z and a SIGMA > 0");
         }
         cfg.robust.height_prior = Some((z, sigma));
+        cfg.range.height_prior = Some(aoifusion_estimate::measurement::HeightPrior { z0_m: z, sigma_m: sigma });
     }
+    cfg.range.bias = match eval.range_bias.as_str() {
+        "none" => aoifusion_estimate::range_filter::BiasMode::None,
+        "common" => aoifusion_estimate::range_filter::BiasMode::Common,
+        "anchor" => aoifusion_estimate::range_filter::BiasMode::PerAnchor,
+        other => bail!("--range-bias `{other}` is not one of none, common, anchor"),
+    };
+    if !(eval.q_accel > 0.0 && eval.sigma_range > 0.0) {
+        bail!("--q-accel and --sigma-range must be positive");
+    }
+    cfg.range.q_accel = eval.q_accel;
+    cfg.range.sigma_range_m = eval.sigma_range;
+    if eval.passes == 0 {
+        bail!("--passes must be at least 1");
+    }
+    cfg.range.smoother_passes = eval.passes;
     Ok(cfg)
 }
 
@@ -183,6 +199,7 @@ struct Provenance {
     share_steps_below_4_anchors: f64,
     ranges_merged_into_one_step: usize,
     imu: Option<ImuReport>,
+    method_info: std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
     wall_time_s: f64,
 }
 
@@ -230,7 +247,7 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
         eprintln!("warning: acceleration bias optimization skipped: {info}");
     }
     stage(3, 5, &format!("estimating: {}", methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")), &start);
-    let estimates = run_methods(&prep, &methods, &cfg)?;
+    let estimates = run_methods(&rec, &prep, &methods, &cfg)?;
     stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
     let evaluated = evaluate_all(&prep, &estimates, &cfg);
     let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
@@ -244,7 +261,8 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     for e in &estimates {
         tables::write_trajectory_csv(&out.join(format!("trajectory_{}.csv", e.method)), &prep.grid, e)?;
     }
-    let prov = provenance(&prep, &source_name, seed_used, &methods, &cfg, start.elapsed().as_secs_f64());
+    let mut prov = provenance(&prep, &source_name, seed_used, &methods, &cfg, start.elapsed().as_secs_f64());
+    prov.method_info = estimates.iter().filter(|e| !e.info.is_empty()).map(|e| (e.method.clone(), e.info.iter().cloned().collect())).collect();
     std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&prov)? + "\n")?;
     print!("{md}");
     eprintln!("done in {:.2} s; outputs in {}", start.elapsed().as_secs_f64(), out.display());
@@ -280,6 +298,7 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Metho
         share_steps_below_4_anchors: below,
         ranges_merged_into_one_step: prep.grid.merged_ranges,
         imu,
+        method_info: Default::default(),
         wall_time_s,
     }
 }
@@ -318,7 +337,7 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
     for &seed in &seeds {
         let rec = aoifusion_sim::simulate(&scenario, seed)?;
         let prep = prepare(&rec, &cfg)?;
-        let estimates = run_methods(&prep, &methods, &cfg)?;
+        let estimates = run_methods(&rec, &prep, &methods, &cfg)?;
         let visible = prep.grid.visible_count();
         let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len() as f64;
         for (row, _) in evaluate_all(&prep, &estimates, &cfg).into_iter().filter(|(r, _)| r.protocol == protocol) {

@@ -71,7 +71,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -164,8 +164,8 @@ struct EvalArgs {
     /// Time-grid rate, Hz (default: the recording's UWB rate, 20 Hz if it has none).
     #[arg(long)]
     grid_hz: Option<f64>,
-    /// uwb-robust: height prior `Z,SIGMA` in m (known tag height; off by default; the method
-    /// is then named uwb-robust+z).
+    /// uwb-robust and range-ekf/rts: height prior `Z,SIGMA` in m (known tag height of a
+    /// ground vehicle; off by default; the methods are then named with `+z`).
     #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
     height_prior: Option<Vec<f64>>,
     /// uwb-robust: oldest held range used, grid steps.
@@ -180,6 +180,19 @@ struct EvalArgs {
     /// uwb-robust: with --height-prior, allow three-anchor fixes while tracking.
     #[arg(long)]
     three_anchor: bool,
+    /// range-ekf/rts: estimate range biases: none, common (one for all anchors) or anchor
+    /// (one per anchor); the methods are then named with `+bias` / `+bias-anchor`.
+    #[arg(long, default_value = "none")]
+    range_bias: String,
+    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3.
+    #[arg(long, default_value_t = 1.0)]
+    q_accel: f64,
+    /// range-ekf/rts: range noise sigma, m.
+    #[arg(long, default_value_t = 0.15)]
+    sigma_range: f64,
+    /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
+    #[arg(long, default_value_t = 3)]
+    passes: usize,
 }
 
 fn main() {

@@ -200,7 +200,7 @@ pub fn lc_akf(grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &LcAkfConfig) -> Resu
         pos.push(kf.as_ref().map(|s| Vec3::new(s.x[0], s.x[1], s.x[2])));
     }
     let covered = pos.iter().map(Option::is_some).collect();
-    Ok(Estimate { method: "lc-akf".into(), pos_m: pos, covered })
+    Ok(Estimate { method: "lc-akf".into(), pos_m: pos, covered, info: Vec::new() })
 }
 
 #[cfg(test)]

@@ -6,7 +6,10 @@
 //! Every estimator returns an [`Estimate`]: one optional position per grid step.
 
 pub mod lc_akf;
+pub mod measurement;
 pub mod multilateration;
+pub mod range_filter;
+pub mod rts;
 pub mod robust;
 pub mod uwb_only;
 
@@ -22,6 +25,8 @@ pub struct Estimate {
     /// Steps where the method had a measurement-based estimate (e.g. a fresh fix), for
     /// coverage; all true for filters once initialized.
     pub covered: Vec<bool>,
+    /// What the method reports about itself (estimated biases, counts), for run.json.
+    pub info: Vec<(String, String)>,
 }
 
 /// Errors of the estimators.

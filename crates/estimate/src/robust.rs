@@ -205,7 +205,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
         fixes.push(fix);
     }
     let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly { estimate: Estimate { method: cfg.method_name(), pos_m: pos, covered }, fixes }
+    UwbOnly { estimate: Estimate { method: cfg.method_name(), pos_m: pos, covered, info: Vec::new() }, fixes }
 }
 
 /// Constant-velocity prediction at `t` from the recent fixes, with the time since the last

@@ -31,5 +31,5 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
         fixes.push(fix);
     }
     let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly { estimate: Estimate { method: "uwb-only".into(), pos_m: pos, covered }, fixes }
+    UwbOnly { estimate: Estimate { method: "uwb-only".into(), pos_m: pos, covered, info: Vec::new() }, fixes }
 }

@@ -7,6 +7,7 @@ use std::str::FromStr;
 use aoifusion_core::{Recording, ScoringHint, TruthSample, Vec3};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
+use aoifusion_estimate::range_filter::{range_ekf, range_rts, RangeFilterConfig};
 use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
 use aoifusion_estimate::{Estimate, EstimateError};
@@ -25,11 +26,15 @@ pub enum Method {
     UwbRobust,
     /// Loosely coupled adaptive Kalman filter.
     LcAkf,
+    /// Range-only tightly coupled EKF (constant velocity).
+    RangeEkf,
+    /// Range-only tightly coupled RTS smoother.
+    RangeRts,
 }
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 3] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf];
+    pub const ALL: [Method; 5] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf, Method::RangeEkf, Method::RangeRts];
 
     /// Output name.
     pub fn name(&self) -> &'static str {
@@ -37,6 +42,8 @@ impl Method {
             Method::UwbOnly => "uwb-only",
             Method::UwbRobust => "uwb-robust",
             Method::LcAkf => "lc-akf",
+            Method::RangeEkf => "range-ekf",
+            Method::RangeRts => "range-rts",
         }
     }
 }
@@ -72,6 +79,8 @@ pub struct PipelineConfig {
     pub robust: RobustConfig,
     /// LC-AKF.
     pub lc_akf: LcAkfConfig,
+    /// Range-only filter and smoother.
+    pub range: RangeFilterConfig,
     /// Rest detection for the IMU calibration and bias optimization.
     pub rest: RestDetector,
     /// Fixes averaged at each end of the motion for the bias optimization (default 20).
@@ -80,7 +89,7 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
+        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), range: RangeFilterConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
     }
 }
 
@@ -214,14 +223,18 @@ fn fit_bias(rec: &Recording, nav: &[NavSample], cal: &ImuCalibration, fixes: &[(
     optimize_accel_bias_displacement(&t, &acc, &early, &late, displacement).map_err(|e| e.to_string())
 }
 
-/// Runs the chosen methods.
-pub fn run_methods(prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) -> Result<Vec<Estimate>, PipelineError> {
+/// Runs the chosen methods on the prepared recording `rec`.
+pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) -> Result<Vec<Estimate>, PipelineError> {
+    // the tightly coupled filters start from the first robust fix
+    let robust_fixes = || uwb_robust(&prep.grid, &cfg.robust).fixes;
     methods
         .iter()
         .map(|m| match m {
             Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
             Method::UwbRobust => Ok(uwb_robust(&prep.grid, &cfg.robust).estimate),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
+            Method::RangeEkf => Ok(range_ekf(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
+            Method::RangeRts => Ok(range_rts(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
         })
         .collect()
 }

@@ -157,7 +157,7 @@ mod tests {
     fn a_constant_offset_vanishes_window_relative_but_not_absolute() {
         let truth: Vec<Vec3> = (0..10).map(|k| Vec3::new(k as f64, 0.0, 0.0)).collect();
         let grid = grid_with_truth(truth.clone());
-        let est = Estimate { method: "m".into(), pos_m: truth.iter().map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0))).collect(), covered: vec![true; 10] };
+        let est = Estimate { method: "m".into(), pos_m: truth.iter().map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0))).collect(), covered: vec![true; 10], info: Vec::new() };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
         let (rel, _) = evaluate(&est, &grid, 4..10, Protocol::WindowRelative(3));
         assert!((abs.rmse_m - 2.0).abs() < 1e-12 && abs.coverage == 1.0 && abs.n_steps == 6);
@@ -169,7 +169,7 @@ mod tests {
         // estimate drifts by 1 m per step in y
         let truth: Vec<Vec3> = (0..6).map(|_| Vec3::zeros()).collect();
         let grid = grid_with_truth(truth);
-        let mut est = Estimate { method: "m".into(), pos_m: (0..6).map(|k| Some(Vec3::new(0.0, k as f64, 0.0))).collect(), covered: vec![true; 6] };
+        let mut est = Estimate { method: "m".into(), pos_m: (0..6).map(|k| Some(Vec3::new(0.0, k as f64, 0.0))).collect(), covered: vec![true; 6], info: Vec::new() };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));
         let ys: Vec<f64> = errs.iter().map(|e| e.err_m.y).collect();
         assert_eq!(ys, vec![0.0, 1.0, 2.0, 0.0, 1.0, 2.0]);

@@ -15,8 +15,9 @@ fn uwb_only_on_the_default_scenario_matches_the_paper_within_25_percent() {
     let (mut rmse, mut p95, mut z, mut x, mut y) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let seeds = 0..5;
     for seed in seeds.clone() {
-        let prep = prepare(&simulate(&s, seed).unwrap(), &cfg).unwrap();
-        let est = run_methods(&prep, &[Method::UwbOnly], &cfg).unwrap();
+        let rec = simulate(&s, seed).unwrap();
+        let prep = prepare(&rec, &cfg).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::UwbOnly], &cfg).unwrap();
         let (row, _) = evaluate(&est[0], &prep.grid, prep.split.test.clone(), Protocol::Absolute);
         assert!(row.coverage > 0.3, "seed {seed}: coverage {}", row.coverage);
         rmse += row.rmse_m / 5.0;
@@ -36,11 +37,11 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
     let cfg = PipelineConfig::default();
     let rec = simulate(&s, 21).unwrap();
     let prep = prepare(&rec, &cfg).unwrap();
-    let estimates = run_methods(&prep, &[Method::UwbOnly, Method::LcAkf], &cfg).unwrap();
+    let estimates = run_methods(&rec, &prep, &[Method::UwbOnly, Method::LcAkf], &cfg).unwrap();
     // trivial baseline: the anchors' centroid, whatever the data
     let centroid = prep.grid.anchor_pos_m.iter().sum::<Vec3>() / prep.grid.anchor_pos_m.len() as f64;
     let n = prep.grid.len();
-    let trivial = Estimate { method: "centroid".into(), pos_m: vec![Some(centroid); n], covered: vec![true; n] };
+    let trivial = Estimate { method: "centroid".into(), pos_m: vec![Some(centroid); n], covered: vec![true; n], info: Vec::new() };
     let (base, _) = evaluate(&trivial, &prep.grid, prep.split.test.clone(), Protocol::Absolute);
     let rows: Vec<_> = evaluate_all(&prep, &estimates, &cfg).into_iter().map(|(r, _)| r).collect();
     assert_eq!(rows.len(), 4);

@@ -71,7 +71,7 @@ fn robust_multilateration_is_at_or_below_the_authors_ls_on_every_run() {
         let dir = root.join("Dynamic_measurements").join(run);
         let rec = import_dynamic_run(&dir, None).unwrap().recording;
         let prep = prepare(&rec, &cfg).unwrap();
-        let est = run_methods(&prep, &[Method::UwbOnly, Method::UwbRobust], &cfg).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::UwbOnly, Method::UwbRobust], &cfg).unwrap();
         let rows = evaluate_all(&prep, &est, &cfg);
         let row = |m: &str, p: &str| rows.iter().map(|(r, _)| r).find(|r| r.method == m && r.protocol == p).unwrap().clone();
         let (ls3, _) = published(&dir, "LS");
@@ -81,7 +81,7 @@ fn robust_multilateration_is_at_or_below_the_authors_ls_on_every_run() {
         assert!(ours.coverage > row("uwb-only", "hanyang").coverage, "{run}: coverage");
         assert!(rows.iter().any(|(r, _)| r.protocol == "hanyang-lag") && rows.iter().any(|(r, _)| r.protocol == "absolute-run"));
         // methods that need an IMU refuse clearly
-        let err = run_methods(&prep, &[Method::LcAkf], &cfg).unwrap_err();
+        let err = run_methods(&rec, &prep, &[Method::LcAkf], &cfg).unwrap_err();
         assert!(matches!(err, PipelineError::Estimate(_)) && err.to_string().contains("needs an IMU"), "{err}");
     }
 }

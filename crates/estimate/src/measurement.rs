@@ -1,0 +1,106 @@
+//! Measurement models for the tightly coupled filters, kept apart from the filters: the
+//! range to an anchor (with an optional range bias), the height prior, and the robust noise
+//! model (chi-square gate plus Huber weighting) that wraps a plain Gaussian one.
+
+use aoifusion_core::Vec3;
+
+/// A range to a fixed anchor, h(p, b) = |p - a| + b, with Gaussian noise sigma.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeModel {
+    /// Anchor position, m.
+    pub anchor_m: Vec3,
+    /// Range noise sigma, m.
+    pub sigma_m: f64,
+}
+
+impl RangeModel {
+    /// Predicted range for position `p` and range bias `bias_m`, m.
+    pub fn predict(&self, p: &Vec3, bias_m: f64) -> f64 {
+        (p - self.anchor_m).norm() + bias_m
+    }
+
+    /// dh/dp: the unit line-of-sight vector (p - a)/|p - a| (dh/db is 1).
+    pub fn jacobian_position(&self, p: &Vec3) -> Vec3 {
+        let d = p - self.anchor_m;
+        d / d.norm().max(1e-9)
+    }
+}
+
+/// The height prior pseudo-measurement z = z0 with noise sigma (linear: H selects p_z).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeightPrior {
+    /// Known height, m.
+    pub z0_m: f64,
+    /// Its sigma, m.
+    pub sigma_m: f64,
+}
+
+/// Outcome of the robust noise model for one innovation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RobustDecision {
+    /// Use the measurement with its variance multiplied by this factor (>= 1).
+    Accept { variance_scale: f64 },
+    /// Reject it: the normalized innovation is beyond the gate.
+    Reject,
+}
+
+/// Chi-square gate on the squared normalized innovation plus Huber weighting: an innovation
+/// nu with innovation variance S has r = nu / sqrt(S); r^2 above `gate_chi2` is rejected;
+/// |r| above `huber_k` is kept with weight k/|r|, i.e. its measurement variance inflated by
+/// |r|/k, so a measurement pulls with bounded force instead of being either fully trusted
+/// or dropped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobustNoise {
+    /// Gate on r^2 (default 10.83, chi-square with 1 dof at 99.9 %; `f64::INFINITY` to disable).
+    pub gate_chi2: f64,
+    /// Huber threshold on |r| (default 1.345, 95 % efficiency at the Gaussian).
+    pub huber_k: f64,
+}
+
+impl Default for RobustNoise {
+    fn default() -> Self {
+        Self { gate_chi2: 10.83, huber_k: 1.345 }
+    }
+}
+
+impl RobustNoise {
+    /// Decision for innovation `nu` with innovation variance `s`.
+    pub fn decide(&self, nu: f64, s: f64) -> RobustDecision {
+        let r2 = nu * nu / s.max(1e-18);
+        if r2 > self.gate_chi2 {
+            return RobustDecision::Reject;
+        }
+        let r = r2.sqrt();
+        RobustDecision::Accept { variance_scale: if r > self.huber_k { r / self.huber_k } else { 1.0 } }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn range_jacobian_matches_a_numerical_derivative() {
+        let m = RangeModel { anchor_m: Vec3::new(1.0, -2.0, 0.5), sigma_m: 0.1 };
+        for p in [Vec3::new(10.0, 3.0, 1.0), Vec3::new(-4.0, 0.5, 7.0), Vec3::new(1.2, -2.1, 0.4)] {
+            let j = m.jacobian_position(&p);
+            let h = 1e-6;
+            for k in 0..3 {
+                let mut dp = Vec3::zeros();
+                dp[k] = h;
+                let num = (m.predict(&(p + dp), 0.3) - m.predict(&(p - dp), 0.3)) / (2.0 * h);
+                assert!((num - j[k]).abs() < 1e-7, "axis {k}: {num} vs {}", j[k]);
+            }
+            let num_b = (m.predict(&p, 0.3 + 1e-6) - m.predict(&p, 0.3 - 1e-6)) / 2e-6;
+            assert!((num_b - 1.0).abs() < 1e-8);
+        }
+    }
+
+    #[test]
+    fn robust_noise_gates_and_downweights() {
+        let r = RobustNoise::default();
+        assert_eq!(r.decide(1.0, 1.0), RobustDecision::Accept { variance_scale: 1.0 });
+        assert_eq!(r.decide(2.69, 1.0), RobustDecision::Accept { variance_scale: 2.0 });
+        assert_eq!(r.decide(4.0, 1.0), RobustDecision::Reject);
+    }
+}

@@ -1,0 +1,358 @@
+//! Range-only tightly coupled filter and smoother (`range-ekf`, `range-rts`) for recordings
+//! without an IMU: a constant-velocity model with white-noise acceleration, one scalar
+//! update per raw range at its own time with the robust noise model of
+//! [`crate::measurement`], an optional height prior and optional range-bias states.
+//!
+//! State x = [p (3), v (3), b (0, 1 or one per anchor)]. Between epochs
+//! F = [I, dt I; 0, I] and the exact white-noise-acceleration Q = q [dt^3/3, dt^2/2; dt^2/2, dt]
+//! per axis; biases follow a slow random walk.
+
+use aoifusion_core::{Recording, Vec3};
+use aoifusion_preprocess::TimeGrid;
+use nalgebra::{DMatrix, DVector};
+
+use crate::measurement::{HeightPrior, RangeModel, RobustDecision, RobustNoise};
+use crate::multilateration::Fix;
+use crate::rts::{rts_smooth, SmootherNode};
+use crate::Estimate;
+
+/// Which range biases are estimated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BiasMode {
+    /// None (ranges taken as unbiased).
+    None,
+    /// One bias common to all anchors.
+    Common,
+    /// One bias per anchor.
+    PerAnchor,
+}
+
+impl BiasMode {
+    /// Number of bias states for `n_anchors`.
+    pub fn states(&self, n_anchors: usize) -> usize {
+        match self {
+            BiasMode::None => 0,
+            BiasMode::Common => 1,
+            BiasMode::PerAnchor => n_anchors,
+        }
+    }
+
+    /// Index (within the bias block) of anchor `a`'s bias.
+    pub fn index(&self, a: usize) -> Option<usize> {
+        match self {
+            BiasMode::None => None,
+            BiasMode::Common => Some(0),
+            BiasMode::PerAnchor => Some(a),
+        }
+    }
+}
+
+/// Range-only filter settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeFilterConfig {
+    /// White-noise acceleration PSD q, m^2/s^3 (default 1.0).
+    pub q_accel: f64,
+    /// Range noise sigma, m (default 0.15).
+    pub sigma_range_m: f64,
+    /// Gate and Huber weighting.
+    pub robust: RobustNoise,
+    /// Optional height prior applied at every grid step (off by default).
+    pub height_prior: Option<HeightPrior>,
+    /// Range-bias states (default none).
+    pub bias: BiasMode,
+    /// Prior sigma of each bias, m (default 0.5).
+    pub bias_prior_sigma_m: f64,
+    /// Bias random walk, m/sqrt(s) (default 1e-3).
+    pub bias_walk: f64,
+    /// Initial velocity sigma, m/s (default 3).
+    pub sigma_v0_mps: f64,
+    /// After this many consecutive rejected ranges the position and velocity uncertainty is
+    /// inflated (lost-track recovery, default 8).
+    pub reject_streak_reset: usize,
+    /// Smoother passes (default 3): pass n + 1 linearizes every range about the smoothed
+    /// trajectory of pass n (an iterated, Gauss-Newton-like smoother); 1 is the plain RTS.
+    pub smoother_passes: usize,
+    /// Gate on the whitened residual in passes after the first (default 25, i.e. 5 sigma).
+    pub robust_gate_in_passes: f64,
+}
+
+impl Default for RangeFilterConfig {
+    fn default() -> Self {
+        Self { q_accel: 1.0, sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3, sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 3, robust_gate_in_passes: 25.0 }
+    }
+}
+
+impl RangeFilterConfig {
+    /// Method name suffix: `+z` for the height prior, `+bias` / `+bias-anchor` for biases.
+    pub fn suffix(&self) -> String {
+        let mut s = String::new();
+        if self.height_prior.is_some() {
+            s.push_str("+z");
+        }
+        match self.bias {
+            BiasMode::None => {}
+            BiasMode::Common => s.push_str("+bias"),
+            BiasMode::PerAnchor => s.push_str("+bias-anchor"),
+        }
+        s
+    }
+}
+
+/// A range-bias estimate with its sigma, m.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BiasEstimate {
+    /// `common` or the anchor id.
+    pub label: String,
+    /// Estimate, m.
+    pub value_m: f64,
+    /// Sigma, m.
+    pub sigma_m: f64,
+}
+
+/// Output of a filter or smoother run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TightOutput {
+    /// Positions on the grid.
+    pub estimate: Estimate,
+    /// Position covariance per grid step (None before initialization).
+    pub cov_m2: Vec<Option<nalgebra::Matrix3<f64>>>,
+    /// Range-bias estimates (from all data for the smoother, at the end for the filter).
+    pub biases: Vec<BiasEstimate>,
+    /// Ranges used, down-weighted by Huber, rejected by the gate.
+    pub ranges_used: usize,
+    /// Ranges down-weighted.
+    pub ranges_downweighted: usize,
+    /// Ranges rejected.
+    pub ranges_rejected: usize,
+    /// Normalized innovation squared of every accepted range (for consistency checks).
+    pub nis: Vec<f64>,
+}
+
+/// Forward pass plus everything the smoother and the outputs need.
+struct Forward {
+    nodes: Vec<SmootherNode<DVector<f64>>>,
+    /// Node index of each grid step (None before initialization).
+    grid_node: Vec<Option<usize>>,
+    used: usize,
+    downweighted: usize,
+    rejected: usize,
+    nis: Vec<f64>,
+}
+
+fn transition(dim: usize, dt: f64) -> DMatrix<f64> {
+    let mut f = DMatrix::identity(dim, dim);
+    for i in 0..3 {
+        f[(i, 3 + i)] = dt;
+    }
+    f
+}
+
+fn process_noise(dim: usize, dt: f64, cfg: &RangeFilterConfig) -> DMatrix<f64> {
+    let mut q = DMatrix::zeros(dim, dim);
+    let qa = cfg.q_accel;
+    for i in 0..3 {
+        q[(i, i)] = qa * dt.powi(3) / 3.0;
+        q[(i, 3 + i)] = qa * dt * dt / 2.0;
+        q[(3 + i, i)] = qa * dt * dt / 2.0;
+        q[(3 + i, 3 + i)] = qa * dt;
+    }
+    for i in 6..dim {
+        q[(i, i)] = cfg.bias_walk * cfg.bias_walk * dt;
+    }
+    q
+}
+
+/// Scalar EKF update with measurement row `h`, innovation `nu`, variance `r`; returns the
+/// normalized innovation squared. Joseph form keeps P symmetric positive definite.
+pub(crate) fn scalar_update(x: &mut DVector<f64>, p: &mut DMatrix<f64>, h: &DVector<f64>, nu: f64, r: f64) -> f64 {
+    let ph = &*p * h;
+    let s = h.dot(&ph) + r;
+    let k = &ph / s;
+    *x += &k * nu;
+    // P = (I - k h^T) P (I - k h^T)^T + k r k^T
+    let ikh = DMatrix::identity(x.len(), x.len()) - &k * h.transpose();
+    *p = &ikh * &*p * ikh.transpose() + &k * k.transpose() * r;
+    nu * nu / s
+}
+
+/// Linearization point at time t from a previous pass's smoothed nodes: the last node at or
+/// before t, moved by its velocity.
+fn linearization_point(lin: &[(f64, DVector<f64>)], t: f64) -> Option<Vec3> {
+    let i = lin.partition_point(|(tn, _)| *tn <= t).checked_sub(1)?;
+    let (tn, x) = &lin[i];
+    let dt = t - tn;
+    Some(Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt))
+}
+
+/// The forward pass over the recording's ranges, initialized at the first fix; with `lin`
+/// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
+fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[(f64, DVector<f64>)]>) -> Forward {
+    let na = rec.anchors.len();
+    let dim = 6 + cfg.bias.states(na);
+    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
+    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], used: 0, downweighted: 0, rejected: 0, nis: Vec::new() };
+    let Some(k0) = fixes.iter().position(Option::is_some) else { return fw };
+    let fix = fixes[k0].expect("a fix at k0");
+    let mut x = DVector::zeros(dim);
+    x.fixed_rows_mut::<3>(0).copy_from(&fix.pos_m);
+    let mut p = DMatrix::identity(dim, dim);
+    p.view_mut((0, 0), (3, 3)).copy_from(&(fix.cov_m2 + nalgebra::Matrix3::identity() * 0.25));
+    for i in 3..6 {
+        p[(i, i)] = cfg.sigma_v0_mps.powi(2);
+    }
+    for i in 6..dim {
+        p[(i, i)] = cfg.bias_prior_sigma_m.powi(2);
+    }
+    let mut t = grid.t_s[k0];
+    let mut last_node: Option<(DVector<f64>, DMatrix<f64>)> = None;
+    let mut pending_phi = DMatrix::identity(dim, dim);
+    let mut pending_q = DMatrix::zeros(dim, dim);
+    let mut streak = 0usize;
+    let first_range = rec.uwb.partition_point(|r| r.t_s <= t);
+    let mut ri = first_range;
+    // predict x, p to time t_new, accumulating the transition since the last node
+    let predict = |x: &mut DVector<f64>, p: &mut DMatrix<f64>, t: &mut f64, t_new: f64, phi: &mut DMatrix<f64>, qacc: &mut DMatrix<f64>| {
+        let dt = t_new - *t;
+        if dt <= 0.0 {
+            return;
+        }
+        let f = transition(dim, dt);
+        let q = process_noise(dim, dt, cfg);
+        *x = &f * &*x;
+        *p = &f * &*p * f.transpose() + &q;
+        *qacc = &f * &*qacc * f.transpose() + q;
+        *phi = &f * &*phi;
+        *t = t_new;
+    };
+    let push_node = |nodes: &mut Vec<SmootherNode<DVector<f64>>>, last: &mut Option<(DVector<f64>, DMatrix<f64>)>, x: &DVector<f64>, p: &DMatrix<f64>, t: f64, phi: &mut DMatrix<f64>, qacc: &mut DMatrix<f64>| {
+        let (predicted, p_predicted) = match last.as_ref() {
+            // the prediction from the previous node: Phi x_f, Phi P_f Phi^T + Q
+            Some((xf, pf)) => (&*phi * xf, &*phi * pf * phi.transpose() + &*qacc),
+            None => (x.clone(), p.clone()),
+        };
+        nodes.push(SmootherNode { t_s: t, filtered: x.clone(), p_filtered: p.clone(), predicted, p_predicted, phi: phi.clone() });
+        *last = Some((x.clone(), p.clone()));
+        *phi = DMatrix::identity(x.len(), x.len());
+        *qacc = DMatrix::zeros(x.len(), x.len());
+    };
+    for k in k0..grid.len() {
+        let tk = grid.t_s[k];
+        while ri < rec.uwb.len() && rec.uwb[ri].t_s <= tk {
+            let r = rec.uwb[ri];
+            ri += 1;
+            let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
+            predict(&mut x, &mut p, &mut t, r.t_s, &mut pending_phi, &mut pending_q);
+            let pos = Vec3::new(x[0], x[1], x[2]);
+            let bias = cfg.bias.index(a).map_or(0.0, |i| x[6 + i]);
+            // linearize about the previous pass's trajectory when there is one:
+            // h(x) ~ h(x_lin) + H (x - x_lin)
+            let p_lin = lin.and_then(|l| linearization_point(l, r.t_s)).unwrap_or(pos);
+            let mut h = DVector::zeros(dim);
+            let u = models[a].jacobian_position(&p_lin);
+            h.fixed_rows_mut::<3>(0).copy_from(&u);
+            if let Some(i) = cfg.bias.index(a) {
+                h[6 + i] = 1.0;
+            }
+            let nu = r.range_m - models[a].predict(&p_lin, bias) - u.dot(&(pos - p_lin));
+            let r0 = models[a].sigma_m.powi(2);
+            let s = h.dot(&(&p * &h)) + r0;
+            // first pass: gate and weight on the innovation; later passes: on the residual at
+            // the smoothed trajectory, whitened by the range sigma (batch IRLS, as a
+            // factor-graph smoother with a Huber kernel does)
+            let decision = match lin.and_then(|l| linearization_point(l, r.t_s)) {
+                Some(pl) => {
+                    let res = r.range_m - models[a].predict(&pl, bias);
+                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.robust }.decide(res, r0)
+                }
+                None => cfg.robust.decide(nu, s),
+            };
+            match decision {
+                RobustDecision::Reject => {
+                    fw.rejected += 1;
+                    streak += 1;
+                    if streak >= cfg.reject_streak_reset {
+                        // lost track: inflate position and velocity uncertainty (as process
+                        // noise, so the smoother stays consistent)
+                        let mut extra = DMatrix::zeros(dim, dim);
+                        for i in 0..3 {
+                            extra[(i, i)] = 4.0;
+                            extra[(3 + i, 3 + i)] = 1.0;
+                        }
+                        p += &extra;
+                        pending_q += extra;
+                        streak = 0;
+                    }
+                }
+                RobustDecision::Accept { variance_scale } => {
+                    if variance_scale > 1.0 {
+                        fw.downweighted += 1;
+                    }
+                    fw.used += 1;
+                    streak = 0;
+                    let nis = scalar_update(&mut x, &mut p, &h, nu, r0 * variance_scale);
+                    fw.nis.push(nis);
+                    push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
+                }
+            }
+        }
+        predict(&mut x, &mut p, &mut t, tk, &mut pending_phi, &mut pending_q);
+        if let Some(hp) = cfg.height_prior {
+            let mut h = DVector::zeros(dim);
+            h[2] = 1.0;
+            let nu = hp.z0_m - x[2];
+            scalar_update(&mut x, &mut p, &h, nu, hp.sigma_m.powi(2));
+        }
+        push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
+        fw.grid_node[k] = Some(fw.nodes.len() - 1);
+    }
+    fw
+}
+
+fn bias_estimates(rec: &Recording, cfg: &RangeFilterConfig, x: &DVector<f64>, p: &DMatrix<f64>) -> Vec<BiasEstimate> {
+    let n = cfg.bias.states(rec.anchors.len());
+    (0..n)
+        .map(|i| BiasEstimate {
+            label: if cfg.bias == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[i].id) },
+            value_m: x[6 + i],
+            sigma_m: p[(6 + i, 6 + i)].max(0.0).sqrt(),
+        })
+        .collect()
+}
+
+fn output(method: String, grid: &TimeGrid, fw: &Forward, states: &[(DVector<f64>, DMatrix<f64>)], biases: Vec<BiasEstimate>) -> TightOutput {
+    let pos = fw.grid_node.iter().map(|n| n.map(|i| Vec3::new(states[i].0[0], states[i].0[1], states[i].0[2]))).collect::<Vec<_>>();
+    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+    let covered = pos.iter().map(Option::is_some).collect();
+    let _ = grid;
+    let mut info = vec![
+        ("ranges_used".to_string(), fw.used.to_string()),
+        ("ranges_downweighted_huber".to_string(), fw.downweighted.to_string()),
+        ("ranges_rejected_gate".to_string(), fw.rejected.to_string()),
+    ];
+    for b in &biases {
+        info.push((format!("range_bias {}", b.label), format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m)));
+    }
+    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2: cov, biases, ranges_used: fw.used, ranges_downweighted: fw.downweighted, ranges_rejected: fw.rejected, nis: fw.nis.clone() }
+}
+
+/// `range-ekf`: the forward filter. `fixes` (e.g. from `uwb-robust`) give the initial position.
+pub fn range_ekf(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
+    let fw = forward(rec, grid, fixes, cfg, None);
+    let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
+    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg, x, p));
+    output(format!("range-ekf{}", cfg.suffix()), grid, &fw, &states, biases)
+}
+
+/// `range-rts`: the forward filter followed by the RTS smoother, iterated
+/// `cfg.smoother_passes` times.
+pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
+    let mut fw = forward(rec, grid, fixes, cfg, None);
+    let mut states = rts_smooth(&fw.nodes);
+    for _ in 1..cfg.smoother_passes.max(1) {
+        let lin: Vec<(f64, DVector<f64>)> = fw.nodes.iter().zip(&states).map(|(n, (x, _))| (n.t_s, x.clone())).collect();
+        fw = forward(rec, grid, fixes, cfg, Some(&lin));
+        states = rts_smooth(&fw.nodes);
+    }
+    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg, x, p));
+    output(format!("range-rts{}", cfg.suffix()), grid, &fw, &states, biases)
+}
