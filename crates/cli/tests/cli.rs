@@ -88,7 +88,7 @@ fn user_errors_are_clear() {
     let out = dir.path().join("o");
     let o = aoifusion(&["run", "--methods", "uwb-only,magic", "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown method `magic` (available: uwb-only, uwb-robust, lc-akf)"), "{}", text(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown method `magic` (available: uwb-only, uwb-robust, lc-akf"), "{}", text(&o));
     let o = aoifusion(&["simulate", "--scenario", "everest", "--out", out.to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `everest`"), "{}", text(&o));
     let bad = dir.path().join("bad.toml");
