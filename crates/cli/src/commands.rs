@@ -164,6 +164,7 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
         }
         cfg.robust.height_prior = Some((z, sigma));
         cfg.range.height_prior = Some(aoifusion_estimate::measurement::HeightPrior { z0_m: z, sigma_m: sigma });
+        cfg.eskf.height_prior = cfg.range.height_prior;
     }
     cfg.range.bias = match eval.range_bias.as_str() {
         "none" => aoifusion_estimate::range_filter::BiasMode::None,
@@ -174,6 +175,7 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
     if !(eval.q_accel > 0.0 && eval.sigma_range > 0.0) {
         bail!("--q-accel and --sigma-range must be positive");
     }
+    cfg.eskf.bias = cfg.range.bias;
     cfg.range.q_accel = eval.q_accel;
     cfg.range.sigma_range_m = eval.sigma_range;
     if eval.passes == 0 {

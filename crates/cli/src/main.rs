@@ -71,7 +71,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]

@@ -7,6 +7,7 @@
 //! rest), angular rate in rad/s. Times are seconds on one clock shared by all sensors.
 
 pub mod recording;
+pub mod rotation;
 pub mod trajectory;
 pub mod twr;
 pub mod units;

@@ -5,6 +5,7 @@
 //!
 //! Every estimator returns an [`Estimate`]: one optional position per grid step.
 
+pub mod eskf;
 pub mod lc_akf;
 pub mod measurement;
 pub mod multilateration;

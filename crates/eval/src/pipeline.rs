@@ -5,6 +5,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use aoifusion_core::{Recording, ScoringHint, TruthSample, Vec3};
+use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
 use aoifusion_estimate::range_filter::{range_ekf, range_rts, RangeFilterConfig};
@@ -30,11 +31,15 @@ pub enum Method {
     RangeEkf,
     /// Range-only tightly coupled RTS smoother.
     RangeRts,
+    /// IMU-driven tightly coupled error-state Kalman filter.
+    TcEskf,
+    /// Its RTS smoother.
+    TcRts,
 }
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 5] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf, Method::RangeEkf, Method::RangeRts];
+    pub const ALL: [Method; 7] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf, Method::RangeEkf, Method::RangeRts, Method::TcEskf, Method::TcRts];
 
     /// Output name.
     pub fn name(&self) -> &'static str {
@@ -44,6 +49,8 @@ impl Method {
             Method::LcAkf => "lc-akf",
             Method::RangeEkf => "range-ekf",
             Method::RangeRts => "range-rts",
+            Method::TcEskf => "tc-eskf",
+            Method::TcRts => "tc-rts",
         }
     }
 }
@@ -81,6 +88,8 @@ pub struct PipelineConfig {
     pub lc_akf: LcAkfConfig,
     /// Range-only filter and smoother.
     pub range: RangeFilterConfig,
+    /// IMU-driven tightly coupled filter and smoother.
+    pub eskf: EskfConfig,
     /// Rest detection for the IMU calibration and bias optimization.
     pub rest: RestDetector,
     /// Fixes averaged at each end of the motion for the bias optimization (default 20).
@@ -89,7 +98,7 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), range: RangeFilterConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
+        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), range: RangeFilterConfig::default(), eskf: EskfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
     }
 }
 
@@ -123,6 +132,8 @@ pub struct Prepared {
     pub truth: Vec<TruthSample>,
     /// The recording's dataset scoring hint, if any.
     pub scoring: Option<ScoringHint>,
+    /// Strapdown samples of the calibrated IMU (empty without an IMU).
+    pub nav: Vec<NavSample>,
 }
 
 /// Pipeline errors.
@@ -142,14 +153,14 @@ pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, Pipeli
     let mut grid = TimeGrid::from_recording(rec, cfg.grid)?;
     let uwb = uwb_only(&grid, &cfg.multilateration);
     let split = SequenceSplit::new(grid.len(), cfg.split)?;
-    let imu = if rec.meta.has_imu && !rec.imu.is_empty() {
+    let (imu, nav) = if rec.meta.has_imu && !rec.imu.is_empty() {
         let (nav, info) = imu_navigation(rec, &grid, &uwb, cfg)?;
         grid.attach_imu(&nav);
-        Some(info)
+        (Some(info), nav)
     } else {
-        None
+        (None, Vec::new())
     };
-    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone() })
+    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone(), nav })
 }
 
 /// Fresh fixes as (time, position).
@@ -235,6 +246,14 @@ pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &P
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
             Method::RangeEkf => Ok(range_ekf(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
             Method::RangeRts => Ok(range_rts(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
+            Method::TcEskf | Method::TcRts => {
+                let name = m.name();
+                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(EstimateError::MissingInput { method: if name == "tc-eskf" { "tc-eskf" } else { "tc-rts" }, what: "an IMU" })?;
+                let fixes = robust_fixes();
+                let inputs = EskfInputs { rec, grid: &prep.grid, nav: &prep.nav, calibration: &calibration, fixes: &fixes };
+                let out = if *m == Method::TcEskf { tc_eskf(&inputs, &cfg.eskf)? } else { tc_rts(&inputs, &cfg.eskf)? };
+                Ok(out.estimate)
+            }
         })
         .collect()
 }

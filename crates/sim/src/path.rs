@@ -122,8 +122,8 @@ impl CableCarPath {
         let acc_mps2 = (p_p - 2.0 * p0 + p_m) / (h * h);
         let rot_nb = self.attitude(t_s);
         // omega_b = log(R(t-h)^T R(t+h)) / 2h
-        let delta = Rotation3::from_matrix_unchecked(self.attitude(t_s - h).transpose() * self.attitude(t_s + h));
-        let omega_b_radps = delta.scaled_axis() / (2.0 * h);
+        let delta = self.attitude(t_s - h).transpose() * self.attitude(t_s + h);
+        let omega_b_radps = aoifusion_core::rotation::log_so3(&delta) / (2.0 * h);
         TruthState { pos_m: p0, vel_mps, acc_mps2, rot_nb, omega_b_radps }
     }
 }

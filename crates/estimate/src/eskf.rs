@@ -1,0 +1,448 @@
+//! Tightly coupled error-state Kalman filter driven by the IMU (`tc-eskf`) and its RTS
+//! smoother (`tc-rts`).
+//!
+//! Nominal state: position p and velocity v (local frame), attitude R_nb, accelerometer and
+//! gyro biases b_a, b_g (body frame) and optional range biases. Error state
+//! dx = [dp, dv, dtheta, db_a, db_g, db_r] with R_true = R Exp(dtheta). Between IMU samples,
+//! with f = f_m - b_a and w = w_m - b_g:
+//! p += v dt + a dt^2 / 2, v += a dt, a = R f - g, R = R Exp(w dt), and the error follows
+//! dp' = dv, dv' = -R [f]x dtheta - R db_a - R n_a, dtheta' = -[w]x dtheta - db_g - n_g,
+//! db_a' = n_ba, db_g' = n_bg. Discretization: Phi = I + F dt + (F dt)^2 / 2 and
+//! Q_d = (Phi Q_c Phi^T + Q_c) dt / 2 (trapezoidal). Every range is applied as a scalar
+//! update at the first IMU sample at or after its time, through the robust noise model of
+//! [`crate::measurement`]. The error is injected into the nominal state after each update
+//! (the reset Jacobian is taken as identity, as usual for small errors).
+
+use aoifusion_core::units::GRAVITY_MPS2;
+use aoifusion_core::rotation::log_so3;
+use aoifusion_core::{Mat3, Recording, Vec3};
+use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
+use aoifusion_preprocess::TimeGrid;
+use nalgebra::{DMatrix, DVector, Rotation3};
+
+use crate::measurement::{HeightPrior, RangeModel, RobustDecision, RobustNoise};
+use crate::multilateration::Fix;
+use crate::range_filter::{scalar_update, BiasEstimate, BiasMode, TightOutput};
+use crate::rts::{rts_smooth, ErrorState, SmootherNode};
+use crate::{Estimate, EstimateError};
+
+/// Error-state indices.
+const P: usize = 0;
+const V: usize = 3;
+const TH: usize = 6;
+const BA: usize = 9;
+const BG: usize = 12;
+/// Size of the error state without range biases.
+pub const CORE_DIM: usize = 15;
+
+/// ESKF settings; noise parameters default to an MPU9250-class IMU, inflated by three to
+/// cover unmodelled scale-factor and misalignment errors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EskfConfig {
+    /// Accelerometer white noise, (m/s^2)/sqrt(Hz) (default 3 x 0.0029).
+    pub accel_noise_density: f64,
+    /// Gyro white noise, (rad/s)/sqrt(Hz) (default 3 x 1.75e-4).
+    pub gyro_noise_density: f64,
+    /// Accelerometer bias random walk, (m/s^2)/sqrt(s) (default 1e-3).
+    pub accel_bias_walk: f64,
+    /// Gyro bias random walk, (rad/s)/sqrt(s) (default 1e-4).
+    pub gyro_bias_walk: f64,
+    /// Initial sigmas: velocity m/s (default 0.5), attitude rad (default 0.02), accelerometer
+    /// bias m/s^2 (default 0.05), gyro bias rad/s (default 0.002).
+    pub sigma_v0_mps: f64,
+    /// See `sigma_v0_mps`.
+    pub sigma_theta0_rad: f64,
+    /// See `sigma_v0_mps`.
+    pub sigma_ba0: f64,
+    /// See `sigma_v0_mps`.
+    pub sigma_bg0: f64,
+    /// Range noise sigma, m (default 0.15).
+    pub sigma_range_m: f64,
+    /// Gate and Huber weighting of the ranges.
+    pub robust: RobustNoise,
+    /// Optional height prior at every grid step.
+    pub height_prior: Option<HeightPrior>,
+    /// Range-bias states.
+    pub bias: BiasMode,
+    /// Prior sigma of each range bias, m (default 0.5).
+    pub bias_prior_sigma_m: f64,
+    /// Range-bias random walk, m/sqrt(s) (default 1e-3).
+    pub bias_walk: f64,
+    /// After this many consecutive rejected ranges, position and velocity uncertainty is
+    /// inflated by (2 m)^2 and (1 m/s)^2 as extra process noise (lost-track recovery, default 8).
+    pub reject_streak_reset: usize,
+}
+
+impl Default for EskfConfig {
+    fn default() -> Self {
+        Self {
+            accel_noise_density: 3.0 * 0.0029,
+            gyro_noise_density: 3.0 * 1.75e-4,
+            accel_bias_walk: 1e-3,
+            gyro_bias_walk: 1e-4,
+            sigma_v0_mps: 0.5,
+            sigma_theta0_rad: 0.02,
+            sigma_ba0: 0.05,
+            sigma_bg0: 0.002,
+            sigma_range_m: 0.15,
+            robust: RobustNoise::default(),
+            height_prior: None,
+            bias: BiasMode::None,
+            bias_prior_sigma_m: 0.5,
+            bias_walk: 1e-3,
+            reject_streak_reset: 8,
+        }
+    }
+}
+
+/// The nominal navigation state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavState {
+    /// Position, local frame, m.
+    pub p: Vec3,
+    /// Velocity, local frame, m/s.
+    pub v: Vec3,
+    /// Body-to-local rotation.
+    pub rot: Rotation3<f64>,
+    /// Accelerometer bias, m/s^2.
+    pub ba: Vec3,
+    /// Gyro bias, rad/s.
+    pub bg: Vec3,
+    /// Range biases, m.
+    pub br: DVector<f64>,
+}
+
+fn block(d: &DVector<f64>, i: usize) -> Vec3 {
+    Vec3::new(d[i], d[i + 1], d[i + 2])
+}
+
+impl ErrorState for NavState {
+    fn boxplus(&self, d: &DVector<f64>) -> Self {
+        Self {
+            p: self.p + block(d, P),
+            v: self.v + block(d, V),
+            rot: self.rot * Rotation3::from_scaled_axis(block(d, TH)),
+            ba: self.ba + block(d, BA),
+            bg: self.bg + block(d, BG),
+            br: &self.br + d.rows(CORE_DIM, self.br.len()),
+        }
+    }
+
+    fn boxminus(&self, y: &Self) -> DVector<f64> {
+        let mut d = DVector::zeros(CORE_DIM + self.br.len());
+        d.fixed_rows_mut::<3>(P).copy_from(&(self.p - y.p));
+        d.fixed_rows_mut::<3>(V).copy_from(&(self.v - y.v));
+        d.fixed_rows_mut::<3>(TH).copy_from(&log_so3((y.rot.inverse() * self.rot).matrix()));
+        d.fixed_rows_mut::<3>(BA).copy_from(&(self.ba - y.ba));
+        d.fixed_rows_mut::<3>(BG).copy_from(&(self.bg - y.bg));
+        d.rows_mut(CORE_DIM, self.br.len()).copy_from(&(&self.br - &y.br));
+        d
+    }
+}
+
+fn skew(w: &Vec3) -> Mat3 {
+    Mat3::new(0.0, -w.z, w.y, w.z, 0.0, -w.x, -w.y, w.x, 0.0)
+}
+
+/// Nominal propagation over one IMU interval.
+pub fn propagate_nominal(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3, dt: f64) -> NavState {
+    let f = accel_b - x.ba;
+    let w = gyro_b - x.bg;
+    let a = x.rot * f - Vec3::new(0.0, 0.0, GRAVITY_MPS2);
+    NavState { p: x.p + x.v * dt + a * (dt * dt / 2.0), v: x.v + a * dt, rot: x.rot * Rotation3::from_scaled_axis(w * dt), ..x.clone() }
+}
+
+/// Continuous error-state matrix F at the nominal state and measurements.
+pub fn error_dynamics(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3) -> DMatrix<f64> {
+    let n = CORE_DIM + x.br.len();
+    let mut f = DMatrix::zeros(n, n);
+    let r = *x.rot.matrix();
+    let fb = accel_b - x.ba;
+    let w = gyro_b - x.bg;
+    for i in 0..3 {
+        f[(P + i, V + i)] = 1.0;
+    }
+    f.view_mut((V, TH), (3, 3)).copy_from(&(-r * skew(&fb)));
+    f.view_mut((V, BA), (3, 3)).copy_from(&(-r));
+    f.view_mut((TH, TH), (3, 3)).copy_from(&(-skew(&w)));
+    for i in 0..3 {
+        f[(TH + i, BG + i)] = -1.0;
+    }
+    f
+}
+
+/// Phi and Q_d of one IMU interval.
+fn discretize(f: &DMatrix<f64>, dt: f64, qc: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = f.nrows();
+    let fdt = f * dt;
+    let phi = DMatrix::identity(n, n) + &fdt + &fdt * &fdt * 0.5;
+    let qd = (&phi * qc * phi.transpose() + qc) * (dt / 2.0);
+    (phi, qd)
+}
+
+fn continuous_noise(n: usize, cfg: &EskfConfig) -> DMatrix<f64> {
+    let mut qc = DMatrix::zeros(n, n);
+    for i in 0..3 {
+        qc[(V + i, V + i)] = cfg.accel_noise_density.powi(2);
+        qc[(TH + i, TH + i)] = cfg.gyro_noise_density.powi(2);
+        qc[(BA + i, BA + i)] = cfg.accel_bias_walk.powi(2);
+        qc[(BG + i, BG + i)] = cfg.gyro_bias_walk.powi(2);
+    }
+    for i in CORE_DIM..n {
+        qc[(i, i)] = cfg.bias_walk.powi(2);
+    }
+    qc
+}
+
+/// Method name suffix for the options (as for the range-only filter).
+pub fn suffix(cfg: &EskfConfig) -> String {
+    let mut s = String::new();
+    if cfg.height_prior.is_some() {
+        s.push_str("+z");
+    }
+    match cfg.bias {
+        BiasMode::None => {}
+        BiasMode::Common => s.push_str("+bias"),
+        BiasMode::PerAnchor => s.push_str("+bias-anchor"),
+    }
+    s
+}
+
+/// Everything the forward pass produced.
+struct Forward {
+    nodes: Vec<SmootherNode<NavState>>,
+    grid_node: Vec<Option<usize>>,
+    used: usize,
+    downweighted: usize,
+    rejected: usize,
+    nis: Vec<f64>,
+}
+
+/// Inputs of the tightly coupled filter.
+pub struct EskfInputs<'a> {
+    /// The recording (raw IMU and ranges).
+    pub rec: &'a Recording,
+    /// The grid (output times).
+    pub grid: &'a TimeGrid,
+    /// Strapdown samples of the calibrated IMU (initial attitude).
+    pub nav: &'a [NavSample],
+    /// Static calibration (initial biases).
+    pub calibration: &'a ImuCalibration,
+    /// Position fixes; the filter starts at the first.
+    pub fixes: &'a [Option<Fix>],
+}
+
+/// Initial velocity at IMU sample `i`: the gravity-compensated (and, where the pipeline
+/// fitted it, bias-corrected) acceleration integrated from the leading rest, where v = 0.
+/// Far better along the poorly observed vertical than a slope through noisy fixes.
+fn initial_velocity(nav: &[NavSample], i: usize) -> Vec3 {
+    (0..i).map(|j| nav[j].acc_n_mps2 * (nav[j + 1].t_s - nav[j].t_s)).sum()
+}
+
+fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError> {
+    let (rec, grid) = (inp.rec, inp.grid);
+    if rec.imu.is_empty() || inp.nav.len() != rec.imu.len() {
+        return Err(EstimateError::MissingInput { method: "tc-eskf", what: "an IMU" });
+    }
+    let na = rec.anchors.len();
+    let nb = cfg.bias.states(na);
+    let n = CORE_DIM + nb;
+    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
+    let qc = continuous_noise(n, cfg);
+    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], used: 0, downweighted: 0, rejected: 0, nis: Vec::new() };
+    let Some(k0) = inp.fixes.iter().position(Option::is_some) else { return Ok(fw) };
+    let fix = inp.fixes[k0].expect("fix at k0");
+    let t0 = grid.t_s[k0];
+    let mut i = rec.imu.partition_point(|s| s.t_s < t0).min(rec.imu.len() - 1);
+    let mut x = NavState {
+        p: fix.pos_m,
+        v: initial_velocity(inp.nav, i),
+        rot: Rotation3::from_matrix_unchecked(inp.nav[i].rot_nb),
+        ba: inp.calibration.accel_bias_b_mps2,
+        bg: inp.calibration.gyro_bias_b_radps,
+        br: DVector::zeros(nb),
+    };
+    let mut p = DMatrix::zeros(n, n);
+    let sig = [(P, 0.0), (V, cfg.sigma_v0_mps), (TH, cfg.sigma_theta0_rad), (BA, cfg.sigma_ba0), (BG, cfg.sigma_bg0)];
+    for (b, s) in sig {
+        for j in 0..3 {
+            p[(b + j, b + j)] = s * s;
+        }
+    }
+    p.view_mut((P, P), (3, 3)).copy_from(&(fix.cov_m2 + Mat3::identity() * 0.25));
+    for j in CORE_DIM..n {
+        p[(j, j)] = cfg.bias_prior_sigma_m.powi(2);
+    }
+    let mut phi_acc = DMatrix::identity(n, n);
+    let mut q_acc = DMatrix::zeros(n, n);
+    let mut last: Option<(NavState, DMatrix<f64>)> = None;
+    let push = |fw: &mut Forward, x: &NavState, p: &DMatrix<f64>, t: f64, phi_acc: &mut DMatrix<f64>, q_acc: &mut DMatrix<f64>, pred: Option<NavState>, last: &mut Option<(NavState, DMatrix<f64>)>| {
+        let (predicted, p_predicted) = match (last.as_ref(), pred) {
+            (Some((_, pf)), Some(xp)) => (xp, &*phi_acc * pf * phi_acc.transpose() + &*q_acc),
+            _ => (x.clone(), p.clone()),
+        };
+        fw.nodes.push(SmootherNode { t_s: t, filtered: x.clone(), p_filtered: p.clone(), predicted, p_predicted, phi: phi_acc.clone() });
+        *last = Some((x.clone(), p.clone()));
+        *phi_acc = DMatrix::identity(n, n);
+        *q_acc = DMatrix::zeros(n, n);
+    };
+    // the nominal state propagated from the last node without updates (the RTS prediction)
+    let mut x_pred: Option<NavState> = None;
+    let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
+    let mut k = k0;
+    let mut streak = 0usize;
+    push(&mut fw, &x, &p, rec.imu[i].t_s, &mut phi_acc, &mut q_acc, None, &mut last);
+    fw.grid_node[k0] = Some(0);
+    k += 1;
+    while i + 1 < rec.imu.len() && k < grid.len() {
+        let (s0, s1) = (&rec.imu[i], &rec.imu[i + 1]);
+        let dt = s1.t_s - s0.t_s;
+        let f = error_dynamics(&x, &s0.accel_b_mps2, &s0.gyro_b_radps);
+        let (phi, qd) = discretize(&f, dt, &qc);
+        x = propagate_nominal(&x, &s0.accel_b_mps2, &s0.gyro_b_radps, dt);
+        x_pred = Some(match x_pred {
+            Some(xp) => propagate_nominal(&xp, &s0.accel_b_mps2, &s0.gyro_b_radps, dt),
+            None => x.clone(),
+        });
+        // P = Phi P Phi^T + Q_d
+        p = &phi * &p * phi.transpose() + &qd;
+        q_acc = &phi * &q_acc * phi.transpose() + qd;
+        phi_acc = &phi * &phi_acc;
+        i += 1;
+        let t = s1.t_s;
+        let mut updated = false;
+        while ri < rec.uwb.len() && rec.uwb[ri].t_s <= t {
+            let r = rec.uwb[ri];
+            ri += 1;
+            let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
+            let bias = cfg.bias.index(a).map_or(0.0, |j| x.br[j]);
+            let mut h = DVector::zeros(n);
+            h.fixed_rows_mut::<3>(P).copy_from(&models[a].jacobian_position(&x.p));
+            if let Some(j) = cfg.bias.index(a) {
+                h[CORE_DIM + j] = 1.0;
+            }
+            let nu = r.range_m - models[a].predict(&x.p, bias);
+            let r0 = cfg.sigma_range_m.powi(2);
+            let s = h.dot(&(&p * &h)) + r0;
+            match cfg.robust.decide(nu, s) {
+                RobustDecision::Reject => {
+                    fw.rejected += 1;
+                    streak += 1;
+                    if streak >= cfg.reject_streak_reset {
+                        let mut extra = DMatrix::zeros(n, n);
+                        for j in 0..3 {
+                            extra[(P + j, P + j)] = 4.0;
+                            extra[(V + j, V + j)] = 1.0;
+                        }
+                        p += &extra;
+                        q_acc += extra;
+                        streak = 0;
+                    }
+                }
+                RobustDecision::Accept { variance_scale } => {
+                    if variance_scale > 1.0 {
+                        fw.downweighted += 1;
+                    }
+                    fw.used += 1;
+                    streak = 0;
+                    let mut dx = DVector::zeros(n);
+                    fw.nis.push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
+                    x = x.boxplus(&dx);
+                    updated = true;
+                }
+            }
+        }
+        let at_grid = t >= grid.t_s[k];
+        if at_grid {
+            if let Some(hp) = cfg.height_prior {
+                let mut h = DVector::zeros(n);
+                h[P + 2] = 1.0;
+                let mut dx = DVector::zeros(n);
+                scalar_update(&mut dx, &mut p, &h, hp.z0_m - x.p.z, hp.sigma_m.powi(2));
+                x = x.boxplus(&dx);
+                updated = true;
+            }
+        }
+        if updated || at_grid {
+            let pred = x_pred.take();
+            push(&mut fw, &x, &p, t, &mut phi_acc, &mut q_acc, pred, &mut last);
+            while k < grid.len() && t >= grid.t_s[k] {
+                fw.grid_node[k] = Some(fw.nodes.len() - 1);
+                k += 1;
+            }
+        }
+    }
+    Ok(fw)
+}
+
+fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, states: &[(NavState, DMatrix<f64>)], bias_from: Option<&(NavState, DMatrix<f64>)>) -> TightOutput {
+    let pos: Vec<Option<Vec3>> = fw.grid_node.iter().map(|n| n.map(|i| states[i].0.p)).collect();
+    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(P, P).into_owned())).collect();
+    let covered = pos.iter().map(Option::is_some).collect();
+    let biases: Vec<BiasEstimate> = bias_from.map_or(Vec::new(), |(x, p)| {
+        (0..x.br.len())
+            .map(|j| BiasEstimate { label: if cfg.bias == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[j].id) }, value_m: x.br[j], sigma_m: p[(CORE_DIM + j, CORE_DIM + j)].max(0.0).sqrt() })
+            .collect()
+    });
+    let mut info = vec![("ranges_used".to_string(), fw.used.to_string()), ("ranges_downweighted_huber".to_string(), fw.downweighted.to_string()), ("ranges_rejected_gate".to_string(), fw.rejected.to_string())];
+    for b in &biases {
+        info.push((format!("range_bias {}", b.label), format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m)));
+    }
+    if let Some((x, _)) = states.last() {
+        info.push(("final_accel_bias_b_mps2".into(), format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z)));
+        info.push(("final_gyro_bias_b_radps".into(), format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z)));
+    }
+    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2: cov, biases, ranges_used: fw.used, ranges_downweighted: fw.downweighted, ranges_rejected: fw.rejected, nis: fw.nis.clone() }
+}
+
+/// `tc-eskf`: the forward filter.
+pub fn tc_eskf(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
+    let fw = forward(inp, cfg)?;
+    let states: Vec<(NavState, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
+    Ok(output(format!("tc-eskf{}", suffix(cfg)), inp.rec, cfg, &fw, &states, states.last()))
+}
+
+/// `tc-rts`: the forward filter and the RTS smoother over it.
+pub fn tc_rts(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
+    let fw = forward(inp, cfg)?;
+    let states = rts_smooth(&fw.nodes);
+    Ok(output(format!("tc-rts{}", suffix(cfg)), inp.rec, cfg, &fw, &states, states.first()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> NavState {
+        NavState { p: Vec3::new(1.0, 2.0, 3.0), v: Vec3::new(4.0, -1.0, 0.5), rot: Rotation3::from_euler_angles(0.1, -0.2, 1.2), ba: Vec3::new(0.02, -0.01, 0.03), bg: Vec3::new(0.001, 0.002, -0.003), br: DVector::zeros(0) }
+    }
+
+    #[test]
+    fn error_dynamics_match_a_numerical_derivative_of_the_propagation() {
+        // d/d(dx) of (propagate(x [+] dx) [-] propagate(x)) / dt ~ Phi, compared with I + F dt
+        let x = state();
+        let (fm, wm) = (Vec3::new(0.3, -0.2, 9.9), Vec3::new(0.05, -0.02, 0.1));
+        let dt = 1e-3;
+        let f = error_dynamics(&x, &fm, &wm);
+        let base = propagate_nominal(&x, &fm, &wm, dt);
+        let eps = 1e-6;
+        for j in 0..CORE_DIM {
+            let mut d = DVector::zeros(CORE_DIM);
+            d[j] = eps;
+            let plus = propagate_nominal(&x.boxplus(&d), &fm, &wm, dt).boxminus(&base);
+            let col = plus / eps; // ~ Phi e_j
+            for i in 0..CORE_DIM {
+                let want = if i == j { 1.0 } else { 0.0 } + f[(i, j)] * dt;
+                assert!((col[i] - want).abs() < 2e-5, "Phi[{i},{j}] = {} vs {want}", col[i]);
+            }
+        }
+    }
+
+    #[test]
+    fn boxplus_and_boxminus_are_inverse() {
+        let x = state();
+        let d = DVector::from_vec((0..CORE_DIM).map(|k| 0.01 * (k as f64 - 7.0)).collect());
+        let back = x.boxplus(&d).boxminus(&x);
+        assert!((back - d).norm() < 1e-12);
+    }
+}
