@@ -77,7 +77,8 @@ impl TimeGrid {
         }
         let (start, end) = rec.sensor_span_s().ok_or(PreprocessError::Missing("sensor samples"))?;
         let dt = 1.0 / cfg.rate_hz;
-        let n = ((end - start) / dt).ceil() as usize + 1;
+        // the tolerance keeps an end exactly on a step (up to rounding) from adding a step
+        let n = ((end - start) / dt - 1e-9).ceil().max(0.0) as usize + 1;
         let t_s: Vec<f64> = (0..n).map(|k| start + k as f64 * dt).collect();
         let na = rec.anchors.len();
         let mut sum = vec![vec![0.0; na]; n];

@@ -97,7 +97,7 @@ fn run_uwb(s: &Scenario, path: &CableCarPath, anchors: &[Anchor], rng: &mut ChaC
             // its ranges are at most a few slots older than that step's time
             let t_s = t_epoch + 1.0 / r.rate_hz - (candidates.len() - slot - 1) as f64 * r.slot_s;
             let true_m = (path.position(t_s) - anchors[i].pos_m).norm();
-            let measured_m = (true_m + range_error(r, true_m, nlos[i].bad, rng)).max(0.0);
+            let measured_m = (true_m + s.anchors[i].range_bias_m + range_error(r, true_m, nlos[i].bad, rng)).max(0.0);
             let (range_m, raw) = if r.raw_twr {
                 let raw = altds_exchange(measured_m, r.reply_delay_s, node_drift, anchor_drift[i]);
                 (SPEED_OF_LIGHT_MPS * alt_ds_tof_s(&raw), Some(raw))

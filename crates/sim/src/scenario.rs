@@ -84,6 +84,13 @@ pub struct AnchorConfig {
     pub id: u32,
     /// Position, local ENU, m.
     pub pos_m: [f64; 3],
+    /// Constant range bias of this anchor (antenna delay), m (default 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub range_bias_m: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Visibility model.

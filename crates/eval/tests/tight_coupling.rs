@@ -1,0 +1,210 @@
+//! Consistency of the tightly coupled filters: NEES and NIS within chi-square bounds over
+//! Monte Carlo runs of a simulation that matches the filter's model, the linear case equal
+//! to a plain Kalman filter, smoothed covariance never above the filtered one, planted range
+//! biases recovered within their stated uncertainty, and the accuracy goals on the default
+//! scenario.
+
+use aoifusion_core::{Anchor, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, Units, Vec3};
+use aoifusion_estimate::measurement::{HeightPrior, RobustNoise};
+use aoifusion_estimate::multilateration::Fix;
+use aoifusion_estimate::range_filter::{range_ekf, range_rts, BiasMode, RangeFilterConfig};
+use aoifusion_eval::pipeline::{prepare, run_methods, Method, PipelineConfig};
+use aoifusion_eval::protocol::{evaluate, Protocol};
+use aoifusion_preprocess::{GridConfig, TimeGrid};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+const DT: f64 = 0.05;
+const STEPS: usize = 400;
+const SIGMA_R: f64 = 0.15;
+const Q: f64 = 1.0;
+
+fn anchors() -> Vec<Anchor> {
+    [(0.0, 0.0, 0.0), (40.0, 0.0, 5.0), (0.0, 40.0, 10.0), (40.0, 40.0, 0.0), (20.0, -10.0, 20.0), (20.0, 50.0, -5.0)]
+        .iter()
+        .enumerate()
+        .map(|(i, &(x, y, z))| Anchor { id: i as u32, pos_m: Vec3::new(x, y, z) })
+        .collect()
+}
+
+/// A recording whose truth follows the filter's own model: white-noise acceleration sampled
+/// exactly, initial velocity ~ N(0, 3^2), one Gaussian range per anchor per step.
+fn model_recording(seed: u64) -> (Recording, Vec<(Vec3, Vec3)>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let n01 = Normal::new(0.0, 1.0).unwrap();
+    let mut g = || n01.sample(&mut rng);
+    let mut p = Vec3::new(20.0, 20.0, 5.0);
+    let mut v = Vec3::new(3.0 * g(), 3.0 * g(), 3.0 * g());
+    // exact discretization of white-noise acceleration: [p; v] noise with covariance
+    // q [dt^3/3, dt^2/2; dt^2/2, dt], sampled through its Cholesky factor
+    let (a, b, c) = (Q * DT.powi(3) / 3.0, Q * DT * DT / 2.0, Q * DT);
+    let l11 = a.sqrt();
+    let l21 = b / l11;
+    let l22 = (c - l21 * l21).sqrt();
+    let anchors = anchors();
+    let mut states = Vec::new();
+    let mut uwb = Vec::new();
+    let mut truth = Vec::new();
+    for k in 0..STEPS {
+        let t = k as f64 * DT;
+        if k > 0 {
+            let (z1, z2) = (Vec3::new(g(), g(), g()), Vec3::new(g(), g(), g()));
+            p += v * DT + z1 * l11;
+            v += z1 * l21 + z2 * l22;
+        }
+        states.push((p, v));
+        truth.push(TruthSample { t_s: t, pos_m: p });
+        for a in &anchors {
+            uwb.push(RangeSample { t_s: t, anchor_id: a.id, range_m: (p - a.pos_m).norm() + SIGMA_R * g(), raw: None });
+        }
+    }
+    let meta = RecordingMeta { name: "model".into(), frame: "local".into(), origin_lla: None, rates: SensorRates { uwb_hz: 20.0, imu_hz: 0.0, truth_hz: 20.0 }, units: Units::default(), has_imu: false, imu_yaw0_rad: None, source: String::new(), scoring: None };
+    (Recording { meta, anchors, uwb, imu: vec![], truth }, states)
+}
+
+fn gaussian_config() -> RangeFilterConfig {
+    RangeFilterConfig { q_accel: Q, sigma_range_m: SIGMA_R, robust: RobustNoise { gate_chi2: f64::INFINITY, huber_k: f64::INFINITY }, smoother_passes: 1, ..RangeFilterConfig::default() }
+}
+
+/// The initial fix: truth plus N(0, 0.5^2) per axis, matching the filter's initial P.
+fn initial_fix(grid: &TimeGrid, p0: Vec3, seed: u64) -> Vec<Option<Fix>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xfeed);
+    let n = Normal::new(0.0, 0.5).unwrap();
+    let pos = p0 + Vec3::new(n.sample(&mut rng), n.sample(&mut rng), n.sample(&mut rng));
+    let mut fixes = vec![None; grid.len()];
+    fixes[0] = Some(Fix { pos_m: pos, cov_m2: Mat3::zeros(), gdop: 1.0, rms_residual_m: 0.0, n_anchors: 6, iterations: 1 });
+    fixes
+}
+
+#[test]
+fn nees_and_nis_are_within_chi_square_bounds_over_monte_carlo_runs() {
+    let runs = 30;
+    let mut nees_sum = 0.0;
+    let mut nees_n = 0.0;
+    let mut nis = Vec::new();
+    for seed in 0..runs {
+        let (rec, states) = model_recording(seed);
+        let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+        let fixes = initial_fix(&grid, states[0].0, seed);
+        let out = range_ekf(&rec, &grid, &fixes, &gaussian_config());
+        for k in 0..grid.len() {
+            let (Some(p), Some(cov)) = (out.estimate.pos_m[k], out.cov_m2[k]) else { continue };
+            let e = p - states[k].0;
+            nees_sum += (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
+            nees_n += 1.0;
+        }
+        nis.extend(out.nis);
+    }
+    // position NEES has 3 degrees of freedom; over N samples its mean has sd sqrt(6 / N)
+    // for independent samples; consecutive steps are correlated, so allow 10 %
+    let mean_nees = nees_sum / nees_n;
+    eprintln!("mean position NEES {mean_nees:.3} over {nees_n} samples");
+    assert!((mean_nees - 3.0).abs() < 0.3, "mean position NEES {mean_nees}");
+    let mean_nis = nis.iter().sum::<f64>() / nis.len() as f64;
+    assert!((mean_nis - 1.0).abs() < 0.05, "mean NIS {mean_nis}");
+    // the share of NIS above the 99 % point of chi-square(1) is about 1 %
+    let above = nis.iter().filter(|&&x| x > 6.635).count() as f64 / nis.len() as f64;
+    eprintln!("mean NIS {mean_nis:.4}, share above the 99 % bound {above:.4}, {} ranges", nis.len());
+    assert!((0.005..0.02).contains(&above), "NIS above the 99 % bound: {above}");
+}
+
+#[test]
+fn smoother_covariance_never_exceeds_the_filters_and_smoothing_helps() {
+    let (rec, states) = model_recording(99);
+    let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+    let fixes = initial_fix(&grid, states[0].0, 99);
+    let f = range_ekf(&rec, &grid, &fixes, &gaussian_config());
+    let s = range_rts(&rec, &grid, &fixes, &gaussian_config());
+    let (mut ef, mut es) = (0.0, 0.0);
+    for k in 0..grid.len() {
+        let (pf, ps) = (f.cov_m2[k].unwrap(), s.cov_m2[k].unwrap());
+        let min_eig = (pf - ps).symmetric_eigen().eigenvalues.min();
+        assert!(min_eig > -1e-9, "step {k}: filtered minus smoothed covariance has eigenvalue {min_eig}");
+        ef += (f.estimate.pos_m[k].unwrap() - states[k].0).norm_squared();
+        es += (s.estimate.pos_m[k].unwrap() - states[k].0).norm_squared();
+    }
+    assert!(es < ef * 0.8, "smoothed {es} vs filtered {ef}");
+}
+
+#[test]
+fn the_linear_case_equals_a_plain_kalman_filter() {
+    // no ranges: the filter predicts with the constant-velocity model and applies the linear
+    // height prior at each step; a hand-written KF on the z axis must agree
+    let (mut rec, states) = model_recording(5);
+    let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+    rec.uwb.clear();
+    let fixes = initial_fix(&grid, states[0].0, 5);
+    let hp = HeightPrior { z0_m: 2.0, sigma_m: 0.3 };
+    let cfg = RangeFilterConfig { height_prior: Some(hp), ..gaussian_config() };
+    let out = range_ekf(&rec, &grid, &fixes, &cfg);
+    let z0 = fixes[0].unwrap().pos_m.z;
+    // KF on [z, vz]
+    let mut x = nalgebra::Vector2::new(z0, 0.0);
+    let mut p = nalgebra::Matrix2::new(0.25, 0.0, 0.0, cfg.sigma_v0_mps.powi(2));
+    let h = nalgebra::RowVector2::new(1.0, 0.0);
+    let update = |x: &mut nalgebra::Vector2<f64>, p: &mut nalgebra::Matrix2<f64>| {
+        let s = (h * *p * h.transpose())[(0, 0)] + hp.sigma_m.powi(2);
+        let k = *p * h.transpose() / s;
+        *x += k * (hp.z0_m - x[0]);
+        *p = (nalgebra::Matrix2::identity() - k * h) * *p;
+    };
+    update(&mut x, &mut p);
+    assert!((out.estimate.pos_m[0].unwrap().z - x[0]).abs() < 1e-12);
+    for k in 1..grid.len() {
+        let f = nalgebra::Matrix2::new(1.0, DT, 0.0, 1.0);
+        let q = nalgebra::Matrix2::new(Q * DT.powi(3) / 3.0, Q * DT * DT / 2.0, Q * DT * DT / 2.0, Q * DT);
+        x = f * x;
+        p = f * p * f.transpose() + q;
+        update(&mut x, &mut p);
+        let got = out.estimate.pos_m[k].unwrap().z;
+        assert!((got - x[0]).abs() < 1e-9, "step {k}: {got} vs {}", x[0]);
+        assert!((out.cov_m2[k].unwrap()[(2, 2)] - p[(0, 0)]).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn planted_range_biases_are_recovered_within_their_uncertainty() {
+    let (mut rec, states) = model_recording(7);
+    let planted = [0.3, -0.2, 0.1, 0.25, -0.15, 0.2];
+    for r in &mut rec.uwb {
+        r.range_m += planted[r.anchor_id as usize];
+    }
+    let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+    let fixes = initial_fix(&grid, states[0].0, 7);
+    for mode in [BiasMode::PerAnchor, BiasMode::Common] {
+        let cfg = RangeFilterConfig { bias: mode, ..gaussian_config() };
+        let out = range_rts(&rec, &grid, &fixes, &cfg);
+        match mode {
+            BiasMode::PerAnchor => {
+                assert_eq!(out.biases.len(), 6);
+                for (b, want) in out.biases.iter().zip(planted) {
+                    assert!((b.value_m - want).abs() < 3.0 * b.sigma_m, "{}: {} +- {} vs {want}", b.label, b.value_m, b.sigma_m);
+                    assert!(b.sigma_m < 0.1);
+                }
+            }
+            _ => {
+                // one common bias absorbs the mean of the planted ones
+                let want = planted.iter().sum::<f64>() / 6.0;
+                assert!((out.biases[0].value_m - want).abs() < 0.1, "{:?}", out.biases);
+            }
+        }
+    }
+}
+
+#[test]
+fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
+    let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let cfg = PipelineConfig::default();
+    let (mut akf, mut rts) = (0.0, 0.0);
+    for seed in 0..3 {
+        let rec = aoifusion_sim::simulate(&s, seed).unwrap();
+        let prep = prepare(&rec, &cfg).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::LcAkf, Method::TcRts, Method::TcEskf], &cfg).unwrap();
+        let rmse = |i: usize| evaluate(&est[i], &prep.grid, prep.split.test.clone(), Protocol::Absolute).0.rmse_m;
+        akf += rmse(0);
+        rts += rmse(1);
+        assert!(rmse(1) <= rmse(2) + 1e-9, "seed {seed}: smoother {} vs filter {}", rmse(1), rmse(2));
+    }
+    assert!(rts <= 0.5 * akf, "tc-rts {rts} vs lc-akf {akf} (sums over three seeds)");
+}
