@@ -31,6 +31,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Run { source, seed, methods, eval, out } => run(&source, seed, &methods, &eval, &out),
+        Command::Bench { source, seed, methods, repeat, eval } => bench(&source, seed, &methods, repeat, &eval),
         Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
     }
 }
@@ -227,6 +228,7 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     pipeline_config(eval, None)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (rec, source_name, seed_used) = match (&source.recording, &source.scenario_file) {
+        // a recording is read as is; a simulation is also written into the output folder
         (Some(dir), _) => {
             stage(1, 5, &format!("reading {}", dir.display()), &start);
             (load_recording(dir)?, dir.display().to_string(), None)
@@ -303,6 +305,55 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Metho
         method_info: Default::default(),
         wall_time_s,
     }
+}
+
+/// Loads the recording a run or bench names: a recording folder or a simulation.
+fn source_recording(source: &SourceArgs, seed: u64) -> Result<(Recording, String)> {
+    match (&source.recording, &source.scenario_file) {
+        (Some(dir), _) => Ok((load_recording(dir)?, dir.display().to_string())),
+        (None, file) => {
+            let args = ScenarioArgs { scenario: source.scenario.clone().unwrap_or_else(|| "nordkette".into()), scenario_file: file.clone() };
+            let scenario = load_scenario(&args)?;
+            Ok((aoifusion_sim::simulate(&scenario, seed)?, format!("scenario {} seed {seed}", scenario.name)))
+        }
+    }
+}
+
+fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval: &EvalArgs) -> Result<()> {
+    let methods = parse_methods(methods)?;
+    if repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let (rec, name) = source_recording(source, seed)?;
+    let cfg = pipeline_config(eval, Some(&rec))?;
+    let t = Instant::now();
+    let prep = prepare(&rec, &cfg)?;
+    let prep_s = t.elapsed().as_secs_f64();
+    println!("bench on {name}: {} grid epochs at {} Hz, {} ranges, {} IMU samples; preprocessing {:.3} s", prep.grid.len(), cfg.grid.rate_hz, rec.uwb.len(), rec.imu.len(), prep_s);
+    println!("{:<14} {:>10} {:>14} {:>14} {:>16} {:>12}", "method", "best s", "epochs/s", "ranges/s", "IMU samples/s", "ms/epoch");
+    for m in methods {
+        if m == Method::UwbOnly {
+            println!("{:<14} runs inside the preprocessing above (its fixes feed lc-akf)", m.name());
+            continue;
+        }
+        let mut best = f64::INFINITY;
+        for _ in 0..repeat {
+            let t = Instant::now();
+            match run_methods(&rec, &prep, &[m], &cfg) {
+                Ok(_) => best = best.min(t.elapsed().as_secs_f64()),
+                Err(e) => {
+                    println!("{:<14} skipped: {e}", m.name());
+                    break;
+                }
+            }
+        }
+        if best.is_finite() {
+            let per = |n: usize| n as f64 / best;
+            let imu = if rec.imu.is_empty() || !matches!(m, Method::TcEskf | Method::TcRts | Method::LcAkf) { "-".to_string() } else { format!("{:.0}", per(rec.imu.len())) };
+            println!("{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4}", m.name(), best, per(prep.grid.len()), per(rec.uwb.len()), imu, 1e3 * best / prep.grid.len() as f64);
+        }
+    }
+    Ok(())
 }
 
 /// Parses `A..B` or `a,b,c`.

@@ -54,6 +54,22 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// Measure estimator throughput (IMU samples, ranges and grid epochs per second).
+    Bench {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Seed of the simulation (ignored with --recording).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated methods to time.
+        #[arg(long, default_value = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Timed repetitions per method (the best is reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        #[command(flatten)]
+        eval: EvalArgs,
+    },
     /// Import a public dataset into the recording format.
     Import {
         #[command(subcommand)]
