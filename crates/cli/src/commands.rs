@@ -153,6 +153,9 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
     cfg.robust.max_range_age_steps = eval.range_age;
     if eval.no_gate {
         cfg.robust.gate_m = None;
+        cfg.range.robust.gate_chi2 = f64::INFINITY;
+        cfg.range.robust_gate_in_passes = f64::INFINITY;
+        cfg.eskf.robust.gate_chi2 = f64::INFINITY;
     }
     if eval.no_huber {
         cfg.robust.huber_k_m = None;

@@ -187,7 +187,7 @@ struct EvalArgs {
     /// uwb-robust: oldest held range used, grid steps.
     #[arg(long, default_value_t = 1)]
     range_age: u32,
-    /// uwb-robust: turn the innovation gate off.
+    /// uwb-robust, range-ekf/rts, tc-eskf/rts: turn the innovation gate off (Huber only).
     #[arg(long)]
     no_gate: bool,
     /// uwb-robust: turn the Huber loss off.
@@ -207,7 +207,7 @@ struct EvalArgs {
     #[arg(long, default_value_t = 0.15)]
     sigma_range: f64,
     /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 1)]
     passes: usize,
 }
 

@@ -69,8 +69,10 @@ pub struct RangeFilterConfig {
     /// After this many consecutive rejected ranges the position and velocity uncertainty is
     /// inflated (lost-track recovery, default 8).
     pub reject_streak_reset: usize,
-    /// Smoother passes (default 3): pass n + 1 linearizes every range about the smoothed
-    /// trajectory of pass n (an iterated, Gauss-Newton-like smoother); 1 is the plain RTS.
+    /// Smoother passes (default 1, the plain RTS): pass n + 1 linearizes every range about
+    /// the smoothed trajectory of pass n and reweights it by its whitened residual there (an
+    /// iterated, Gauss-Newton-like smoother; on the Hanyang runs it changed the RMSE by
+    /// -0.010 to +0.006 m, so it is not the default).
     pub smoother_passes: usize,
     /// Gate on the whitened residual in passes after the first (default 25, i.e. 5 sigma).
     pub robust_gate_in_passes: f64,
@@ -78,7 +80,7 @@ pub struct RangeFilterConfig {
 
 impl Default for RangeFilterConfig {
     fn default() -> Self {
-        Self { q_accel: 1.0, sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3, sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 3, robust_gate_in_passes: 25.0 }
+        Self { q_accel: 1.0, sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3, sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 1, robust_gate_in_passes: 25.0 }
     }
 }
 
