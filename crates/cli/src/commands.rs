@@ -30,7 +30,13 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             println!("nordkette  the AvaRange cable-car experiment (default)");
             Ok(())
         }
-        Command::Run { source, seed, methods, eval, out } => run(&source, seed, &methods, &eval, &out),
+        Command::Run { source, seed, methods, eval, out, no_report } => run(&source, seed, &methods, &eval, &out, !no_report).map(|_| ()),
+        Command::Reproduce { seed, methods, quick, out } => reproduce(seed, methods, quick, &out),
+        Command::Report { run } => {
+            let files = aoifusion_report::write_report(&run)?;
+            println!("wrote {} ({} figures)", files.index.display(), files.figures.len());
+            Ok(())
+        }
         Command::Bench { source, seed, methods, repeat, eval } => bench(&source, seed, &methods, repeat, &eval),
         Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
     }
@@ -193,6 +199,8 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
 #[derive(Serialize)]
 struct Provenance {
     command: String,
+    version: String,
+    config: String,
     source: String,
     seed: Option<u64>,
     methods: Vec<String>,
@@ -225,7 +233,26 @@ fn stage(n: usize, total: usize, what: &str, start: &Instant) {
     eprintln!("[{n}/{total}] {what} ({:.1} s)", start.elapsed().as_secs_f64());
 }
 
-fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path) -> Result<()> {
+/// The default method list of `reproduce`: every available method that the recording allows.
+const ALL_METHODS: &str = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts";
+
+fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -> Result<()> {
+    let methods = match (methods, quick) {
+        (Some(m), _) => m,
+        (None, true) => vec!["uwb-only".into(), "lc-akf".into()],
+        (None, false) => ALL_METHODS.split(',').map(String::from).collect(),
+    };
+    let source = SourceArgs { scenario: Some("nordkette".into()), scenario_file: None, recording: None };
+    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1 };
+    let report = run(&source, seed, &methods, &eval, out, true)?;
+    if let Some(index) = report {
+        println!("report: {}", index.display());
+    }
+    Ok(())
+}
+
+/// Runs the main job; returns the report's index.html when one was written.
+fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path, with_report: bool) -> Result<Option<std::path::PathBuf>> {
     let start = Instant::now();
     let methods = parse_methods(methods)?;
     pipeline_config(eval, None)?;
@@ -258,7 +285,8 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
     let evaluated = evaluate_all(&prep, &estimates, &cfg);
     let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
-    stage(5, 5, &format!("writing {}", out.display()), &start);
+    stage(5, 5, &format!("writing {}{}", out.display(), if with_report { " and the report" } else { "" }), &start);
+    tables::write_imu_steps_csv(&out.join("imu_steps.csv"), &prep.grid)?;
     tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
     tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
     let md = tables::metrics_markdown(&rows);
@@ -271,9 +299,10 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     let mut prov = provenance(&prep, &source_name, seed_used, &methods, &cfg, start.elapsed().as_secs_f64());
     prov.method_info = estimates.iter().filter(|e| !e.info.is_empty()).map(|e| (e.method.clone(), e.info.iter().cloned().collect())).collect();
     std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&prov)? + "\n")?;
+    let index = if with_report { Some(aoifusion_report::write_report(out)?.index) } else { None };
     print!("{md}");
     eprintln!("done in {:.2} s; outputs in {}", start.elapsed().as_secs_f64(), out.display());
-    Ok(())
+    Ok(index)
 }
 
 fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Method], cfg: &PipelineConfig, wall_time_s: f64) -> Provenance {
@@ -293,6 +322,8 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Metho
     let s = &prep.split;
     Provenance {
         command: std::env::args().collect::<Vec<_>>().join(" "),
+        version: format!("aoifusion {}", env!("CARGO_PKG_VERSION")),
+        config: format!("{cfg:#?}"),
         source: source.to_string(),
         seed,
         methods: methods.iter().map(|m| m.name().to_string()).collect(),

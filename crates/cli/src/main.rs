@@ -95,6 +95,31 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
+        /// Do not write the HTML report at the end.
+        #[arg(long)]
+        no_report: bool,
+    },
+    /// The whole paper pipeline on the embedded default scenario: simulate, every available
+    /// method, evaluate, report, into ./aoifusion-out/.
+    Reproduce {
+        /// Seed of the simulation.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated methods (default: every available one).
+        #[arg(long, value_delimiter = ',')]
+        methods: Option<Vec<String>>,
+        /// Quick mode: only uwb-only and lc-akf.
+        #[arg(long)]
+        quick: bool,
+        /// Output folder.
+        #[arg(long, default_value = "aoifusion-out")]
+        out: PathBuf,
+    },
+    /// Write the HTML report (and every figure as PNG and SVG) of a run folder.
+    Report {
+        /// A folder written by `aoifusion run`.
+        #[arg(long)]
+        run: PathBuf,
     },
     /// Run the pipeline on many seeds of a scenario and print each seed's rows with mean and
     /// spread (used for the simulator's calibration).

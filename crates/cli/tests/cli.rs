@@ -124,3 +124,41 @@ fn import_hanyang_then_run_writes_the_authors_protocol() {
     let o = aoifusion(&["residuals", "--recording", rec.to_str().unwrap()]);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("anchor 12"), "{}", text(&o));
 }
+
+#[test]
+fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&["run", "--seed", "4", "--methods", "uwb-only,lc-akf,tc-rts", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let report = out.join("report");
+    let html = std::fs::read_to_string(report.join("index.html")).unwrap();
+    // every figure the page links exists, as PNG and SVG
+    let mut linked = 0;
+    for part in html.split("href=\"").skip(1) {
+        let name = &part[..part.find('"').unwrap()];
+        assert!(report.join(name).is_file(), "missing {name}");
+        linked += 1;
+    }
+    for id in ["fig_error_box", "fig_error_cdf", "fig_rmse_mae", "fig_percentiles", "fig_uwb_z_error", "fig_imu_accel", "fig_imu_gyro", "fig_anchors_visible", "fig_trajectory_plan", "fig_trajectory_height"] {
+        assert!(html.contains(&format!("<figure id=\"{id}\">")), "figure {id} not in the page");
+        assert!(report.join(format!("{id}.png")).is_file() && report.join(format!("{id}.svg")).is_file());
+    }
+    assert!(linked >= 20, "{linked} links");
+    // the table equals metrics.json (to its three printed decimals)
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    for r in rows.as_array().unwrap() {
+        let key = format!("<tr data-method=\"{}\" data-protocol=\"{}\">", r["method"].as_str().unwrap(), r["protocol"].as_str().unwrap());
+        let start = html.find(&key).unwrap_or_else(|| panic!("no row {key}"));
+        let row = &html[start..start + html[start..].find("</tr>").unwrap()];
+        let cells: Vec<&str> = row.split("<td>").skip(2).map(|c| &c[..c.find("</td>").unwrap()]).collect();
+        let want: Vec<String> = ["rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m", "rmse_z_m", "coverage"].iter().map(|k| format!("{:.3}", r[*k].as_f64().unwrap())).collect();
+        assert_eq!(cells, want, "{key}");
+    }
+    // the standalone command rewrites it
+    let o = aoifusion(&["report", "--run", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = aoifusion(&["report", "--run", dir.path().to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("metrics.json"), "{}", text(&o));
+}

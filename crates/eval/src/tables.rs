@@ -87,3 +87,16 @@ pub fn write_fixes_csv(path: &Path, grid: &TimeGrid, fixes: &[Option<Fix>]) -> s
     }
     w.flush()
 }
+
+/// Writes the calibrated IMU features per grid step: t, specific force (body, m/s^2), angular
+/// rate (body, rad/s), gravity-compensated acceleration (local, m/s^2), samples in the step.
+pub fn write_imu_steps_csv(path: &Path, grid: &TimeGrid) -> std::io::Result<()> {
+    let Some(imu) = &grid.imu else { return Ok(()) };
+    let mut w = std::io::BufWriter::new(fs::File::create(path)?);
+    writeln!(w, "t,fx_b,fy_b,fz_b,wx_b,wy_b,wz_b,ax_n,ay_n,az_n,samples")?;
+    for (t, s) in grid.t_s.iter().zip(imu) {
+        let (f, g, a) = (s.accel_b_mps2, s.gyro_b_radps, s.acc_n_mps2);
+        writeln!(w, "{t},{},{},{},{},{},{},{},{},{},{}", f.x, f.y, f.z, g.x, g.y, g.z, a.x, a.y, a.z, s.samples)?;
+    }
+    w.flush()
+}
