@@ -277,6 +277,9 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     let cfg = pipeline_config(eval, Some(&rec))?;
     stage(2, 5, "preprocessing (grid, multilateration, IMU calibration, bias optimization)", &start);
     let prep = prepare(&rec, &cfg)?;
+    if let Some(why) = &prep.imu_unusable {
+        eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
+    }
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
         eprintln!("warning: acceleration bias optimization skipped: {info}");
     }
@@ -285,6 +288,10 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
     let evaluated = evaluate_all(&prep, &estimates, &cfg);
     let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
+    for r in rows.iter().filter(|r| r.n_steps == 0) {
+        let why = if rec.truth.is_empty() { "the recording has no reference" } else { "no step of the segment has both an estimate and a reference" };
+        eprintln!("warning: nothing scored for `{}` under `{}` ({why}); its row holds NaN", r.method, r.protocol);
+    }
     stage(5, 5, &format!("writing {}{}", out.display(), if with_report { " and the report" } else { "" }), &start);
     tables::write_imu_steps_csv(&out.join("imu_steps.csv"), &prep.grid)?;
     tables::write_metrics_json(&out.join("metrics.json"), &rows)?;

@@ -134,6 +134,8 @@ pub struct Prepared {
     pub scoring: Option<ScoringHint>,
     /// Strapdown samples of the calibrated IMU (empty without an IMU).
     pub nav: Vec<NavSample>,
+    /// Why the recording's IMU could not be used, when it has one but preprocessing failed.
+    pub imu_unusable: Option<String>,
 }
 
 /// Pipeline errors.
@@ -145,6 +147,9 @@ pub enum PipelineError {
     /// An estimator failed.
     #[error(transparent)]
     Estimate(#[from] EstimateError),
+    /// The recording has an IMU, but it could not be calibrated.
+    #[error("method `{method}` needs the IMU, which could not be used: {why}")]
+    ImuUnusable { method: &'static str, why: String },
 }
 
 /// Builds the grid, runs multilateration and, with an IMU, calibrates, integrates and
@@ -153,14 +158,23 @@ pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, Pipeli
     let mut grid = TimeGrid::from_recording(rec, cfg.grid)?;
     let uwb = uwb_only(&grid, &cfg.multilateration);
     let split = SequenceSplit::new(grid.len(), cfg.split)?;
+    let mut imu_unusable = None;
     let (imu, nav) = if rec.meta.has_imu && !rec.imu.is_empty() {
-        let (nav, info) = imu_navigation(rec, &grid, &uwb, cfg)?;
-        grid.attach_imu(&nav);
-        (Some(info), nav)
+        // an IMU that cannot be calibrated (e.g. no rest period) leaves the UWB methods usable
+        match imu_navigation(rec, &grid, &uwb, cfg) {
+            Ok((nav, info)) => {
+                grid.attach_imu(&nav);
+                (Some(info), nav)
+            }
+            Err(e) => {
+                imu_unusable = Some(e.to_string());
+                (None, Vec::new())
+            }
+        }
     } else {
         (None, Vec::new())
     };
-    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone(), nav })
+    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone(), nav, imu_unusable })
 }
 
 /// Fresh fixes as (time, position).
@@ -241,6 +255,7 @@ pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &P
     methods
         .iter()
         .map(|m| match m {
+            Method::LcAkf | Method::TcEskf | Method::TcRts if prep.imu_unusable.is_some() => Err(PipelineError::ImuUnusable { method: m.name(), why: prep.imu_unusable.clone().unwrap_or_default() }),
             Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
             Method::UwbRobust => Ok(uwb_robust(&prep.grid, &cfg.robust).estimate),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),

@@ -50,6 +50,9 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         Vec::new()
     };
     let truth = read_truth(&dir.join(TRUTH_FILE), &mut problems);
+    if truth.is_empty() && dir.join(TRUTH_FILE).is_file() && problems.iter().all(|p| !p.file.ends_with(TRUTH_FILE)) {
+        warnings.push(Warning { file: dir.join(TRUTH_FILE), message: "no reference samples: estimates can be written but not scored".into() });
+    }
     if let Some(w) = check_raw_consistency(&dir.join(UWB_FILE), &uwb) {
         warnings.push(w);
     }
@@ -176,9 +179,9 @@ fn check_imu_units(path: &Path, table: &NumTable, problems: &mut Vec<InputError>
     }
 }
 
-/// Reads `truth.csv`: t, x, y, z.
+/// Reads `truth.csv`: t, x, y, z (a header without rows is a recording without reference).
 fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
-    let Some(table) = read_numeric_table(path, &["t", "x", "y", "z"], &[], problems) else { return Vec::new() };
+    let Some(table) = crate::table::read_table(path, &["t", "x", "y", "z"], &[], problems, true) else { return Vec::new() };
     check_time_order(path, "t", &table.rows, true, problems);
     table.rows.iter().map(|r| TruthSample { t_s: r.values[0], pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]) }).collect()
 }

@@ -27,6 +27,17 @@ pub(crate) fn read_numeric_table(
     optional: &[&str],
     problems: &mut Vec<InputError>,
 ) -> Option<NumTable> {
+    read_table(path, required, optional, problems, false)
+}
+
+/// As [`read_numeric_table`]; with `allow_no_rows`, a header without data rows is accepted.
+pub(crate) fn read_table(
+    path: &Path,
+    required: &[&str],
+    optional: &[&str],
+    problems: &mut Vec<InputError>,
+    allow_no_rows: bool,
+) -> Option<NumTable> {
     if !path.exists() {
         problems.push(InputError::file(path, "file is missing"));
         return None;
@@ -110,7 +121,7 @@ pub(crate) fn read_numeric_table(
             bad_rows += 1;
         }
     }
-    if rows.is_empty() && bad_rows == 0 {
+    if rows.is_empty() && bad_rows == 0 && !allow_no_rows {
         problems.push(InputError::file(path, "file has a header but no data rows"));
     }
     Some(NumTable { rows, present })

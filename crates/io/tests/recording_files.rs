@@ -155,9 +155,21 @@ fn empty_files() {
     let dir = written();
     fs::write(dir.path().join("uwb.csv"), "").unwrap();
     fs::write(dir.path().join("truth.csv"), "t,x,y,z\n").unwrap();
+    fs::write(dir.path().join("anchors.csv"), "id,x,y,z\n").unwrap();
     let err = errors(dir.path());
     assert_problem(&err, "uwb.csv", None, None, "empty");
-    assert_problem(&err, "truth.csv", None, None, "no data rows");
+    assert_problem(&err, "anchors.csv", None, None, "no data rows");
+    // a reference with a header and no rows is a recording without reference: a warning
+    assert!(!err.problems.iter().any(|p| p.file.ends_with("truth.csv")), "{err}");
+}
+
+#[test]
+fn a_recording_without_reference_is_read_with_a_warning() {
+    let dir = written();
+    fs::write(dir.path().join("truth.csv"), "t,x,y,z\n").unwrap();
+    let out = read_recording(dir.path()).unwrap();
+    assert!(out.recording.truth.is_empty());
+    assert!(out.warnings.iter().any(|w| w.message.contains("no reference")), "{:?}", out.warnings);
 }
 
 #[test]
