@@ -179,16 +179,16 @@ pub(crate) fn scalar_update(x: &mut DVector<f64>, p: &mut DMatrix<f64>, h: &DVec
 
 /// Linearization point at time t from a previous pass's smoothed nodes: the last node at or
 /// before t, moved by its velocity.
-fn linearization_point(lin: &[(f64, DVector<f64>)], t: f64) -> Option<Vec3> {
-    let i = lin.partition_point(|(tn, _)| *tn <= t).checked_sub(1)?;
-    let (tn, x) = &lin[i];
+fn linearization_point(lin: &[(f64, DVector<f64>, nalgebra::Matrix3<f64>)], t: f64) -> Option<(Vec3, nalgebra::Matrix3<f64>)> {
+    let i = lin.partition_point(|(tn, _, _)| *tn <= t).checked_sub(1)?;
+    let (tn, x, p) = &lin[i];
     let dt = t - tn;
-    Some(Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt))
+    Some((Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt), *p))
 }
 
 /// The forward pass over the recording's ranges, initialized at the first fix; with `lin`
 /// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
-fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[(f64, DVector<f64>)]>) -> Forward {
+fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[(f64, DVector<f64>, nalgebra::Matrix3<f64>)]>) -> Forward {
     let na = rec.anchors.len();
     let dim = 6 + cfg.bias.states(na);
     let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
@@ -248,7 +248,8 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             let bias = cfg.bias.index(a).map_or(0.0, |i| x[6 + i]);
             // linearize about the previous pass's trajectory when there is one:
             // h(x) ~ h(x_lin) + H (x - x_lin)
-            let p_lin = lin.and_then(|l| linearization_point(l, r.t_s)).unwrap_or(pos);
+            let smoothed = lin.and_then(|l| linearization_point(l, r.t_s));
+            let p_lin = smoothed.map_or(pos, |(p, _)| p);
             let mut h = DVector::zeros(dim);
             let u = models[a].jacobian_position(&p_lin);
             h.fixed_rows_mut::<3>(0).copy_from(&u);
@@ -261,10 +262,12 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             // first pass: gate and weight on the innovation; later passes: on the residual at
             // the smoothed trajectory, whitened by the range sigma (batch IRLS, as a
             // factor-graph smoother with a Huber kernel does)
-            let decision = match lin.and_then(|l| linearization_point(l, r.t_s)) {
-                Some(pl) => {
+            let decision = match smoothed {
+                Some((pl, ps)) => {
+                    // the residual at the smoothed trajectory, against its smoothed variance
                     let res = r.range_m - models[a].predict(&pl, bias);
-                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.robust }.decide(res, r0)
+                    let s_smooth = (u.transpose() * ps * u)[(0, 0)] + r0;
+                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.robust }.decide(res, s_smooth)
                 }
                 None => cfg.robust.decide(nu, s),
             };
@@ -351,7 +354,7 @@ pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);
     for _ in 1..cfg.smoother_passes.max(1) {
-        let lin: Vec<(f64, DVector<f64>)> = fw.nodes.iter().zip(&states).map(|(n, (x, _))| (n.t_s, x.clone())).collect();
+        let lin: Vec<(f64, DVector<f64>, nalgebra::Matrix3<f64>)> = fw.nodes.iter().zip(&states).map(|(n, (x, p))| (n.t_s, x.clone(), p.fixed_view::<3, 3>(0, 0).into_owned())).collect();
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }
