@@ -22,9 +22,9 @@ use nalgebra::{DMatrix, DVector, Rotation3};
 
 use crate::measurement::{HeightPrior, RangeModel, RobustDecision, RobustNoise};
 use crate::multilateration::Fix;
-use crate::range_filter::{scalar_update, BiasEstimate, BiasMode, TightOutput};
+use crate::range_filter::{bias_estimates, method_suffix, scalar_update, tight_output, BiasMode, RangeCounts, TightOutput};
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
-use crate::{Estimate, EstimateError};
+use crate::EstimateError;
 
 /// Error-state indices.
 const P: usize = 0;
@@ -196,26 +196,14 @@ fn continuous_noise(n: usize, cfg: &EskfConfig) -> DMatrix<f64> {
 
 /// Method name suffix for the options (as for the range-only filter).
 pub fn suffix(cfg: &EskfConfig) -> String {
-    let mut s = String::new();
-    if cfg.height_prior.is_some() {
-        s.push_str("+z");
-    }
-    match cfg.bias {
-        BiasMode::None => {}
-        BiasMode::Common => s.push_str("+bias"),
-        BiasMode::PerAnchor => s.push_str("+bias-anchor"),
-    }
-    s
+    method_suffix(cfg.height_prior.is_some(), cfg.bias)
 }
 
 /// Everything the forward pass produced.
 struct Forward {
     nodes: Vec<SmootherNode<NavState>>,
     grid_node: Vec<Option<usize>>,
-    used: usize,
-    downweighted: usize,
-    rejected: usize,
-    nis: Vec<f64>,
+    counts: RangeCounts,
 }
 
 /// Inputs of the tightly coupled filter.
@@ -249,7 +237,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     let n = CORE_DIM + nb;
     let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
     let qc = continuous_noise(n, cfg);
-    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], used: 0, downweighted: 0, rejected: 0, nis: Vec::new() };
+    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
     let Some(k0) = inp.fixes.iter().position(Option::is_some) else { return Ok(fw) };
     let fix = inp.fixes[k0].expect("fix at k0");
     let t0 = grid.t_s[k0];
@@ -326,7 +314,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let s = h.dot(&(&p * &h)) + r0;
             match cfg.robust.decide(nu, s) {
                 RobustDecision::Reject => {
-                    fw.rejected += 1;
+                    fw.counts.rejected += 1;
                     streak += 1;
                     if streak >= cfg.reject_streak_reset {
                         let mut extra = DMatrix::zeros(n, n);
@@ -341,12 +329,12 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
                 }
                 RobustDecision::Accept { variance_scale } => {
                     if variance_scale > 1.0 {
-                        fw.downweighted += 1;
+                        fw.counts.downweighted += 1;
                     }
-                    fw.used += 1;
+                    fw.counts.used += 1;
                     streak = 0;
                     let mut dx = DVector::zeros(n);
-                    fw.nis.push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
+                    fw.counts.nis.push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
                     x = x.boxplus(&dx);
                     updated = true;
                 }
@@ -378,21 +366,18 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
 fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, states: &[(NavState, DMatrix<f64>)], bias_from: Option<&(NavState, DMatrix<f64>)>) -> TightOutput {
     let pos: Vec<Option<Vec3>> = fw.grid_node.iter().map(|n| n.map(|i| states[i].0.p)).collect();
     let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(P, P).into_owned())).collect();
-    let covered = pos.iter().map(Option::is_some).collect();
-    let biases: Vec<BiasEstimate> = bias_from.map_or(Vec::new(), |(x, p)| {
-        (0..x.br.len())
-            .map(|j| BiasEstimate { label: if cfg.bias == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[j].id) }, value_m: x.br[j], sigma_m: p[(CORE_DIM + j, CORE_DIM + j)].max(0.0).sqrt() })
-            .collect()
+    let biases = bias_from.map_or(Vec::new(), |(x, p)| {
+        let mut full = DVector::zeros(CORE_DIM + x.br.len());
+        full.rows_mut(CORE_DIM, x.br.len()).copy_from(&x.br);
+        bias_estimates(rec, cfg.bias, CORE_DIM, &full, p)
     });
-    let mut info = vec![("ranges_used".to_string(), fw.used.to_string()), ("ranges_downweighted_huber".to_string(), fw.downweighted.to_string()), ("ranges_rejected_gate".to_string(), fw.rejected.to_string())];
-    for b in &biases {
-        info.push((format!("range_bias {}", b.label), format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m)));
-    }
-    if let Some((x, _)) = states.last() {
-        info.push(("final_accel_bias_b_mps2".into(), format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z)));
-        info.push(("final_gyro_bias_b_radps".into(), format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z)));
-    }
-    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2: cov, biases, ranges_used: fw.used, ranges_downweighted: fw.downweighted, ranges_rejected: fw.rejected, nis: fw.nis.clone() }
+    let extra = states.last().map_or(Vec::new(), |(x, _)| {
+        vec![
+            ("final_accel_bias_b_mps2".into(), format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z)),
+            ("final_gyro_bias_b_radps".into(), format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z)),
+        ]
+    });
+    tight_output(method, pos, cov, biases, &fw.counts, extra)
 }
 
 /// `tc-eskf`: the forward filter.

@@ -84,19 +84,25 @@ impl Default for RangeFilterConfig {
     }
 }
 
+/// Method name suffix of the options: `+z` for a height prior, `+bias` / `+bias-anchor` for
+/// range-bias states (shared by the range-only and the IMU-driven filters).
+pub fn method_suffix(height_prior: bool, bias: BiasMode) -> String {
+    let mut s = String::new();
+    if height_prior {
+        s.push_str("+z");
+    }
+    match bias {
+        BiasMode::None => {}
+        BiasMode::Common => s.push_str("+bias"),
+        BiasMode::PerAnchor => s.push_str("+bias-anchor"),
+    }
+    s
+}
+
 impl RangeFilterConfig {
-    /// Method name suffix: `+z` for the height prior, `+bias` / `+bias-anchor` for biases.
+    /// Method name suffix of these options.
     pub fn suffix(&self) -> String {
-        let mut s = String::new();
-        if self.height_prior.is_some() {
-            s.push_str("+z");
-        }
-        match self.bias {
-            BiasMode::None => {}
-            BiasMode::Common => s.push_str("+bias"),
-            BiasMode::PerAnchor => s.push_str("+bias-anchor"),
-        }
-        s
+        method_suffix(self.height_prior.is_some(), self.bias)
     }
 }
 
@@ -135,10 +141,7 @@ struct Forward {
     nodes: Vec<SmootherNode<DVector<f64>>>,
     /// Node index of each grid step (None before initialization).
     grid_node: Vec<Option<usize>>,
-    used: usize,
-    downweighted: usize,
-    rejected: usize,
-    nis: Vec<f64>,
+    counts: RangeCounts,
 }
 
 fn transition(dim: usize, dt: f64) -> DMatrix<f64> {
@@ -192,7 +195,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
     let na = rec.anchors.len();
     let dim = 6 + cfg.bias.states(na);
     let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
-    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], used: 0, downweighted: 0, rejected: 0, nis: Vec::new() };
+    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
     let Some(k0) = fixes.iter().position(Option::is_some) else { return fw };
     let fix = fixes[k0].expect("a fix at k0");
     let mut x = DVector::zeros(dim);
@@ -273,7 +276,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             };
             match decision {
                 RobustDecision::Reject => {
-                    fw.rejected += 1;
+                    fw.counts.rejected += 1;
                     streak += 1;
                     if streak >= cfg.reject_streak_reset {
                         // lost track: inflate position and velocity uncertainty (as process
@@ -290,12 +293,12 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
                 }
                 RobustDecision::Accept { variance_scale } => {
                     if variance_scale > 1.0 {
-                        fw.downweighted += 1;
+                        fw.counts.downweighted += 1;
                     }
-                    fw.used += 1;
+                    fw.counts.used += 1;
                     streak = 0;
                     let nis = scalar_update(&mut x, &mut p, &h, nu, r0 * variance_scale);
-                    fw.nis.push(nis);
+                    fw.counts.nis.push(nis);
                     push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
                 }
             }
@@ -313,39 +316,53 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
     fw
 }
 
-fn bias_estimates(rec: &Recording, cfg: &RangeFilterConfig, x: &DVector<f64>, p: &DMatrix<f64>) -> Vec<BiasEstimate> {
-    let n = cfg.bias.states(rec.anchors.len());
-    (0..n)
+/// Bias estimates from the states `offset..` of a state vector and its covariance.
+pub(crate) fn bias_estimates(rec: &Recording, mode: BiasMode, offset: usize, x: &DVector<f64>, p: &DMatrix<f64>) -> Vec<BiasEstimate> {
+    (0..mode.states(rec.anchors.len()))
         .map(|i| BiasEstimate {
-            label: if cfg.bias == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[i].id) },
-            value_m: x[6 + i],
-            sigma_m: p[(6 + i, 6 + i)].max(0.0).sqrt(),
+            label: if mode == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[i].id) },
+            value_m: x[offset + i],
+            sigma_m: p[(offset + i, offset + i)].max(0.0).sqrt(),
         })
         .collect()
 }
 
-fn output(method: String, grid: &TimeGrid, fw: &Forward, states: &[(DVector<f64>, DMatrix<f64>)], biases: Vec<BiasEstimate>) -> TightOutput {
-    let pos = fw.grid_node.iter().map(|n| n.map(|i| Vec3::new(states[i].0[0], states[i].0[1], states[i].0[2]))).collect::<Vec<_>>();
-    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+/// Range counts of a forward pass.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub(crate) struct RangeCounts {
+    pub used: usize,
+    pub downweighted: usize,
+    pub rejected: usize,
+    pub nis: Vec<f64>,
+}
+
+/// Assembles a [`TightOutput`] with its `info` lines (counts, biases, `extra`).
+pub(crate) fn tight_output(method: String, pos: Vec<Option<Vec3>>, cov_m2: Vec<Option<nalgebra::Matrix3<f64>>>, biases: Vec<BiasEstimate>, counts: &RangeCounts, extra: Vec<(String, String)>) -> TightOutput {
     let covered = pos.iter().map(Option::is_some).collect();
-    let _ = grid;
     let mut info = vec![
-        ("ranges_used".to_string(), fw.used.to_string()),
-        ("ranges_downweighted_huber".to_string(), fw.downweighted.to_string()),
-        ("ranges_rejected_gate".to_string(), fw.rejected.to_string()),
+        ("ranges_used".to_string(), counts.used.to_string()),
+        ("ranges_downweighted_huber".to_string(), counts.downweighted.to_string()),
+        ("ranges_rejected_gate".to_string(), counts.rejected.to_string()),
     ];
     for b in &biases {
         info.push((format!("range_bias {}", b.label), format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m)));
     }
-    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2: cov, biases, ranges_used: fw.used, ranges_downweighted: fw.downweighted, ranges_rejected: fw.rejected, nis: fw.nis.clone() }
+    info.extend(extra);
+    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2, biases, ranges_used: counts.used, ranges_downweighted: counts.downweighted, ranges_rejected: counts.rejected, nis: counts.nis.clone() }
+}
+
+fn output(method: String, fw: &Forward, states: &[(DVector<f64>, DMatrix<f64>)], biases: Vec<BiasEstimate>) -> TightOutput {
+    let pos = fw.grid_node.iter().map(|n| n.map(|i| Vec3::new(states[i].0[0], states[i].0[1], states[i].0[2]))).collect::<Vec<_>>();
+    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+    tight_output(method, pos, cov, biases, &fw.counts, Vec::new())
 }
 
 /// `range-ekf`: the forward filter. `fixes` (e.g. from `uwb-robust`) give the initial position.
 pub fn range_ekf(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
     let fw = forward(rec, grid, fixes, cfg, None);
     let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
-    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg, x, p));
-    output(format!("range-ekf{}", cfg.suffix()), grid, &fw, &states, biases)
+    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.bias, 6, x, p));
+    output(format!("range-ekf{}", cfg.suffix()), &fw, &states, biases)
 }
 
 /// `range-rts`: the forward filter followed by the RTS smoother, iterated
@@ -358,6 +375,6 @@ pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }
-    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg, x, p));
-    output(format!("range-rts{}", cfg.suffix()), grid, &fw, &states, biases)
+    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.bias, 6, x, p));
+    output(format!("range-rts{}", cfg.suffix()), &fw, &states, biases)
 }
