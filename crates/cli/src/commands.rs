@@ -159,9 +159,9 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
     cfg.robust.max_range_age_steps = eval.range_age;
     if eval.no_gate {
         cfg.robust.gate_m = None;
-        cfg.range.robust.gate_chi2 = f64::INFINITY;
+        cfg.range.ranges.robust.gate_chi2 = f64::INFINITY;
         cfg.range.robust_gate_in_passes = f64::INFINITY;
-        cfg.eskf.robust.gate_chi2 = f64::INFINITY;
+        cfg.eskf.ranges.robust.gate_chi2 = f64::INFINITY;
     }
     if eval.no_huber {
         cfg.robust.huber_k_m = None;
@@ -173,10 +173,10 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
             bail!("--height-prior Z,SIGMA needs a finite Z and a SIGMA > 0");
         }
         cfg.robust.height_prior = Some((z, sigma));
-        cfg.range.height_prior = Some(aoifusion_estimate::measurement::HeightPrior { z0_m: z, sigma_m: sigma });
-        cfg.eskf.height_prior = cfg.range.height_prior;
+        cfg.range.ranges.height_prior = Some(aoifusion_estimate::measurement::HeightPrior { z0_m: z, sigma_m: sigma });
+        cfg.eskf.ranges.height_prior = cfg.range.ranges.height_prior;
     }
-    cfg.range.bias = match eval.range_bias.as_str() {
+    cfg.range.ranges.bias = match eval.range_bias.as_str() {
         "none" => aoifusion_estimate::range_filter::BiasMode::None,
         "common" => aoifusion_estimate::range_filter::BiasMode::Common,
         "anchor" => aoifusion_estimate::range_filter::BiasMode::PerAnchor,
@@ -185,9 +185,10 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
     if !(eval.q_accel > 0.0 && eval.sigma_range > 0.0) {
         bail!("--q-accel and --sigma-range must be positive");
     }
-    cfg.eskf.bias = cfg.range.bias;
+    cfg.eskf.ranges.bias = cfg.range.ranges.bias;
     cfg.range.q_accel = eval.q_accel;
-    cfg.range.sigma_range_m = eval.sigma_range;
+    cfg.range.ranges.sigma_range_m = eval.sigma_range;
+    cfg.eskf.ranges.sigma_range_m = eval.sigma_range;
     if eval.passes == 0 {
         bail!("--passes must be at least 1");
     }

@@ -20,9 +20,9 @@ use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3};
 
-use crate::measurement::{HeightPrior, RangeModel, RobustDecision, RobustNoise};
+use crate::measurement::{RangeModel, RobustDecision};
 use crate::multilateration::Fix;
-use crate::range_filter::{bias_estimates, method_suffix, scalar_update, tight_output, BiasMode, RangeCounts, TightOutput};
+use crate::range_filter::{bias_estimates, scalar_update, tight_output, RangeCounts, RangeUpdateConfig, TightOutput};
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
 use crate::EstimateError;
 
@@ -56,18 +56,8 @@ pub struct EskfConfig {
     pub sigma_ba0: f64,
     /// See `sigma_v0_mps`.
     pub sigma_bg0: f64,
-    /// Range noise sigma, m (default 0.15).
-    pub sigma_range_m: f64,
-    /// Gate and Huber weighting of the ranges.
-    pub robust: RobustNoise,
-    /// Optional height prior at every grid step.
-    pub height_prior: Option<HeightPrior>,
-    /// Range-bias states.
-    pub bias: BiasMode,
-    /// Prior sigma of each range bias, m (default 0.5).
-    pub bias_prior_sigma_m: f64,
-    /// Range-bias random walk, m/sqrt(s) (default 1e-3).
-    pub bias_walk: f64,
+    /// How ranges enter the filter.
+    pub ranges: RangeUpdateConfig,
     /// After this many consecutive rejected ranges, position and velocity uncertainty is
     /// inflated by (2 m)^2 and (1 m/s)^2 as extra process noise (lost-track recovery, default 8).
     pub reject_streak_reset: usize,
@@ -84,12 +74,7 @@ impl Default for EskfConfig {
             sigma_theta0_rad: 0.02,
             sigma_ba0: 0.05,
             sigma_bg0: 0.002,
-            sigma_range_m: 0.15,
-            robust: RobustNoise::default(),
-            height_prior: None,
-            bias: BiasMode::None,
-            bias_prior_sigma_m: 0.5,
-            bias_walk: 1e-3,
+            ranges: RangeUpdateConfig::default(),
             reject_streak_reset: 8,
         }
     }
@@ -189,14 +174,14 @@ fn continuous_noise(n: usize, cfg: &EskfConfig) -> DMatrix<f64> {
         qc[(BG + i, BG + i)] = cfg.gyro_bias_walk.powi(2);
     }
     for i in CORE_DIM..n {
-        qc[(i, i)] = cfg.bias_walk.powi(2);
+        qc[(i, i)] = cfg.ranges.bias_walk.powi(2);
     }
     qc
 }
 
 /// Method name suffix for the options (as for the range-only filter).
 pub fn suffix(cfg: &EskfConfig) -> String {
-    method_suffix(cfg.height_prior.is_some(), cfg.bias)
+    cfg.ranges.suffix()
 }
 
 /// Everything the forward pass produced.
@@ -233,9 +218,9 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         return Err(EstimateError::MissingInput { method: "tc-eskf", what: "an IMU" });
     }
     let na = rec.anchors.len();
-    let nb = cfg.bias.states(na);
+    let nb = cfg.ranges.bias.states(na);
     let n = CORE_DIM + nb;
-    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
+    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.ranges.sigma_range_m }).collect();
     let qc = continuous_noise(n, cfg);
     let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
     let Some(k0) = inp.fixes.iter().position(Option::is_some) else { return Ok(fw) };
@@ -259,7 +244,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     }
     p.view_mut((P, P), (3, 3)).copy_from(&(fix.cov_m2 + Mat3::identity() * 0.25));
     for j in CORE_DIM..n {
-        p[(j, j)] = cfg.bias_prior_sigma_m.powi(2);
+        p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
     let mut phi_acc = DMatrix::identity(n, n);
     let mut q_acc = DMatrix::zeros(n, n);
@@ -303,16 +288,16 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let r = rec.uwb[ri];
             ri += 1;
             let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
-            let bias = cfg.bias.index(a).map_or(0.0, |j| x.br[j]);
+            let bias = cfg.ranges.bias.index(a).map_or(0.0, |j| x.br[j]);
             let mut h = DVector::zeros(n);
             h.fixed_rows_mut::<3>(P).copy_from(&models[a].jacobian_position(&x.p));
-            if let Some(j) = cfg.bias.index(a) {
+            if let Some(j) = cfg.ranges.bias.index(a) {
                 h[CORE_DIM + j] = 1.0;
             }
             let nu = r.range_m - models[a].predict(&x.p, bias);
-            let r0 = cfg.sigma_range_m.powi(2);
+            let r0 = cfg.ranges.sigma_range_m.powi(2);
             let s = h.dot(&(&p * &h)) + r0;
-            match cfg.robust.decide(nu, s) {
+            match cfg.ranges.robust.decide(nu, s) {
                 RobustDecision::Reject => {
                     fw.counts.rejected += 1;
                     streak += 1;
@@ -342,7 +327,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         }
         let at_grid = t >= grid.t_s[k];
         if at_grid {
-            if let Some(hp) = cfg.height_prior {
+            if let Some(hp) = cfg.ranges.height_prior {
                 let mut h = DVector::zeros(n);
                 h[P + 2] = 1.0;
                 let mut dx = DVector::zeros(n);
@@ -369,7 +354,7 @@ fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, state
     let biases = bias_from.map_or(Vec::new(), |(x, p)| {
         let mut full = DVector::zeros(CORE_DIM + x.br.len());
         full.rows_mut(CORE_DIM, x.br.len()).copy_from(&x.br);
-        bias_estimates(rec, cfg.bias, CORE_DIM, &full, p)
+        bias_estimates(rec, cfg.ranges.bias, CORE_DIM, &full, p)
     });
     let extra = states.last().map_or(Vec::new(), |(x, _)| {
         vec![

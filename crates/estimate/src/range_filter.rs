@@ -47,11 +47,10 @@ impl BiasMode {
     }
 }
 
-/// Range-only filter settings.
+/// How ranges enter a tightly coupled filter: noise, robust weighting, height prior and
+/// range-bias states (shared by the range-only and the IMU-driven filters).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RangeFilterConfig {
-    /// White-noise acceleration PSD q, m^2/s^3 (default 1.0).
-    pub q_accel: f64,
+pub struct RangeUpdateConfig {
     /// Range noise sigma, m (default 0.15).
     pub sigma_range_m: f64,
     /// Gate and Huber weighting.
@@ -64,6 +63,28 @@ pub struct RangeFilterConfig {
     pub bias_prior_sigma_m: f64,
     /// Bias random walk, m/sqrt(s) (default 1e-3).
     pub bias_walk: f64,
+}
+
+impl Default for RangeUpdateConfig {
+    fn default() -> Self {
+        Self { sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3 }
+    }
+}
+
+impl RangeUpdateConfig {
+    /// Method name suffix of these options.
+    pub fn suffix(&self) -> String {
+        method_suffix(self.height_prior.is_some(), self.bias)
+    }
+}
+
+/// Range-only filter settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RangeFilterConfig {
+    /// White-noise acceleration PSD q, m^2/s^3 (default 1.0).
+    pub q_accel: f64,
+    /// How ranges enter the filter.
+    pub ranges: RangeUpdateConfig,
     /// Initial velocity sigma, m/s (default 3).
     pub sigma_v0_mps: f64,
     /// After this many consecutive rejected ranges the position and velocity uncertainty is
@@ -80,7 +101,7 @@ pub struct RangeFilterConfig {
 
 impl Default for RangeFilterConfig {
     fn default() -> Self {
-        Self { q_accel: 1.0, sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3, sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 1, robust_gate_in_passes: 25.0 }
+        Self { q_accel: 1.0, ranges: RangeUpdateConfig::default(), sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 1, robust_gate_in_passes: 25.0 }
     }
 }
 
@@ -102,7 +123,7 @@ pub fn method_suffix(height_prior: bool, bias: BiasMode) -> String {
 impl RangeFilterConfig {
     /// Method name suffix of these options.
     pub fn suffix(&self) -> String {
-        method_suffix(self.height_prior.is_some(), self.bias)
+        self.ranges.suffix()
     }
 }
 
@@ -162,7 +183,7 @@ fn process_noise(dim: usize, dt: f64, cfg: &RangeFilterConfig) -> DMatrix<f64> {
         q[(3 + i, 3 + i)] = qa * dt;
     }
     for i in 6..dim {
-        q[(i, i)] = cfg.bias_walk * cfg.bias_walk * dt;
+        q[(i, i)] = cfg.ranges.bias_walk * cfg.ranges.bias_walk * dt;
     }
     q
 }
@@ -193,8 +214,8 @@ fn linearization_point(lin: &[(f64, DVector<f64>, nalgebra::Matrix3<f64>)], t: f
 /// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
 fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[(f64, DVector<f64>, nalgebra::Matrix3<f64>)]>) -> Forward {
     let na = rec.anchors.len();
-    let dim = 6 + cfg.bias.states(na);
-    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.sigma_range_m }).collect();
+    let dim = 6 + cfg.ranges.bias.states(na);
+    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.ranges.sigma_range_m }).collect();
     let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
     let Some(k0) = fixes.iter().position(Option::is_some) else { return fw };
     let fix = fixes[k0].expect("a fix at k0");
@@ -206,7 +227,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
         p[(i, i)] = cfg.sigma_v0_mps.powi(2);
     }
     for i in 6..dim {
-        p[(i, i)] = cfg.bias_prior_sigma_m.powi(2);
+        p[(i, i)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
     let mut t = grid.t_s[k0];
     let mut last_node: Option<(DVector<f64>, DMatrix<f64>)> = None;
@@ -248,7 +269,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
             predict(&mut x, &mut p, &mut t, r.t_s, &mut pending_phi, &mut pending_q);
             let pos = Vec3::new(x[0], x[1], x[2]);
-            let bias = cfg.bias.index(a).map_or(0.0, |i| x[6 + i]);
+            let bias = cfg.ranges.bias.index(a).map_or(0.0, |i| x[6 + i]);
             // linearize about the previous pass's trajectory when there is one:
             // h(x) ~ h(x_lin) + H (x - x_lin)
             let smoothed = lin.and_then(|l| linearization_point(l, r.t_s));
@@ -256,7 +277,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             let mut h = DVector::zeros(dim);
             let u = models[a].jacobian_position(&p_lin);
             h.fixed_rows_mut::<3>(0).copy_from(&u);
-            if let Some(i) = cfg.bias.index(a) {
+            if let Some(i) = cfg.ranges.bias.index(a) {
                 h[6 + i] = 1.0;
             }
             let nu = r.range_m - models[a].predict(&p_lin, bias) - u.dot(&(pos - p_lin));
@@ -270,9 +291,9 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
                     // the residual at the smoothed trajectory, against its smoothed variance
                     let res = r.range_m - models[a].predict(&pl, bias);
                     let s_smooth = (u.transpose() * ps * u)[(0, 0)] + r0;
-                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.robust }.decide(res, s_smooth)
+                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.ranges.robust }.decide(res, s_smooth)
                 }
-                None => cfg.robust.decide(nu, s),
+                None => cfg.ranges.robust.decide(nu, s),
             };
             match decision {
                 RobustDecision::Reject => {
@@ -304,7 +325,7 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             }
         }
         predict(&mut x, &mut p, &mut t, tk, &mut pending_phi, &mut pending_q);
-        if let Some(hp) = cfg.height_prior {
+        if let Some(hp) = cfg.ranges.height_prior {
             let mut h = DVector::zeros(dim);
             h[2] = 1.0;
             let nu = hp.z0_m - x[2];
@@ -361,7 +382,7 @@ fn output(method: String, fw: &Forward, states: &[(DVector<f64>, DMatrix<f64>)],
 pub fn range_ekf(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
     let fw = forward(rec, grid, fixes, cfg, None);
     let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
-    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.bias, 6, x, p));
+    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.ranges.bias, 6, x, p));
     output(format!("range-ekf{}", cfg.suffix()), &fw, &states, biases)
 }
 
@@ -375,6 +396,6 @@ pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }
-    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.bias, 6, x, p));
+    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.ranges.bias, 6, x, p));
     output(format!("range-rts{}", cfg.suffix()), &fw, &states, biases)
 }

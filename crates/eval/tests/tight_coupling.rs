@@ -7,7 +7,7 @@
 use aoifusion_core::{Anchor, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, Units, Vec3};
 use aoifusion_estimate::measurement::{HeightPrior, RobustNoise};
 use aoifusion_estimate::multilateration::Fix;
-use aoifusion_estimate::range_filter::{range_ekf, range_rts, BiasMode, RangeFilterConfig};
+use aoifusion_estimate::range_filter::{range_ekf, range_rts, BiasMode, RangeFilterConfig, RangeUpdateConfig};
 use aoifusion_eval::pipeline::{prepare, run_methods, Method, PipelineConfig};
 use aoifusion_eval::protocol::{evaluate, Protocol};
 use aoifusion_preprocess::{GridConfig, TimeGrid};
@@ -64,7 +64,7 @@ fn model_recording(seed: u64) -> (Recording, Vec<(Vec3, Vec3)>) {
 }
 
 fn gaussian_config() -> RangeFilterConfig {
-    RangeFilterConfig { q_accel: Q, sigma_range_m: SIGMA_R, robust: RobustNoise { gate_chi2: f64::INFINITY, huber_k: f64::INFINITY }, smoother_passes: 1, ..RangeFilterConfig::default() }
+    RangeFilterConfig { q_accel: Q, ranges: RangeUpdateConfig { sigma_range_m: SIGMA_R, robust: RobustNoise { gate_chi2: f64::INFINITY, huber_k: f64::INFINITY }, ..RangeUpdateConfig::default() }, smoother_passes: 1, ..RangeFilterConfig::default() }
 }
 
 /// The initial fix: truth plus N(0, 0.5^2) per axis, matching the filter's initial P.
@@ -136,7 +136,8 @@ fn the_linear_case_equals_a_plain_kalman_filter() {
     rec.uwb.clear();
     let fixes = initial_fix(&grid, states[0].0, 5);
     let hp = HeightPrior { z0_m: 2.0, sigma_m: 0.3 };
-    let cfg = RangeFilterConfig { height_prior: Some(hp), ..gaussian_config() };
+    let mut cfg = gaussian_config();
+    cfg.ranges.height_prior = Some(hp);
     let out = range_ekf(&rec, &grid, &fixes, &cfg);
     let z0 = fixes[0].unwrap().pos_m.z;
     // KF on [z, vz]
@@ -173,7 +174,8 @@ fn planted_range_biases_are_recovered_within_their_uncertainty() {
     let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
     let fixes = initial_fix(&grid, states[0].0, 7);
     for mode in [BiasMode::PerAnchor, BiasMode::Common] {
-        let cfg = RangeFilterConfig { bias: mode, ..gaussian_config() };
+        let mut cfg = gaussian_config();
+        cfg.ranges.bias = mode;
         let out = range_rts(&rec, &grid, &fixes, &cfg);
         match mode {
             BiasMode::PerAnchor => {
