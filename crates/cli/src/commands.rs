@@ -132,17 +132,35 @@ fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Result<()
 }
 
 fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
+    Ok(split_methods(names)?.0)
+}
+
+/// Splits `--methods` into the classical methods and whether aoi-fusionnet is asked for.
+fn split_methods(names: &[String]) -> Result<(Vec<Method>, bool)> {
     let mut out = Vec::new();
+    let mut learned = false;
     for n in names.iter().map(|s| s.trim()).filter(|s| !s.is_empty()) {
-        let m: Method = n.parse().map_err(anyhow::Error::msg)?;
+        if n == crate::learned::AOI_FUSIONNET {
+            learned = true;
+            continue;
+        }
+        let m: Method = n.parse().map_err(|e: String| anyhow::anyhow!("{e}, {}", crate::learned::AOI_FUSIONNET))?;
         if !out.contains(&m) {
             out.push(m);
         }
     }
-    if out.is_empty() {
+    if out.is_empty() && !learned {
         bail!("--methods names no method");
     }
-    Ok(out)
+    Ok((out, learned))
+}
+
+/// Training settings from the command line.
+fn train_config(eval: &EvalArgs, seed: u64) -> Result<aoifusion_nn::training::TrainConfig> {
+    if eval.epochs == 0 || eval.stride == 0 {
+        bail!("--epochs and --stride must be at least 1");
+    }
+    Ok(aoifusion_nn::training::TrainConfig { window: eval.window, stride: eval.stride, max_epochs: eval.epochs, seed, ..Default::default() })
 }
 
 /// Settings for a recording: the grid rate defaults to its UWB rate.
@@ -244,7 +262,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         (None, false) => ALL_METHODS.split(',').map(String::from).collect(),
     };
     let source = SourceArgs { scenario: Some("nordkette".into()), scenario_file: None, recording: None };
-    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1 };
+    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1, epochs: 200, stride: 10 };
     let report = run(&source, seed, &methods, &eval, out, true)?;
     if let Some(index) = report {
         println!("report: {}", index.display());
@@ -255,8 +273,9 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
 /// Runs the main job; returns the report's index.html when one was written.
 fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path, with_report: bool) -> Result<Option<std::path::PathBuf>> {
     let start = Instant::now();
-    let methods = parse_methods(methods)?;
+    let (methods, learned) = split_methods(methods)?;
     pipeline_config(eval, None)?;
+    let tcfg = train_config(eval, seed)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let (rec, source_name, seed_used) = match (&source.recording, &source.scenario_file) {
         // a recording is read as is; a simulation is also written into the output folder
@@ -284,8 +303,13 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
         eprintln!("warning: acceleration bias optimization skipped: {info}");
     }
-    stage(3, 5, &format!("estimating: {}", methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", ")), &start);
-    let estimates = run_methods(&rec, &prep, &methods, &cfg)?;
+    stage(3, 5, &format!("estimating: {}{}", methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", "), if learned { ", aoi-fusionnet" } else { "" }), &start);
+    let mut estimates = run_methods(&rec, &prep, &methods, &cfg)?;
+    if learned {
+        eprintln!("      training aoi-fusionnet on the training part (validation: the next 15 %)");
+        let (est, _) = crate::learned::train_and_predict(&prep, &tcfg, None, crate::learned::AOI_FUSIONNET, out, true)?;
+        estimates.push(est);
+    }
     stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
     let evaluated = evaluate_all(&prep, &estimates, &cfg);
     let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
@@ -304,7 +328,11 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     for e in &estimates {
         tables::write_trajectory_csv(&out.join(format!("trajectory_{}.csv", e.method)), &prep.grid, e)?;
     }
-    let mut prov = provenance(&prep, &source_name, seed_used, &methods, &cfg, start.elapsed().as_secs_f64());
+    let mut names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
+    if learned {
+        names.push(crate::learned::AOI_FUSIONNET.into());
+    }
+    let mut prov = provenance(&prep, &source_name, seed_used, &names, &cfg, start.elapsed().as_secs_f64());
     prov.method_info = estimates.iter().filter(|e| !e.info.is_empty()).map(|e| (e.method.clone(), e.info.iter().cloned().collect())).collect();
     std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&prov)? + "\n")?;
     let index = if with_report { Some(aoifusion_report::write_report(out)?.index) } else { None };
@@ -313,7 +341,7 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     Ok(index)
 }
 
-fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Method], cfg: &PipelineConfig, wall_time_s: f64) -> Provenance {
+fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[String], cfg: &PipelineConfig, wall_time_s: f64) -> Provenance {
     let visible = prep.grid.visible_count();
     let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len().max(1) as f64;
     let v3 = |v: aoifusion_core::Vec3| [v.x, v.y, v.z];
@@ -334,7 +362,7 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Metho
         config: format!("{cfg:#?}"),
         source: source.to_string(),
         seed,
-        methods: methods.iter().map(|m| m.name().to_string()).collect(),
+        methods: methods.to_vec(),
         grid_hz: cfg.grid.rate_hz,
         window_steps: cfg.window_steps,
         grid_steps: prep.grid.len(),

@@ -4,6 +4,7 @@
 //! it alone decides how errors are shown (message on stderr, exit code 1; 2 for usage).
 
 mod commands;
+mod learned;
 
 use std::path::PathBuf;
 
@@ -87,7 +88,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts, aoi-fusionnet).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -234,6 +235,12 @@ struct EvalArgs {
     /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
     #[arg(long, default_value_t = 1)]
     passes: usize,
+    /// aoi-fusionnet: most training epochs (early stopping may end sooner).
+    #[arg(long, default_value_t = 200)]
+    epochs: usize,
+    /// aoi-fusionnet: stride between training windows, steps.
+    #[arg(long, default_value_t = 10)]
+    stride: usize,
 }
 
 fn main() {

@@ -89,6 +89,21 @@ pub struct RunData {
     pub imu: Option<ImuSteps>,
     /// run.json as parsed JSON.
     pub provenance: serde_json::Value,
+    /// Training logs per learned method: (epoch, train loss, validation loss).
+    pub training: Vec<(String, Vec<(f64, f64, f64)>)>,
+    /// Gate weights per learned method: (t, w_imu, anchors ranged).
+    pub gates: Vec<(String, Vec<(f64, f64, f64)>)>,
+}
+
+/// Reads the numeric columns `cols` of a CSV file.
+fn numeric_rows(path: &Path, cols: &[usize]) -> Result<Vec<Vec<f64>>, ReportError> {
+    let mut r = csv::Reader::from_path(path).map_err(|e| input_err(path, e))?;
+    let mut out = Vec::new();
+    for rec in r.records() {
+        let rec = rec.map_err(|e| input_err(path, e))?;
+        out.push(cols.iter().map(|&c| cell(&rec, c).unwrap_or(f64::NAN)).collect());
+    }
+    Ok(out)
 }
 
 fn input_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
@@ -158,7 +173,19 @@ impl RunData {
         } else {
             None
         };
-        Ok(Self { dir: dir.to_path_buf(), rows, abs_errors, tracks, imu, provenance })
+        let mut training = Vec::new();
+        let mut gates = Vec::new();
+        for m in &methods {
+            let tpath = dir.join(format!("training_log_{m}.csv"));
+            if tpath.exists() {
+                training.push((m.clone(), numeric_rows(&tpath, &[0, 1, 2])?.into_iter().map(|v| (v[0], v[1], v[2])).collect()));
+            }
+            let gpath = dir.join(format!("gates_{m}.csv"));
+            if gpath.exists() {
+                gates.push((m.clone(), numeric_rows(&gpath, &[1, 2, 4])?.into_iter().map(|v| (v[0], v[1], v[2])).collect()));
+            }
+        }
+        Ok(Self { dir: dir.to_path_buf(), rows, abs_errors, tracks, imu, provenance, training, gates })
     }
 
     /// Methods in table order.

@@ -174,9 +174,36 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
         figs.push(Figure { id: "fig_trajectory_plan".into(), title: "Trajectories, plan view".into(), caption: "Reference and every method's estimate (scored steps), x against y over the whole run.".into(), kind: Kind::Lines { x_label: "x (m)".into(), y_label: "y (m)".into(), series: plan } });
         figs.push(Figure { id: "fig_trajectory_height".into(), title: "Trajectories, height".into(), caption: "Reference and every method's height (scored steps) over time.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "z (m)".into(), series: height } });
     }
-    let learned = methods.iter().any(|m| m.starts_with("aoi-fusionnet"));
-    if !learned {
+    for (m, log) in &run.training {
+        let series = vec![
+            Series { name: "training".into(), color: RGBColor(55, 126, 184), points: log.iter().map(|l| (l.0, l.1)).collect(), mark: Mark::Line },
+            Series { name: "validation".into(), color: RGBColor(228, 26, 28), points: log.iter().map(|l| (l.0, l.2)).collect(), mark: Mark::Line },
+        ];
+        figs.push(Figure { id: format!("fig_loss_{m}"), title: format!("{m}: training and validation loss"), caption: format!("Composite Huber loss of {m} per epoch on the training and validation parts."), kind: Kind::Lines { x_label: "epoch".into(), y_label: "loss".into(), series } });
+    }
+    for (m, g) in &run.gates {
+        let t0 = g.first().map_or(0.0, |x| x.0);
+        let series = vec![
+            Series { name: "w_IMU".into(), color: RGBColor(55, 126, 184), points: g.iter().map(|x| (x.0 - t0, x.1)).collect(), mark: Mark::Line },
+            Series { name: "w_UWB".into(), color: RGBColor(255, 127, 0), points: g.iter().map(|x| (x.0 - t0, 1.0 - x.1)).collect(), mark: Mark::Line },
+            Series { name: "anchors ranged / 4".into(), color: RGBColor(100, 100, 100), points: g.iter().map(|x| (x.0 - t0, x.2 / 4.0)).collect(), mark: Mark::Line },
+        ];
+        figs.push(Figure { id: format!("fig_gate_time_{m}"), title: format!("{m}: gate weights over the test segment"), caption: format!("IMU and UWB weights of the {m} gate and the anchors ranged (divided by 4) over the test segment."), kind: Kind::Lines { x_label: "time since test start (s)".into(), y_label: "weight".into(), series } });
+        let mean = |f: &dyn Fn(f64) -> bool| {
+            let v: Vec<f64> = g.iter().filter(|x| f(x.2)).map(|x| x.1).collect();
+            if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+        };
+        figs.push(Figure {
+            id: format!("fig_gate_regime_{m}"),
+            title: format!("{m}: mean IMU weight by anchor regime"),
+            caption: format!("Mean IMU gate weight of {m} on the test segment for steps with fewer than 3 and with at least 3 anchors ranged."),
+            kind: Kind::Bars { y_label: "mean w_IMU".into(), categories: vec!["< 3 anchors".into(), ">= 3 anchors".into()], groups: vec![("w_IMU".into(), vec![mean(&|a| a < 3.0), mean(&|a| a >= 3.0)], RGBColor(55, 126, 184))] },
+        });
+    }
+    if run.gates.is_empty() {
         skipped.push(("mean IMU gate weight by anchor regime; gate weights over time".into(), "need aoi-fusionnet (not in this run)".into()));
+    }
+    if run.training.is_empty() {
         skipped.push(("training and validation loss per epoch".into(), "need a learned method (not in this run)".into()));
     }
     skipped.push(("residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations".into(), "need the DGAN work (not implemented yet)".into()));

@@ -1,0 +1,152 @@
+//! Windows of the time grid for AoI-FusionNet, and the normalization fitted on the training
+//! part only.
+//!
+//! A window starting at grid step t0 holds the inputs of steps t0+1 ..= t0+T and the target
+//! increments dp_k = p(t0+k+1) - p(t0+k), k = 0..T: the increment into step t0+k+1 is
+//! predicted from data known at that step (causal), and the trajectory is the true p(t0)
+//! plus the cumulative sum.
+
+use std::ops::Range;
+
+use aoifusion_preprocess::grid::AOI_NEVER;
+use aoifusion_preprocess::TimeGrid;
+use burn::prelude::*;
+use burn::tensor::TensorData;
+use serde::{Deserialize, Serialize};
+
+use crate::NnError;
+
+/// Normalization and scales fitted on the training part, saved with the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    /// Anchor ids in column order (a model works only on recordings with the same ones).
+    pub anchor_ids: Vec<u32>,
+    /// Per-anchor mean of the held range on the training part, m.
+    pub range_mean_m: Vec<f64>,
+    /// Per-anchor standard deviation of the held range on the training part, m.
+    pub range_std_m: Vec<f64>,
+    /// Step scale s per axis: 1.5 x the 99th percentile of |dp| on the training part, m.
+    pub step_scale_m: [f64; 3],
+    /// q_prior: per-anchor training availability averaged over anchors.
+    pub q_prior: f64,
+    /// AoI values above this (steps) are clipped (exp(-tau/lambda) is 0 there anyway).
+    pub aoi_cap_steps: f64,
+    /// Grid step, s (the model is tied to it).
+    pub dt_s: f64,
+}
+
+fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[((q / 100.0) * (v.len() - 1) as f64).round() as usize]
+}
+
+impl Normalization {
+    /// Fits the statistics on the grid steps of `train`.
+    pub fn fit(grid: &TimeGrid, train: Range<usize>) -> Result<Self, NnError> {
+        let na = grid.anchor_ids.len();
+        if grid.imu.is_none() {
+            return Err(NnError::Input("aoi-fusionnet needs an IMU".into()));
+        }
+        let mut mean = vec![0.0; na];
+        let mut std = vec![1.0; na];
+        let mut avail = vec![0.0; na];
+        for a in 0..na {
+            let vals: Vec<f64> = train.clone().filter(|&k| grid.held_available(k, a)).map(|k| grid.held_range_m[k][a]).collect();
+            avail[a] = train.clone().filter(|&k| grid.mask[k][a]).count() as f64 / train.len().max(1) as f64;
+            if vals.len() > 1 {
+                let m = vals.iter().sum::<f64>() / vals.len() as f64;
+                let s = (vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (vals.len() - 1) as f64).sqrt();
+                mean[a] = m;
+                std[a] = s.max(1e-3);
+            }
+        }
+        let mut scale = [1.0; 3];
+        for (i, s) in scale.iter_mut().enumerate() {
+            let v: Vec<f64> = train.clone().filter_map(|k| Some((grid.truth_m.get(k + 1)?.as_ref()? - grid.truth_m[k].as_ref()?)[i].abs())).collect();
+            let p = percentile(v, 99.0);
+            if p.is_finite() && p > 0.0 {
+                *s = 1.5 * p;
+            }
+        }
+        Ok(Self { anchor_ids: grid.anchor_ids.clone(), range_mean_m: mean, range_std_m: std, step_scale_m: scale, q_prior: avail.iter().sum::<f64>() / na.max(1) as f64, aoi_cap_steps: 1000.0, dt_s: grid.dt_s })
+    }
+
+    /// Checks that a grid has the same anchors and step as the model was trained with.
+    pub fn check(&self, grid: &TimeGrid) -> Result<(), NnError> {
+        if grid.anchor_ids != self.anchor_ids {
+            return Err(NnError::Input(format!("the model was trained with anchors {:?}, the recording has {:?}", self.anchor_ids, grid.anchor_ids)));
+        }
+        if (grid.dt_s - self.dt_s).abs() > 1e-9 {
+            return Err(NnError::Input(format!("the model was trained on a {} s grid, this one is {} s (use the same --grid-hz)", self.dt_s, grid.dt_s)));
+        }
+        if grid.imu.is_none() {
+            return Err(NnError::Input("aoi-fusionnet needs an IMU, which this recording does not have".into()));
+        }
+        Ok(())
+    }
+}
+
+/// One batch: inputs `[batch, time, ...]` and, for training, target increments.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Gravity-compensated acceleration, local frame, m/s^2: `[B, T, 3]`.
+    pub imu: Tensor<3>,
+    /// Normalized held range (0 where no value is held yet): `[B, T, A]`.
+    pub range: Tensor<3>,
+    /// AoI in steps (clipped): `[B, T, A]`.
+    pub aoi: Tensor<3>,
+    /// 1 where the anchor was ranged in the step: `[B, T, A]`.
+    pub mask: Tensor<3>,
+    /// 1 where a held value exists: `[B, T, A]`.
+    pub avail: Tensor<3>,
+    /// Target increments, m: `[B, T, 3]` (zeros where unknown at inference).
+    pub target: Tensor<3>,
+}
+
+/// Window starts t0 in `segment` with all T + 1 reference points known, every `stride`.
+pub fn window_starts(grid: &TimeGrid, segment: Range<usize>, t: usize, stride: usize) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut t0 = segment.start;
+    while t0 + t < segment.end {
+        if (t0..=t0 + t).all(|k| grid.truth_m[k].is_some()) {
+            out.push(t0);
+        }
+        t0 += stride.max(1);
+    }
+    out
+}
+
+/// Builds a batch of windows of length `t` starting at `starts` (inputs from steps t0+1..).
+/// Steps past the grid's end are padded with the last step (only for inference).
+pub fn make_batch(grid: &TimeGrid, norm: &Normalization, starts: &[usize], t: usize, device: &Device) -> Batch {
+    let na = grid.anchor_ids.len();
+    let b = starts.len();
+    let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
+    let n = grid.len();
+    let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (Vec::with_capacity(b * t * 3), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * 3));
+    for &t0 in starts {
+        for k in 0..t {
+            let s = (t0 + k + 1).min(n - 1);
+            let a = imu_steps[s].acc_n_mps2;
+            imu.extend([a.x as f32, a.y as f32, a.z as f32]);
+            for j in 0..na {
+                let held = grid.held_available(s, j);
+                range.push(if held { ((grid.held_range_m[s][j] - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32 } else { 0.0 });
+                let age = grid.aoi_steps[s][j];
+                aoi.push(if age == AOI_NEVER { norm.aoi_cap_steps as f32 } else { (age as f64).min(norm.aoi_cap_steps) as f32 });
+                mask.push(if grid.mask[s][j] { 1.0 } else { 0.0 });
+                avail.push(if held { 1.0 } else { 0.0 });
+            }
+            let dp = match (grid.truth_m.get(t0 + k + 1).copied().flatten(), grid.truth_m.get(t0 + k).copied().flatten()) {
+                (Some(p1), Some(p0)) if t0 + k + 1 < n => p1 - p0,
+                _ => aoifusion_core::Vec3::zeros(),
+            };
+            target.extend([dp.x as f32, dp.y as f32, dp.z as f32]);
+        }
+    }
+    let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, t, c]), device);
+    Batch { imu: t3(imu, 3), range: t3(range, na), aoi: t3(aoi, na), mask: t3(mask, na), avail: t3(avail, na), target: t3(target, 3) }
+}

@@ -1,0 +1,21 @@
+//! AoI-FusionNet (paper, section "AoI-FusionNet") in burn on the pure-Rust `flex` CPU
+//! backend: [`model`] (the network and its config), [`data`] (windows of the training part,
+//! normalization fitted on it), [`training`] (AdamW, composite Huber loss, warm-up and cosine
+//! schedule, early stopping on the validation endpoint error, checkpoints) and
+//! [`inference`] (increments chained into a trajectory, gate weights per step).
+
+pub mod data;
+pub mod inference;
+pub mod model;
+pub mod training;
+
+/// Errors of the learned methods.
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    /// The recording lacks what the model needs.
+    #[error("{0}")]
+    Input(String),
+    /// Reading or writing a model folder failed.
+    #[error("{path}: {message}")]
+    Io { path: String, message: String },
+}

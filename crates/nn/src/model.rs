@@ -1,0 +1,169 @@
+//! The AoI-FusionNet model and its config.
+//!
+//! Shapes: B batch, T steps, A anchors, H hidden (128), E anchor embedding (3).
+
+use burn::module::Param;
+use burn::nn::{Linear, LinearConfig, Lstm, LstmConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
+use burn::tensor::Distribution;
+use serde::{Deserialize, Serialize};
+
+/// Which availability the AoI decay multiplies in the aggregation weight.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AoiWeighting {
+    /// SPEC default: the held value's availability times exp(-tau/lambda).
+    Held,
+    /// The paper's literal m * exp(-tau/lambda) (equal to m, since tau = 0 where m = 1).
+    Literal,
+}
+
+/// Model configuration (paper's hyperparameter table; switches for the ablation).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    /// Number of anchors A.
+    pub anchors: usize,
+    /// Hidden size H (default 128).
+    pub hidden: usize,
+    /// Anchor embedding size E (default 3).
+    pub embed: usize,
+    /// Learned attention gate on (default true); off: a fixed 0.5 mix.
+    pub use_gate: bool,
+    /// AoI decay on (default true); off: exp(-tau/lambda) replaced by 1.
+    pub use_aoi_decay: bool,
+    /// Aggregation weight (default `Held`).
+    pub aoi_weighting: AoiWeighting,
+    /// Lower bound of alpha when no anchor is ranged (default 0.8).
+    pub alpha_min: f64,
+    /// Step scale s per axis, m (from the training data).
+    pub step_scale_m: [f64; 3],
+    /// q_prior (from the training data).
+    pub q_prior: f64,
+}
+
+impl ModelConfig {
+    /// Defaults for `anchors` anchors, with the data-derived `step_scale_m` and `q_prior`.
+    pub fn new(anchors: usize, step_scale_m: [f64; 3], q_prior: f64) -> Self {
+        Self { anchors, hidden: 128, embed: 3, use_gate: true, use_aoi_decay: true, aoi_weighting: AoiWeighting::Held, alpha_min: 0.8, step_scale_m, q_prior }
+    }
+
+    /// Builds the network on `device`.
+    pub fn init(&self, device: &Device) -> AoiFusionNet {
+        let h = self.hidden;
+        let mlp = |i: usize, o: usize| Mlp { a: LinearConfig::new(i, h).init(device), b: LinearConfig::new(h, o).init(device) };
+        AoiFusionNet {
+            imu_encoder: mlp(3, h),
+            anchor_encoder: mlp(2 + self.embed, h),
+            embedding: Param::from_tensor(Tensor::random([self.anchors, self.embed], Distribution::Normal(0.0, 0.5), device)),
+            // lambda = softplus(raw) + 1 step; raw = 3 gives lambda of about 4 steps at start
+            lambda_raw: Param::from_tensor(Tensor::ones([self.anchors], device) * 3.0),
+            lstm: LstmConfig::new(2 * h + 2, h, true).init(device),
+            gate: Mlp { a: LinearConfig::new(2 * h + 1, h / 2).init(device), b: LinearConfig::new(h / 2, 1).init(device) },
+            head: mlp(2 * h, 3),
+            anchors: self.anchors,
+            hidden: h,
+            use_gate: self.use_gate,
+            use_aoi_decay: self.use_aoi_decay,
+            literal_weighting: self.aoi_weighting == AoiWeighting::Literal,
+            alpha_min: self.alpha_min,
+            step_scale: self.step_scale_m,
+            q_prior: self.q_prior,
+        }
+    }
+}
+
+/// Two linear layers with a ReLU between them.
+#[derive(Module, Debug)]
+pub struct Mlp {
+    a: Linear,
+    b: Linear,
+}
+
+impl Mlp {
+    /// `[..., in] -> [..., out]`.
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        self.b.forward(relu(self.a.forward(x)))
+    }
+}
+
+/// AoI-FusionNet.
+#[derive(Module, Debug)]
+pub struct AoiFusionNet {
+    imu_encoder: Mlp,
+    anchor_encoder: Mlp,
+    embedding: Param<Tensor<2>>,
+    lambda_raw: Param<Tensor<1>>,
+    lstm: Lstm,
+    gate: Mlp,
+    head: Mlp,
+    anchors: usize,
+    hidden: usize,
+    use_gate: bool,
+    use_aoi_decay: bool,
+    literal_weighting: bool,
+    alpha_min: f64,
+    step_scale: [f64; 3],
+    q_prior: f64,
+}
+
+/// Model outputs.
+#[derive(Debug, Clone)]
+pub struct Output {
+    /// Predicted increments, m: `[B, T, 3]`.
+    pub dp: Tensor<3>,
+    /// IMU gate weight alpha_t: `[B, T, 1]` (w_UWB = 1 - alpha).
+    pub alpha: Tensor<3>,
+}
+
+impl AoiFusionNet {
+    /// Per-anchor decay constants lambda_a = softplus(raw) + 1, steps: `[A]`.
+    pub fn lambda(&self) -> Tensor<1> {
+        softplus(self.lambda_raw.val(), 1.0) + 1.0
+    }
+
+    /// Forward pass over windows: imu `[B,T,3]`, range/aoi/mask/avail `[B,T,A]`.
+    pub fn forward(&self, imu: Tensor<3>, range: Tensor<3>, aoi: Tensor<3>, mask: Tensor<3>, avail: Tensor<3>) -> Output {
+        let [b, t, a] = range.dims();
+        let device = range.device();
+        let h_imu = self.imu_encoder.forward(imu); // [B, T, H]
+        // exp(-tau / lambda_a): [B, T, A]
+        let decay = if self.use_aoi_decay { (aoi.neg() / self.lambda().reshape([1, 1, a])).exp() } else { Tensor::ones([b, t, a], &device) };
+        let emb = self.embedding.val().reshape([1, 1, a, self.embed_dim()]).expand([b, t, a, self.embed_dim()]);
+        let x = Tensor::cat(vec![range.unsqueeze_dim::<4>(3), decay.clone().unsqueeze_dim::<4>(3), emb], 3); // [B, T, A, 2 + E]
+        let h_anchor = self.anchor_encoder.forward(x); // [B, T, A, H]
+        // aggregation weight m~: [B, T, A]
+        let weight = if self.literal_weighting { mask.clone() * decay } else { avail * decay };
+        let num = (h_anchor * weight.clone().unsqueeze_dim::<4>(3)).sum_dim(2).reshape([b, t, self.hidden]);
+        let den = weight.clone().sum_dim(2) + 1e-6; // [B, T, 1]
+        let h_uwb = num / den; // [B, T, H]
+        let q_raw = mask.mean_dim(2); // [B, T, 1]
+        let q = (q_raw.clone() + weight.mean_dim(2)) * 0.5;
+        let q_prior = Tensor::<3>::ones([b, t, 1], &device) * self.q_prior;
+        let z = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q.clone(), q_prior], 2); // [B, T, 2H + 2]
+        let (h_rnn, _) = self.lstm.forward(z, None); // [B, T, H]
+        let alpha = if self.use_gate {
+            let g = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q], 2);
+            let alpha = sigmoid(self.gate.forward(g)); // [B, T, 1]
+            // alpha >= alpha_min when no anchor is ranged in the step
+            let no_uwb = q_raw.lower_elem(1e-6);
+            alpha.clone().mask_where(no_uwb, alpha.clamp_min(self.alpha_min))
+        } else {
+            Tensor::ones([b, t, 1], &device) * 0.5
+        };
+        let h_att = h_imu * alpha.clone() + h_uwb * (alpha.clone().neg() + 1.0);
+        let f = self.head.forward(Tensor::cat(vec![h_rnn, h_att], 2)); // [B, T, 3]
+        let s = Tensor::<1>::from_floats([self.step_scale[0] as f32, self.step_scale[1] as f32, self.step_scale[2] as f32], &device).reshape([1, 1, 3]);
+        // dp = s tanh(f / s)
+        let dp = tanh(f / s.clone()) * s;
+        Output { dp, alpha }
+    }
+
+    fn embed_dim(&self) -> usize {
+        self.embedding.val().dims()[1]
+    }
+
+    /// Number of anchors the model was built for.
+    pub fn anchors(&self) -> usize {
+        self.anchors
+    }
+}

@@ -1,0 +1,104 @@
+//! Model properties: shapes, masking, AoI decay, the alpha_min constraint, save-load round
+//! trip, and a tiny training run whose validation loss falls.
+
+use aoifusion_eval::pipeline::{prepare, PipelineConfig};
+use aoifusion_nn::inference::predict;
+use aoifusion_nn::model::ModelConfig;
+use aoifusion_nn::training::{load, save, train, TrainConfig};
+use burn::prelude::*;
+use burn::tensor::{Distribution, TensorData};
+
+fn small(anchors: usize) -> ModelConfig {
+    ModelConfig { hidden: 16, ..ModelConfig::new(anchors, [0.5, 0.5, 0.5], 0.5) }
+}
+
+fn inputs(b: usize, t: usize, a: usize, device: &Device) -> [Tensor<3>; 5] {
+    let imu = Tensor::random([b, t, 3], Distribution::Normal(0.0, 1.0), device);
+    let range = Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device);
+    let aoi = Tensor::random([b, t, a], Distribution::Uniform(0.0, 20.0), device);
+    let mask = Tensor::random([b, t, a], Distribution::Bernoulli(0.5), device);
+    let avail = Tensor::ones([b, t, a], device);
+    [imu, range, aoi, mask, avail]
+}
+
+fn to_vec(t: Tensor<3>) -> Vec<f32> {
+    t.into_data().to_vec().unwrap()
+}
+
+#[test]
+fn output_shapes_and_step_bound() {
+    let device = Device::default();
+    let model = small(6).init(&device);
+    let [imu, range, aoi, mask, avail] = inputs(2, 7, 6, &device);
+    let out = model.forward(imu, range, aoi, mask, avail);
+    assert_eq!(out.dp.dims(), [2, 7, 3]);
+    assert_eq!(out.alpha.dims(), [2, 7, 1]);
+    // |dp| <= s by the s tanh(f / s) head; alpha in [0, 1]
+    assert!(to_vec(out.dp).iter().all(|v| v.abs() <= 0.5 + 1e-6));
+    assert!(to_vec(out.alpha).iter().all(|v| (0.0..=1.0).contains(v)));
+}
+
+#[test]
+fn a_fully_masked_anchor_changes_nothing() {
+    let device = Device::default();
+    let model = small(4).init(&device);
+    let [imu, range, aoi, _, _] = inputs(1, 9, 4, &device);
+    // anchor 2 never observed: mask and availability 0
+    let mut m = vec![1.0f32; 9 * 4];
+    let mut av = vec![1.0f32; 9 * 4];
+    for k in 0..9 {
+        m[k * 4 + 2] = 0.0;
+        av[k * 4 + 2] = 0.0;
+    }
+    let mask = Tensor::<3>::from_data(TensorData::new(m, [1, 9, 4]), &device);
+    let avail = Tensor::<3>::from_data(TensorData::new(av, [1, 9, 4]), &device);
+    let a = model.forward(imu.clone(), range.clone(), aoi.clone(), mask.clone(), avail.clone());
+    // change anchor 2's range and age arbitrarily
+    let noise = Tensor::<3>::random([1, 9, 4], Distribution::Normal(0.0, 5.0), &device);
+    let sel: Vec<f32> = (0..36).map(|i| if i % 4 == 2 { 1.0 } else { 0.0 }).collect();
+    let sel = Tensor::<3>::from_data(TensorData::new(sel, [1, 9, 4]), &device);
+    let b = model.forward(imu, range + noise.clone() * sel.clone(), aoi + noise.abs() * sel, mask, avail);
+    for (x, y) in to_vec(a.dp).iter().zip(to_vec(b.dp)) {
+        assert!((x - y).abs() < 1e-5, "{x} vs {y}");
+    }
+}
+
+#[test]
+fn aoi_decay_falls_with_age_and_alpha_min_holds_without_ranges() {
+    let device = Device::default();
+    let cfg = small(3);
+    let model = cfg.init(&device);
+    let lambda: Vec<f32> = model.lambda().into_data().to_vec().unwrap();
+    assert!(lambda.iter().all(|&l| l > 0.0));
+    let decay = |tau: f32| (-tau / lambda[0]).exp();
+    assert!(decay(0.0) > decay(1.0) && decay(1.0) > decay(10.0));
+    let [imu, range, aoi, _, avail] = inputs(2, 5, 3, &device);
+    let mask = Tensor::zeros([2, 5, 3], &device);
+    let out = model.forward(imu, range, aoi, mask, avail);
+    assert!(to_vec(out.alpha).iter().all(|&a| a as f64 >= cfg.alpha_min - 1e-6));
+}
+
+#[test]
+fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
+    let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let rec = aoifusion_sim::simulate(&scenario, 3).unwrap();
+    let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let cfg = TrainConfig { window: 40, stride: 40, batch: 16, max_epochs: 6, patience: 10, warmup_epochs: 1, lr: 3e-3, ..Default::default() };
+    let trained = train(&prep.grid, &prep.split, Some(small(rec.anchors.len())), &cfg, false).unwrap();
+    let first = trained.log.first().unwrap().val_loss;
+    let best = trained.log.iter().map(|l| l.val_loss).fold(f64::INFINITY, f64::min);
+    assert!(best < first, "validation loss {first} -> best {best}");
+    let dir = tempfile::tempdir().unwrap();
+    save(&trained, dir.path()).unwrap();
+    for f in ["model.bpk", "config.json", "normalization.json", "training_log.csv"] {
+        assert!(dir.path().join(f).is_file(), "{f}");
+    }
+    let (loaded, norm, _) = load(dir.path()).unwrap();
+    let a = predict(&trained.model, &trained.normalization, &prep.grid, prep.split.test.clone(), 40, "m").unwrap();
+    let b = predict(&loaded, &norm, &prep.grid, prep.split.test.clone(), 40, "m").unwrap();
+    assert_eq!(a.estimate.pos_m, b.estimate.pos_m);
+    // a grid with other anchors is refused
+    let mut other = prep.grid.clone();
+    other.anchor_ids[0] = 99;
+    assert!(predict(&loaded, &norm, &other, 0..10, 40, "m").is_err());
+}
