@@ -38,6 +38,9 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench { source, seed, methods, repeat, eval } => bench(&source, seed, &methods, repeat, &eval),
+        Command::Train { source, seed, eval, out } => train_command(&source, seed, &eval, &out),
+        Command::Predict { model, recording, out, eval } => predict_command(&model, &recording, &out, &eval),
+        Command::Ablation { source, seed, eval, out } => ablation(&source, seed, &eval, &out),
         Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
     }
 }
@@ -253,12 +256,12 @@ fn stage(n: usize, total: usize, what: &str, start: &Instant) {
 }
 
 /// The default method list of `reproduce`: every available method that the recording allows.
-const ALL_METHODS: &str = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts";
+const ALL_METHODS: &str = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts,aoi-fusionnet";
 
 fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -> Result<()> {
     let methods = match (methods, quick) {
         (Some(m), _) => m,
-        (None, true) => vec!["uwb-only".into(), "lc-akf".into()],
+        (None, true) => "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts".split(',').map(String::from).collect(),
         (None, false) => ALL_METHODS.split(',').map(String::from).collect(),
     };
     let source = SourceArgs { scenario: Some("nordkette".into()), scenario_file: None, recording: None };
@@ -423,6 +426,68 @@ fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval
             println!("{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4}", m.name(), best, per(prep.grid.len()), per(rec.uwb.len()), imu, 1e3 * best / prep.grid.len() as f64);
         }
     }
+    Ok(())
+}
+
+fn train_command(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
+    let (rec, name) = source_recording(source, seed)?;
+    let cfg = pipeline_config(eval, Some(&rec))?;
+    let tcfg = train_config(eval, seed)?;
+    let prep = prepare(&rec, &cfg)?;
+    let trained = aoifusion_nn::training::train(&prep.grid, &prep.split, None, &tcfg, true)?;
+    aoifusion_nn::training::save(&trained, out)?;
+    let best = trained.log.iter().map(|l| l.val_endpoint_m).fold(f64::INFINITY, f64::min);
+    println!("trained on {name}: {} epochs, best epoch {} (validation endpoint error {best:.3} m), {:.1} s; model in {}", trained.log.len(), trained.best_epoch, trained.log.last().map_or(0.0, |l| l.elapsed_s), out.display());
+    Ok(())
+}
+
+fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) -> Result<()> {
+    let (net, norm, _) = aoifusion_nn::training::load(model)?;
+    let rec = load_recording(recording)?;
+    let mut cfg = pipeline_config(eval, Some(&rec))?;
+    cfg.grid.rate_hz = 1.0 / norm.dt_s;
+    let prep = prepare(&rec, &cfg)?;
+    let whole = 0..prep.grid.len();
+    let pred = aoifusion_nn::inference::predict(&net, &norm, &prep.grid, whole, eval.window, crate::learned::AOI_FUSIONNET)?;
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    tables::write_trajectory_csv(&out.join("trajectory_aoi-fusionnet.csv"), &prep.grid, &pred.estimate)?;
+    crate::learned::write_gates(&out.join("gates_aoi-fusionnet.csv"), &prep, &pred)?;
+    println!("wrote {} and {} ({} steps; chained from the reference at the first step, or the origin without one)", out.join("trajectory_aoi-fusionnet.csv").display(), out.join("gates_aoi-fusionnet.csv").display(), prep.grid.len());
+    Ok(())
+}
+
+fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
+    use aoifusion_nn::model::{AoiWeighting, ModelConfig};
+    let (rec, name) = source_recording(source, seed)?;
+    let cfg = pipeline_config(eval, Some(&rec))?;
+    let tcfg = train_config(eval, seed)?;
+    let prep = prepare(&rec, &cfg)?;
+    let base = ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+    let variants = [
+        ("att-aoi", true, true, AoiWeighting::Held),
+        ("att-noaoi", true, false, AoiWeighting::Held),
+        ("noatt-aoi", false, true, AoiWeighting::Held),
+        ("noatt-noaoi", false, false, AoiWeighting::Held),
+        ("att-aoi-literal", true, true, AoiWeighting::Literal),
+    ];
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut md = format!("### Ablation on {name} (test segment; m)\n\n| ATT | AoI | weighting | protocol | RMSE | MAE | P95 | P99 |\n|---|---|---|---|---|---|---|---|\n");
+    let mut all = Vec::new();
+    for (label, gate, aoi, weighting) in variants {
+        eprintln!("variant {label}");
+        let mcfg = ModelConfig { use_gate: gate, use_aoi_decay: aoi, aoi_weighting: weighting, ..base };
+        let dir = out.join(label);
+        std::fs::create_dir_all(&dir)?;
+        let (est, _) = crate::learned::train_and_predict(&prep, &tcfg, Some(mcfg), crate::learned::AOI_FUSIONNET, &dir, true)?;
+        for (row, _) in evaluate_all(&prep, &[est], &cfg) {
+            let mark = |b: bool| if b { "yes" } else { "no" };
+            md.push_str(&format!("| {} | {} | {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n", mark(gate), mark(aoi), weighting, row.protocol, row.rmse_m, row.mae_m, row.p95_m, row.p99_m));
+            all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "row": row }));
+        }
+    }
+    std::fs::write(out.join("ablation.md"), &md)?;
+    std::fs::write(out.join("ablation.json"), serde_json::to_string_pretty(&all)? + "\n")?;
+    print!("{md}");
     Ok(())
 }
 

@@ -109,11 +109,52 @@ enum Command {
         /// Comma-separated methods (default: every available one).
         #[arg(long, value_delimiter = ',')]
         methods: Option<Vec<String>>,
-        /// Quick mode: only uwb-only and lc-akf.
+        /// Quick mode: the classical methods only (no training).
         #[arg(long)]
         quick: bool,
         /// Output folder.
         #[arg(long, default_value = "aoifusion-out")]
+        out: PathBuf,
+    },
+    /// Train AoI-FusionNet on a recording's training part (selection on validation) and save it.
+    Train {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Seed of the simulation and of the training.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        eval: EvalArgs,
+        /// Output model folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Apply a trained AoI-FusionNet to a recording: trajectory and gate weights per step.
+    Predict {
+        /// Model folder written by `aoifusion train`.
+        #[arg(long)]
+        model: PathBuf,
+        /// Recording folder (same anchors and grid rate as the training recording).
+        #[arg(long)]
+        recording: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        eval: EvalArgs,
+    },
+    /// The ablation of the attention gate (ATT) and the AoI decay, plus the literal AoI
+    /// weighting, in the paper's table format (test segment, absolute and window-relative).
+    Ablation {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Seed of the simulation and of the training.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        eval: EvalArgs,
+        /// Output folder (one subfolder per variant, ablation.md and ablation.json).
+        #[arg(long)]
         out: PathBuf,
     },
     /// Write the HTML report (and every figure as PNG and SVG) of a run folder.

@@ -162,3 +162,36 @@ fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json()
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("metrics.json"), "{}", text(&o));
 }
+
+#[test]
+fn aoi_fusionnet_trains_predicts_and_reports() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let tiny = ["--epochs", "2", "--window", "40", "--stride", "40"];
+    let mut args = vec!["run", "--seed", "1", "--methods", "uwb-only,aoi-fusionnet", "--out", out.to_str().unwrap()];
+    args.extend(tiny);
+    let o = aoifusion(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert!(rows.as_array().unwrap().iter().any(|r| r["method"] == "aoi-fusionnet" && r["protocol"] == "window-relative" && r["rmse_m"].is_number()));
+    for f in ["model_aoi-fusionnet/model.bpk", "training_log_aoi-fusionnet.csv", "gates_aoi-fusionnet.csv", "report/fig_loss_aoi-fusionnet.png", "report/fig_gate_time_aoi-fusionnet.svg", "report/fig_gate_regime_aoi-fusionnet.png"] {
+        assert!(out.join(f).is_file(), "missing {f}");
+    }
+    // predict with the saved model on the simulated recording
+    let pred = dir.path().join("pred");
+    let model = out.join("model_aoi-fusionnet");
+    let recording = out.join("recording");
+    let o = aoifusion(&["predict", "--model", model.to_str().unwrap(), "--recording", recording.to_str().unwrap(), "--out", pred.to_str().unwrap(), "--window", "40"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let gates = std::fs::read_to_string(pred.join("gates_aoi-fusionnet.csv")).unwrap();
+    assert!(gates.starts_with("step,t,w_imu,w_uwb,anchors_ranged") && gates.lines().count() > 100);
+    // a recording without IMU is refused clearly
+    let hanyang_like = dir.path().join("noimu");
+    let o = aoifusion(&["simulate", "--seed", "2", "--out", hanyang_like.to_str().unwrap()]);
+    assert!(o.status.success());
+    let meta = std::fs::read_to_string(hanyang_like.join("recording.toml")).unwrap().replace("has_imu = true", "has_imu = false");
+    std::fs::write(hanyang_like.join("recording.toml"), meta).unwrap();
+    let o = aoifusion(&["predict", "--model", out.join("model_aoi-fusionnet").to_str().unwrap(), "--recording", hanyang_like.to_str().unwrap(), "--out", pred.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("IMU"), "{}", text(&o));
+}

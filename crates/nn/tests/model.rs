@@ -22,7 +22,7 @@ fn inputs(b: usize, t: usize, a: usize, device: &Device) -> [Tensor<3>; 5] {
 }
 
 fn to_vec(t: Tensor<3>) -> Vec<f32> {
-    t.into_data().to_vec().unwrap()
+    t.into_data().try_to_vec::<f32>().unwrap()
 }
 
 #[test]
@@ -68,7 +68,7 @@ fn aoi_decay_falls_with_age_and_alpha_min_holds_without_ranges() {
     let device = Device::default();
     let cfg = small(3);
     let model = cfg.init(&device);
-    let lambda: Vec<f32> = model.lambda().into_data().to_vec().unwrap();
+    let lambda: Vec<f32> = model.lambda().into_data().try_to_vec::<f32>().unwrap();
     assert!(lambda.iter().all(|&l| l > 0.0));
     let decay = |tau: f32| (-tau / lambda[0]).exp();
     assert!(decay(0.0) > decay(1.0) && decay(1.0) > decay(10.0));
