@@ -160,10 +160,10 @@ fn split_methods(names: &[String]) -> Result<(Vec<Method>, bool)> {
 
 /// Training settings from the command line.
 fn train_config(eval: &EvalArgs, seed: u64) -> Result<aoifusion_nn::training::TrainConfig> {
-    if eval.epochs == 0 || eval.stride == 0 {
-        bail!("--epochs and --stride must be at least 1");
+    if eval.epochs == 0 || eval.stride == 0 || eval.batch == 0 {
+        bail!("--epochs, --stride and --batch must be at least 1");
     }
-    Ok(aoifusion_nn::training::TrainConfig { window: eval.window, stride: eval.stride, max_epochs: eval.epochs, seed, ..Default::default() })
+    Ok(aoifusion_nn::training::TrainConfig { window: eval.window, stride: eval.stride, batch: eval.batch, max_epochs: eval.epochs, seed, ..Default::default() })
 }
 
 /// Settings for a recording: the grid rate defaults to its UWB rate.
@@ -265,7 +265,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         (None, false) => ALL_METHODS.split(',').map(String::from).collect(),
     };
     let source = SourceArgs { scenario: Some("nordkette".into()), scenario_file: None, recording: None };
-    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1, epochs: 200, stride: 10 };
+    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1, epochs: 200, stride: 10, batch: 64 };
     let report = run(&source, seed, &methods, &eval, out, true)?;
     if let Some(index) = report {
         println!("report: {}", index.display());

@@ -282,6 +282,9 @@ struct EvalArgs {
     /// aoi-fusionnet: stride between training windows, steps.
     #[arg(long, default_value_t = 10)]
     stride: usize,
+    /// aoi-fusionnet: mini-batch size.
+    #[arg(long, default_value_t = 64)]
+    batch: usize,
 }
 
 fn main() {
