@@ -203,7 +203,10 @@ pub(crate) fn scalar_update(x: &mut DVector<f64>, p: &mut DMatrix<f64>, h: &DVec
 
 /// Linearization point at time t from a previous pass's smoothed nodes: the last node at or
 /// before t, moved by its velocity.
-fn linearization_point(lin: &[(f64, DVector<f64>, nalgebra::Matrix3<f64>)], t: f64) -> Option<(Vec3, nalgebra::Matrix3<f64>)> {
+/// A smoothed node of a previous pass: time, state, position covariance.
+type LinNode = (f64, DVector<f64>, nalgebra::Matrix3<f64>);
+
+fn linearization_point(lin: &[LinNode], t: f64) -> Option<(Vec3, nalgebra::Matrix3<f64>)> {
     let i = lin.partition_point(|(tn, _, _)| *tn <= t).checked_sub(1)?;
     let (tn, x, p) = &lin[i];
     let dt = t - tn;
@@ -212,7 +215,7 @@ fn linearization_point(lin: &[(f64, DVector<f64>, nalgebra::Matrix3<f64>)], t: f
 
 /// The forward pass over the recording's ranges, initialized at the first fix; with `lin`
 /// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
-fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[(f64, DVector<f64>, nalgebra::Matrix3<f64>)]>) -> Forward {
+fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[LinNode]>) -> Forward {
     let na = rec.anchors.len();
     let dim = 6 + cfg.ranges.bias.states(na);
     let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.ranges.sigma_range_m }).collect();
@@ -392,7 +395,7 @@ pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);
     for _ in 1..cfg.smoother_passes.max(1) {
-        let lin: Vec<(f64, DVector<f64>, nalgebra::Matrix3<f64>)> = fw.nodes.iter().zip(&states).map(|(n, (x, p))| (n.t_s, x.clone(), p.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+        let lin: Vec<LinNode> = fw.nodes.iter().zip(&states).map(|(n, (x, p))| (n.t_s, x.clone(), p.fixed_view::<3, 3>(0, 0).into_owned())).collect();
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }

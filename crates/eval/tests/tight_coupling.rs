@@ -78,6 +78,7 @@ fn initial_fix(grid: &TimeGrid, p0: Vec3, seed: u64) -> Vec<Option<Fix>> {
 }
 
 #[test]
+#[allow(clippy::needless_range_loop)] // k indexes estimates, covariances and truth together
 fn nees_and_nis_are_within_chi_square_bounds_over_monte_carlo_runs() {
     let runs = 30;
     let mut nees_sum = 0.0;
@@ -110,6 +111,7 @@ fn nees_and_nis_are_within_chi_square_bounds_over_monte_carlo_runs() {
 }
 
 #[test]
+#[allow(clippy::needless_range_loop)]
 fn smoother_covariance_never_exceeds_the_filters_and_smoothing_helps() {
     let (rec, states) = model_recording(99);
     let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();

@@ -74,6 +74,9 @@ pub struct ImuSteps {
     pub gyro_b: Vec<[f64; 3]>,
 }
 
+/// Three numbers of one CSV row.
+pub type Triple = (f64, f64, f64);
+
 /// Everything read from a run folder.
 #[derive(Debug, Clone)]
 pub struct RunData {
@@ -90,9 +93,9 @@ pub struct RunData {
     /// run.json as parsed JSON.
     pub provenance: serde_json::Value,
     /// Training logs per learned method: (epoch, train loss, validation loss).
-    pub training: Vec<(String, Vec<(f64, f64, f64)>)>,
+    pub training: Vec<(String, Vec<Triple>)>,
     /// Gate weights per learned method: (t, w_imu, anchors ranged).
-    pub gates: Vec<(String, Vec<(f64, f64, f64)>)>,
+    pub gates: Vec<(String, Vec<Triple>)>,
 }
 
 /// Reads the numeric columns `cols` of a CSV file.
