@@ -38,9 +38,9 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench { source, seed, methods, repeat, eval } => bench(&source, seed, &methods, repeat, &eval),
-        Command::Train { source, seed, eval, out } => train_command(&source, seed, &eval, &out),
+        Command::Train { job } => train_command(&job.source, job.seed, &job.eval, &job.out),
         Command::Predict { model, recording, out, eval } => predict_command(&model, &recording, &out, &eval),
-        Command::Ablation { source, seed, eval, out } => ablation(&source, seed, &eval, &out),
+        Command::Ablation { job } => ablation(&job.source, job.seed, &job.eval, &job.out),
         Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
     }
 }

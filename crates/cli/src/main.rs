@@ -119,15 +119,7 @@ enum Command {
     /// Train AoI-FusionNet on a recording's training part (selection on validation) and save it.
     Train {
         #[command(flatten)]
-        source: SourceArgs,
-        /// Seed of the simulation and of the training.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[command(flatten)]
-        eval: EvalArgs,
-        /// Output model folder.
-        #[arg(long)]
-        out: PathBuf,
+        job: LearnArgs,
     },
     /// Apply a trained AoI-FusionNet to a recording: trajectory and gate weights per step.
     Predict {
@@ -147,15 +139,7 @@ enum Command {
     /// weighting, in the paper's table format (test segment, absolute and window-relative).
     Ablation {
         #[command(flatten)]
-        source: SourceArgs,
-        /// Seed of the simulation and of the training.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[command(flatten)]
-        eval: EvalArgs,
-        /// Output folder (one subfolder per variant, ablation.md and ablation.json).
-        #[arg(long)]
-        out: PathBuf,
+        job: LearnArgs,
     },
     /// Write the HTML report (and every figure as PNG and SVG) of a run folder.
     Report {
@@ -211,6 +195,22 @@ enum ScenarioAction {
     },
     /// List the built-in scenarios.
     List,
+}
+
+/// A training job: data source, seed, settings and output folder (a model folder for
+/// `train`; for `ablation` one subfolder per variant plus ablation.md and ablation.json).
+#[derive(Args, Debug, Clone)]
+struct LearnArgs {
+    #[command(flatten)]
+    source: SourceArgs,
+    /// Seed of the simulation and of the training.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    eval: EvalArgs,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 /// Which scenario to simulate.
