@@ -207,7 +207,7 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
         skipped.push(("training and validation loss per epoch".into(), "need a learned method (not in this run)".into()));
     }
     skipped.push(("residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations".into(), "need the DGAN work (not implemented yet)".into()));
-    skipped.push(("ablation table (ATT x AoI)".into(), "needs aoi-fusionnet (not implemented yet)".into()));
+    skipped.push(("ablation table (ATT x AoI)".into(), "written by `aoifusion ablation` into its own folder (ablation.md), not part of a run".into()));
     (figs, skipped)
 }
 
