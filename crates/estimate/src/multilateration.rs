@@ -3,7 +3,7 @@
 //! dilution of precision and the covariance of the fix.
 
 use aoifusion_core::{Mat3, Vec3};
-use nalgebra::{DMatrix, SymmetricEigen};
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
 
 /// Solver settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -45,24 +45,78 @@ pub struct Fix {
     pub iterations: usize,
 }
 
-/// Unit line-of-sight Jacobian rows (p - a_i)/|p - a_i| and residuals |p - a_i| - d_i.
-fn jacobian_and_residuals(anchors: &[Vec3], ranges: &[f64], p: &Vec3) -> (DMatrix<f64>, Vec<f64>) {
-    let mut j = DMatrix::zeros(anchors.len(), 3);
-    let mut r = Vec::with_capacity(anchors.len());
-    for (i, (a, d)) in anchors.iter().zip(ranges).enumerate() {
-        let diff = p - a;
-        let dist = diff.norm().max(1e-9);
-        let u = diff / dist;
-        j[(i, 0)] = u.x;
-        j[(i, 1)] = u.y;
-        j[(i, 2)] = u.z;
-        r.push(dist - d);
-    }
-    (j, r)
+/// A height prior (z - z0) / sigma_z written in range units: the residual row is
+/// (z - z0) * sigma_r / sigma_z.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ZPrior {
+    pub z0_m: f64,
+    pub sigma_r_m: f64,
+    pub sigma_z_m: f64,
 }
 
-fn cost(anchors: &[Vec3], ranges: &[f64], p: &Vec3) -> f64 {
-    anchors.iter().zip(ranges).map(|(a, d)| ((p - a).norm() - d).powi(2)).sum()
+/// Weighted cost sum_i w_i (|p - a_i| - d_i)^2, plus the squared prior row.
+fn cost(anchors: &[Vec3], ranges: &[f64], weights: &[f64], prior: Option<ZPrior>, p: &Vec3) -> f64 {
+    let mut c: f64 = anchors.iter().zip(ranges).zip(weights).map(|((a, d), w)| w * ((p - a).norm() - d).powi(2)).sum();
+    if let Some(z) = prior {
+        c += ((p.z - z.z0_m) * z.sigma_r_m / z.sigma_z_m).powi(2);
+    }
+    c
+}
+
+/// Levenberg-Marquardt on the weighted range problem (and optional height prior) from
+/// `init`: (J^T J + lambda diag(J^T J)) delta = -J^T r with rows sqrt(w_i) times the unit
+/// line-of-sight vector. Returns the position, its cost and the iterations taken; shared by
+/// the plain solver (unit weights) and each reweighting pass of the robust one.
+pub(crate) fn levenberg_marquardt(anchors: &[Vec3], ranges: &[f64], weights: &[f64], prior: Option<ZPrior>, init: Vec3, max_iterations: usize, step_tolerance_m: f64) -> (Vec3, f64, usize) {
+    let n = anchors.len();
+    let mut p = init;
+    let mut lambda = 1e-3;
+    let mut c = cost(anchors, ranges, weights, prior, &p);
+    let mut iterations = 0;
+    for _ in 0..max_iterations {
+        iterations += 1;
+        let rows = n + usize::from(prior.is_some());
+        let mut j = DMatrix::zeros(rows, 3);
+        let mut r = DVector::zeros(rows);
+        for i in 0..n {
+            let diff = p - anchors[i];
+            let dist = diff.norm().max(1e-9);
+            let sw = weights[i].sqrt();
+            for k in 0..3 {
+                j[(i, k)] = sw * diff[k] / dist;
+            }
+            r[i] = sw * (dist - ranges[i]);
+        }
+        if let Some(z) = prior {
+            j[(n, 2)] = z.sigma_r_m / z.sigma_z_m;
+            r[n] = (p.z - z.z0_m) * z.sigma_r_m / z.sigma_z_m;
+        }
+        let jtj = j.transpose() * &j;
+        let g = j.transpose() * &r;
+        let mut stepped = None;
+        for _ in 0..20 {
+            let mut a = jtj.clone();
+            for k in 0..3 {
+                a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
+            }
+            let Some(delta) = a.lu().solve(&(-&g)) else { break };
+            let cand = p + Vec3::new(delta[0], delta[1], delta[2]);
+            let c_new = cost(anchors, ranges, weights, prior, &cand);
+            if c_new.is_finite() && c_new <= c {
+                stepped = Some((cand - p).norm());
+                p = cand;
+                c = c_new;
+                lambda = (lambda / 3.0).max(1e-12);
+                break;
+            }
+            lambda *= 4.0;
+        }
+        match stepped {
+            Some(len) if len >= step_tolerance_m => {}
+            _ => break,
+        }
+    }
+    (p, c, iterations)
 }
 
 /// (J^T J) at position p.
@@ -85,41 +139,8 @@ pub fn solve(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &Multilateration
     if anchors.len() < cfg.min_anchors.max(3) || anchors.len() != ranges.len() {
         return None;
     }
-    let mut p = init;
-    let mut c = cost(anchors, ranges, &p);
-    let mut lambda = 1e-3;
-    let mut iterations = 0;
-    for it in 0..cfg.max_iterations {
-        iterations = it + 1;
-        let (j, r) = jacobian_and_residuals(anchors, ranges, &p);
-        let jt = j.transpose();
-        let jtj = &jt * &j;
-        let g = &jt * DMatrix::from_column_slice(r.len(), 1, &r);
-        let mut step_taken = false;
-        let mut step_len = 0.0;
-        for _ in 0..20 {
-            // (J^T J + lambda diag(J^T J)) delta = -J^T r
-            let mut a = jtj.clone();
-            for k in 0..3 {
-                a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
-            }
-            let Some(delta) = a.lu().solve(&(-&g)) else { break };
-            let cand = p + Vec3::new(delta[0], delta[1], delta[2]);
-            let c_new = cost(anchors, ranges, &cand);
-            if c_new.is_finite() && c_new <= c {
-                step_len = (cand - p).norm();
-                p = cand;
-                c = c_new;
-                lambda = (lambda / 3.0).max(1e-12);
-                step_taken = true;
-                break;
-            }
-            lambda *= 4.0;
-        }
-        if !step_taken || step_len < cfg.step_tolerance_m {
-            break;
-        }
-    }
+    let weights = vec![1.0; anchors.len()];
+    let (p, c, iterations) = levenberg_marquardt(anchors, ranges, &weights, None, init, cfg.max_iterations, cfg.step_tolerance_m);
     if !p.iter().all(|v| v.is_finite()) {
         return None;
     }

@@ -15,9 +15,8 @@
 
 use aoifusion_core::Vec3;
 use aoifusion_preprocess::TimeGrid;
-use nalgebra::{DMatrix, DVector};
 
-use crate::multilateration::{initial_guesses, Fix, MultilaterationConfig};
+use crate::multilateration::{initial_guesses, levenberg_marquardt, Fix, MultilaterationConfig, ZPrior};
 use crate::uwb_only::UwbOnly;
 use crate::Estimate;
 
@@ -72,60 +71,12 @@ fn solve_robust(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &RobustConfig
     let mut weights = vec![1.0; n];
     let sigma_r = cfg.base.sigma_range_floor_m.max(0.05);
     let mut iterations = 0;
+    let prior = cfg.height_prior.map(|(z0_m, sigma_z_m)| ZPrior { z0_m, sigma_r_m: sigma_r, sigma_z_m });
     for _outer in 0..8 {
-        // inner LM on the weighted problem
-        let mut lambda = 1e-3;
-        let cost = |q: &Vec3, w: &[f64]| -> f64 {
-            let mut c: f64 = anchors.iter().zip(ranges).zip(w).map(|((a, d), w)| w * ((q - a).norm() - d).powi(2)).sum();
-            if let Some((z0, sz)) = cfg.height_prior {
-                c += ((q.z - z0) * sigma_r / sz).powi(2);
-            }
-            c
-        };
-        let mut c = cost(&p, &weights);
-        for _ in 0..cfg.base.max_iterations {
-            iterations += 1;
-            let rows = n + usize::from(cfg.height_prior.is_some());
-            let mut j = DMatrix::zeros(rows, 3);
-            let mut r = DVector::zeros(rows);
-            for i in 0..n {
-                let diff = p - anchors[i];
-                let dist = diff.norm().max(1e-9);
-                let sw = weights[i].sqrt();
-                for k in 0..3 {
-                    j[(i, k)] = sw * diff[k] / dist;
-                }
-                r[i] = sw * (dist - ranges[i]);
-            }
-            if let Some((z0, sz)) = cfg.height_prior {
-                j[(n, 2)] = sigma_r / sz;
-                r[n] = (p.z - z0) * sigma_r / sz;
-            }
-            let jtj = j.transpose() * &j;
-            let g = j.transpose() * &r;
-            let mut stepped = None;
-            for _ in 0..20 {
-                let mut a = jtj.clone();
-                for k in 0..3 {
-                    a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
-                }
-                let Some(delta) = a.lu().solve(&(-&g)) else { break };
-                let cand = p + Vec3::new(delta[0], delta[1], delta[2]);
-                let c_new = cost(&cand, &weights);
-                if c_new.is_finite() && c_new <= c {
-                    stepped = Some((cand - p).norm());
-                    p = cand;
-                    c = c_new;
-                    lambda = (lambda / 3.0).max(1e-12);
-                    break;
-                }
-                lambda *= 4.0;
-            }
-            match stepped {
-                Some(len) if len >= cfg.base.step_tolerance_m => {}
-                _ => break,
-            }
-        }
+        // LM on the weighted problem
+        let (p_new, _, it) = levenberg_marquardt(anchors, ranges, &weights, prior, p, cfg.base.max_iterations, cfg.base.step_tolerance_m);
+        p = p_new;
+        iterations += it;
         let Some(k) = cfg.huber_k_m else { break };
         // Huber weights w = min(1, k / |r|)
         let new_w: Vec<f64> = anchors.iter().zip(ranges).map(|(a, d)| {
