@@ -263,7 +263,6 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     let mut x_pred: Option<NavState> = None;
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut k = k0;
-    let mut streak = 0usize;
     push(&mut fw, &x, &p, rec.imu[i].t_s, &mut phi_acc, &mut q_acc, None, &mut last);
     fw.grid_node[k0] = Some(0);
     k += 1;
@@ -299,25 +298,14 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let s = h.dot(&(&p * &h)) + r0;
             match cfg.ranges.robust.decide(nu, s) {
                 RobustDecision::Reject => {
-                    fw.counts.rejected += 1;
-                    streak += 1;
-                    if streak >= cfg.reject_streak_reset {
-                        let mut extra = DMatrix::zeros(n, n);
-                        for j in 0..3 {
-                            extra[(P + j, P + j)] = 4.0;
-                            extra[(V + j, V + j)] = 1.0;
-                        }
+                    // the error state also has position at 0..3 and velocity at 3..6
+                    if let Some(extra) = fw.counts.reject(cfg.reject_streak_reset, n) {
                         p += &extra;
                         q_acc += extra;
-                        streak = 0;
                     }
                 }
                 RobustDecision::Accept { variance_scale } => {
-                    if variance_scale > 1.0 {
-                        fw.counts.downweighted += 1;
-                    }
-                    fw.counts.used += 1;
-                    streak = 0;
+                    fw.counts.accept(variance_scale);
                     let mut dx = DVector::zeros(n);
                     fw.counts.nis.push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
                     x = x.boxplus(&dx);

@@ -236,7 +236,6 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
     let mut last_node: Option<(DVector<f64>, DMatrix<f64>)> = None;
     let mut pending_phi = DMatrix::identity(dim, dim);
     let mut pending_q = DMatrix::zeros(dim, dim);
-    let mut streak = 0usize;
     let first_range = rec.uwb.partition_point(|r| r.t_s <= t);
     let mut ri = first_range;
     // predict x, p to time t_new, accumulating the transition since the last node
@@ -300,27 +299,13 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             };
             match decision {
                 RobustDecision::Reject => {
-                    fw.counts.rejected += 1;
-                    streak += 1;
-                    if streak >= cfg.reject_streak_reset {
-                        // lost track: inflate position and velocity uncertainty (as process
-                        // noise, so the smoother stays consistent)
-                        let mut extra = DMatrix::zeros(dim, dim);
-                        for i in 0..3 {
-                            extra[(i, i)] = 4.0;
-                            extra[(3 + i, 3 + i)] = 1.0;
-                        }
+                    if let Some(extra) = fw.counts.reject(cfg.reject_streak_reset, dim) {
                         p += &extra;
                         pending_q += extra;
-                        streak = 0;
                     }
                 }
                 RobustDecision::Accept { variance_scale } => {
-                    if variance_scale > 1.0 {
-                        fw.counts.downweighted += 1;
-                    }
-                    fw.counts.used += 1;
-                    streak = 0;
+                    fw.counts.accept(variance_scale);
                     let nis = scalar_update(&mut x, &mut p, &h, nu, r0 * variance_scale);
                     fw.counts.nis.push(nis);
                     push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
@@ -351,13 +336,44 @@ pub(crate) fn bias_estimates(rec: &Recording, mode: BiasMode, offset: usize, x: 
         .collect()
 }
 
-/// Range counts of a forward pass.
+/// Range counts of a forward pass, and its run of consecutive rejections.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(crate) struct RangeCounts {
     pub used: usize,
     pub downweighted: usize,
     pub rejected: usize,
     pub nis: Vec<f64>,
+    streak: usize,
+}
+
+impl RangeCounts {
+    /// Counts an accepted range (down-weighted when its variance was inflated).
+    pub(crate) fn accept(&mut self, variance_scale: f64) {
+        if variance_scale > 1.0 {
+            self.downweighted += 1;
+        }
+        self.used += 1;
+        self.streak = 0;
+    }
+
+    /// Counts a rejected range. After `limit` consecutive rejections the track is taken as
+    /// lost: returns the inflation (2 m)^2 on position (states 0..3) and (1 m/s)^2 on
+    /// velocity (3..6) of a `dim` state, to add to P and, so that the smoother stays
+    /// consistent, to the process noise since the last node.
+    pub(crate) fn reject(&mut self, limit: usize, dim: usize) -> Option<DMatrix<f64>> {
+        self.rejected += 1;
+        self.streak += 1;
+        if self.streak < limit {
+            return None;
+        }
+        self.streak = 0;
+        let mut extra = DMatrix::zeros(dim, dim);
+        for i in 0..3 {
+            extra[(i, i)] = 4.0;
+            extra[(3 + i, 3 + i)] = 1.0;
+        }
+        Some(extra)
+    }
 }
 
 /// Assembles a [`TightOutput`] with its `info` lines (counts, biases, `extra`).
