@@ -250,22 +250,22 @@ fn fit_bias(rec: &Recording, nav: &[NavSample], cal: &ImuCalibration, fixes: &[(
 
 /// Runs the chosen methods on the prepared recording `rec`.
 pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) -> Result<Vec<Estimate>, PipelineError> {
-    // the tightly coupled filters start from the first robust fix
-    let robust_fixes = || uwb_robust(&prep.grid, &cfg.robust).fixes;
+    // computed once, on first use: `uwb-robust` itself and the first fix of the tightly
+    // coupled filters
+    let robust = std::cell::OnceCell::new();
+    let robust = || robust.get_or_init(|| uwb_robust(&prep.grid, &cfg.robust));
     methods
         .iter()
         .map(|m| match m {
             Method::LcAkf | Method::TcEskf | Method::TcRts if prep.imu_unusable.is_some() => Err(PipelineError::ImuUnusable { method: m.name(), why: prep.imu_unusable.clone().unwrap_or_default() }),
             Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
-            Method::UwbRobust => Ok(uwb_robust(&prep.grid, &cfg.robust).estimate),
+            Method::UwbRobust => Ok(robust().estimate.clone()),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
-            Method::RangeEkf => Ok(range_ekf(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
-            Method::RangeRts => Ok(range_rts(rec, &prep.grid, &robust_fixes(), &cfg.range).estimate),
+            Method::RangeEkf => Ok(range_ekf(rec, &prep.grid, &robust().fixes, &cfg.range).estimate),
+            Method::RangeRts => Ok(range_rts(rec, &prep.grid, &robust().fixes, &cfg.range).estimate),
             Method::TcEskf | Method::TcRts => {
-                let name = m.name();
-                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(EstimateError::MissingInput { method: if name == "tc-eskf" { "tc-eskf" } else { "tc-rts" }, what: "an IMU" })?;
-                let fixes = robust_fixes();
-                let inputs = EskfInputs { rec, grid: &prep.grid, nav: &prep.nav, calibration: &calibration, fixes: &fixes };
+                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(EstimateError::MissingInput { method: m.name(), what: "an IMU" })?;
+                let inputs = EskfInputs { rec, grid: &prep.grid, nav: &prep.nav, calibration: &calibration, fixes: &robust().fixes };
                 let out = if *m == Method::TcEskf { tc_eskf(&inputs, &cfg.eskf)? } else { tc_rts(&inputs, &cfg.eskf)? };
                 Ok(out.estimate)
             }
