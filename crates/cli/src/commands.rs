@@ -280,21 +280,16 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     pipeline_config(eval, None)?;
     let tcfg = train_config(eval, seed)?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let (rec, source_name, seed_used) = match (&source.recording, &source.scenario_file) {
-        // a recording is read as is; a simulation is also written into the output folder
-        (Some(dir), _) => {
-            stage(1, 5, &format!("reading {}", dir.display()), &start);
-            (load_recording(dir)?, dir.display().to_string(), None)
-        }
-        (None, file) => {
-            let args = ScenarioArgs { scenario: source.scenario.clone().unwrap_or_else(|| "nordkette".into()), scenario_file: file.clone() };
-            let scenario = load_scenario(&args)?;
-            stage(1, 5, &format!("simulating scenario `{}` with seed {seed}", scenario.name), &start);
-            let rec = aoifusion_sim::simulate(&scenario, seed)?;
+    let loaded = source_recording(source, seed, |what| stage(1, 5, what, &start))?;
+    let rec = loaded.recording;
+    // a recording is read as is; a simulation is also written into the output folder
+    let (source_name, seed_used) = match &loaded.scenario {
+        None => (loaded.name, None),
+        Some(scenario) => {
             let dir = out.join("recording");
             write_recording(&dir, &rec).with_context(|| format!("cannot write {}", dir.display()))?;
             std::fs::write(out.join("scenario.toml"), scenario.to_toml())?;
-            (rec, format!("scenario {}", scenario.name), Some(seed))
+            (format!("scenario {}", scenario.name), Some(seed))
         }
     };
     let cfg = pipeline_config(eval, Some(&rec))?;
@@ -381,13 +376,27 @@ fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[Strin
 }
 
 /// Loads the recording a run or bench names: a recording folder or a simulation.
-fn source_recording(source: &SourceArgs, seed: u64) -> Result<(Recording, String)> {
+/// A recording read from a folder, or simulated from a scenario (kept, for the provenance).
+struct Loaded {
+    recording: Recording,
+    /// The folder, or `scenario NAME seed S`.
+    name: String,
+    scenario: Option<Scenario>,
+}
+
+/// Reads or simulates the recording a command names; `announce` hears what is being done.
+fn source_recording(source: &SourceArgs, seed: u64, announce: impl Fn(&str)) -> Result<Loaded> {
     match (&source.recording, &source.scenario_file) {
-        (Some(dir), _) => Ok((load_recording(dir)?, dir.display().to_string())),
+        (Some(dir), _) => {
+            announce(&format!("reading {}", dir.display()));
+            Ok(Loaded { recording: load_recording(dir)?, name: dir.display().to_string(), scenario: None })
+        }
         (None, file) => {
             let args = ScenarioArgs { scenario: source.scenario.clone().unwrap_or_else(|| "nordkette".into()), scenario_file: file.clone() };
             let scenario = load_scenario(&args)?;
-            Ok((aoifusion_sim::simulate(&scenario, seed)?, format!("scenario {} seed {seed}", scenario.name)))
+            announce(&format!("simulating scenario `{}` with seed {seed}", scenario.name));
+            let recording = aoifusion_sim::simulate(&scenario, seed)?;
+            Ok(Loaded { recording, name: format!("scenario {} seed {seed}", scenario.name), scenario: Some(scenario) })
         }
     }
 }
@@ -397,7 +406,7 @@ fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval
     if repeat == 0 {
         bail!("--repeat must be at least 1");
     }
-    let (rec, name) = source_recording(source, seed)?;
+    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let t = Instant::now();
     let prep = prepare(&rec, &cfg)?;
@@ -430,7 +439,7 @@ fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval
 }
 
 fn train_command(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
-    let (rec, name) = source_recording(source, seed)?;
+    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
@@ -458,7 +467,7 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
 
 fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
     use aoifusion_nn::model::{AoiWeighting, ModelConfig};
-    let (rec, name) = source_recording(source, seed)?;
+    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;

@@ -125,13 +125,12 @@ fn validate(model: &AoiFusionNet, grid: &TimeGrid, norm: &Normalization, starts:
     for chunk in starts.chunks(cfg.batch) {
         let batch = make_batch(grid, norm, chunk, cfg.window, device);
         let (dp, target) = forward_batch(model, batch);
-        let [b, t, _] = dp.dims();
+        let [b, _, _] = dp.dims();
         loss += composite_loss(dp.clone(), target.clone(), cfg).into_scalar::<f32>() as f64 * b as f64;
         let e = (dp.sum_dim(1) - target.sum_dim(1)).reshape([b, 3]);
         let norms = (e.clone() * e).sum_dim(1).sqrt();
         end += norms.sum().into_scalar::<f32>() as f64;
         n += b as f64;
-        let _ = t;
     }
     (loss / n.max(1.0), end / n.max(1.0))
 }

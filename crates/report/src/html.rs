@@ -13,9 +13,6 @@ pub fn escape(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
-/// The columns of the error-statistics table: header and row field.
-pub const TABLE_COLUMNS: [&str; 10] = ["RMSE", "MAE", "P50", "P95", "P99", "RMSE x", "RMSE y", "RMSE z", "coverage", ""];
-
 fn table(run: &RunData, protocol: &str) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "<table class=\"metrics\" data-protocol=\"{}\">\n<tr><th>Method</th><th>RMSE</th><th>MAE</th><th>P50</th><th>P95</th><th>P99</th><th>RMSE x</th><th>RMSE y</th><th>RMSE z</th><th>coverage</th></tr>", escape(protocol));
