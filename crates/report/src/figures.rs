@@ -307,8 +307,18 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     root.present().map_err(e)
 }
 
+/// A rendered figure: its PNG and SVG files, and the SVG text (for inlining in the page).
+pub struct Rendered {
+    /// PNG file.
+    pub png: PathBuf,
+    /// SVG file.
+    pub svg: PathBuf,
+    /// The SVG document.
+    pub svg_text: String,
+}
+
 /// Writes `dir/ID.png` and `dir/ID.svg`.
-pub fn render(f: &Figure, dir: &Path) -> Result<(PathBuf, PathBuf), ReportError> {
+pub fn render(f: &Figure, dir: &Path) -> Result<Rendered, ReportError> {
     register_font();
     let size = (960, 560);
     let png = dir.join(format!("{}.png", f.id));
@@ -318,9 +328,11 @@ pub fn render(f: &Figure, dir: &Path) -> Result<(PathBuf, PathBuf), ReportError>
         let root = BitMapBackend::new(&png, size).into_drawing_area();
         draw(&root, f).map_err(|m| out(&png, m))?;
     }
+    let mut svg_text = String::new();
     {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg_text, size).into_drawing_area();
         draw(&root, f).map_err(|m| out(&svg, m))?;
     }
-    Ok((png, svg))
+    std::fs::write(&svg, &svg_text).map_err(|e| out(&svg, e.to_string()))?;
+    Ok(Rendered { png, svg, svg_text })
 }

@@ -2,11 +2,9 @@
 //! with the PNG beside it), and the SPEC figures that this run cannot show.
 
 use std::fmt::Write;
-use std::path::Path;
 
 use crate::data::RunData;
 use crate::figures::Figure;
-use crate::ReportError;
 
 /// HTML-escapes text.
 pub fn escape(s: &str) -> String {
@@ -38,8 +36,8 @@ fn protocol_note(p: &str) -> &'static str {
     }
 }
 
-/// The page.
-pub fn page(run: &RunData, figs: &[Figure], skipped: &[(String, String)], out_dir: &Path) -> Result<String, ReportError> {
+/// The page; `svgs` holds each figure's SVG document, in the order of `figs`.
+pub fn page(run: &RunData, figs: &[Figure], svgs: &[String], skipped: &[(String, String)]) -> String {
     let mut h = String::new();
     h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>aoifusion report</title>\n<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px;text-align:right}td:first-child,th:first-child{text-align:left}figure{margin:2em 0}figcaption{font-size:0.95em;color:#444}pre{background:#f5f5f5;padding:1em;overflow-x:auto;font-size:0.85em}svg{max-width:100%;height:auto}</style></head><body>\n");
     h.push_str("<h1>aoifusion report</h1>\n");
@@ -71,10 +69,8 @@ pub fn page(run: &RunData, figs: &[Figure], skipped: &[(String, String)], out_di
         h.push_str("</table>\n");
     }
     h.push_str("<h2>Figures</h2>\n");
-    for f in figs {
-        let svg_path = out_dir.join(format!("{}.svg", f.id));
-        let svg = std::fs::read_to_string(&svg_path).map_err(|e| ReportError::Input { path: svg_path.clone(), message: e.to_string() })?;
-        let svg = svg.trim_start_matches(|c| c != '<').to_string();
+    for (f, svg) in figs.iter().zip(svgs) {
+        let svg = svg.trim_start_matches(|c| c != '<');
         let _ = writeln!(h, "<figure id=\"{id}\">\n{svg}\n<figcaption>{cap} <a href=\"{id}.png\">PNG</a> · <a href=\"{id}.svg\">SVG</a></figcaption></figure>", id = f.id, cap = escape(&f.caption));
     }
     if !skipped.is_empty() {
@@ -85,5 +81,5 @@ pub fn page(run: &RunData, figs: &[Figure], skipped: &[(String, String)], out_di
         h.push_str("</ul>\n");
     }
     h.push_str("</body></html>\n");
-    Ok(h)
+    h
 }

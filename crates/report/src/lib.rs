@@ -39,12 +39,14 @@ pub fn write_report(run_dir: &Path) -> Result<ReportFiles, ReportError> {
     std::fs::create_dir_all(&out).map_err(|e| ReportError::Output { path: out.clone(), message: e.to_string() })?;
     let (figs, skipped) = figures::build(&run);
     let mut written = Vec::new();
+    let mut svgs = Vec::new();
     for f in &figs {
-        let (png, svg) = figures::render(f, &out)?;
-        written.push((f.id.clone(), png, svg));
+        let r = figures::render(f, &out)?;
+        written.push((f.id.clone(), r.png, r.svg));
+        svgs.push(r.svg_text);
     }
     let index = out.join("index.html");
-    let page = html::page(&run, &figs, &skipped, &out)?;
+    let page = html::page(&run, &figs, &svgs, &skipped);
     std::fs::write(&index, page).map_err(|e| ReportError::Output { path: index.clone(), message: e.to_string() })?;
     Ok(ReportFiles { index, figures: written, skipped })
 }
