@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use aoifusion_core::Recording;
-use aoifusion_eval::pipeline::{evaluate_all, prepare, run_methods, Method, PipelineConfig, Prepared};
+use aoifusion_eval::pipeline::{
+    evaluate_all, prepare, run_methods, Method, PipelineConfig, Prepared,
+};
 use aoifusion_eval::protocol::MetricsRow;
 use aoifusion_eval::tables;
 use aoifusion_io::{read_recording, summarize, write_recording};
@@ -19,29 +21,97 @@ use crate::{Cli, Command, EvalArgs, ImportDataset, ScenarioAction, ScenarioArgs,
 pub fn dispatch(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Validate { dir } => validate(&dir),
-        Command::Simulate { scenario, seed, out } => simulate(&scenario, seed, &out),
-        Command::Residuals { recording, static_dir, lag_s, bin_m, json } => residuals(recording.as_deref(), static_dir.as_deref(), lag_s, bin_m, json.as_deref()),
-        Command::Import { dataset: ImportDataset::Hanyang { run, trajectory, out } } => import_hanyang(&run, trajectory.as_deref(), &out),
-        Command::Scenario { action: ScenarioAction::Show { name } } => {
+        Command::Simulate {
+            scenario,
+            seed,
+            out,
+        } => simulate(&scenario, seed, &out),
+        Command::Residuals {
+            recording,
+            static_dir,
+            lag_s,
+            bin_m,
+            json,
+        } => residuals(
+            recording.as_deref(),
+            static_dir.as_deref(),
+            lag_s,
+            bin_m,
+            json.as_deref(),
+        ),
+        Command::Import {
+            dataset:
+                ImportDataset::Hanyang {
+                    run,
+                    trajectory,
+                    out,
+                },
+        } => import_hanyang(&run, trajectory.as_deref(), &out),
+        Command::Scenario {
+            action: ScenarioAction::Show { name },
+        } => {
             print!("{}", Scenario::builtin_toml(&name)?);
             Ok(())
         }
-        Command::Scenario { action: ScenarioAction::List } => {
+        Command::Scenario {
+            action: ScenarioAction::List,
+        } => {
             println!("nordkette  the AvaRange cable-car experiment (default)");
             Ok(())
         }
-        Command::Run { source, seed, methods, eval, out, no_report } => run(&source, seed, &methods, &eval, &out, !no_report).map(|_| ()),
-        Command::Reproduce { seed, methods, quick, out } => reproduce(seed, methods, quick, &out),
+        Command::Run {
+            source,
+            seed,
+            methods,
+            eval,
+            out,
+            no_report,
+        } => run(&source, seed, &methods, &eval, &out, !no_report).map(|_| ()),
+        Command::Reproduce {
+            seed,
+            methods,
+            quick,
+            out,
+        } => reproduce(seed, methods, quick, &out),
         Command::Report { run } => {
             let files = aoifusion_report::write_report(&run)?;
-            println!("wrote {} ({} figures)", files.index.display(), files.figures.len());
+            println!(
+                "wrote {} ({} figures)",
+                files.index.display(),
+                files.figures.len()
+            );
             Ok(())
         }
-        Command::Bench { source, seed, methods, repeat, eval } => bench(&source, seed, &methods, repeat, &eval),
+        Command::Bench {
+            source,
+            seed,
+            methods,
+            repeat,
+            eval,
+        } => bench(&source, seed, &methods, repeat, &eval),
         Command::Train { job } => train_command(&job.source, job.seed, &job.eval, &job.out),
-        Command::Predict { model, recording, out, eval } => predict_command(&model, &recording, &out, &eval),
+        Command::Predict {
+            model,
+            recording,
+            out,
+            eval,
+        } => predict_command(&model, &recording, &out, &eval),
         Command::Ablation { job } => ablation(&job.source, job.seed, &job.eval, &job.out),
-        Command::Sweep { scenario, seeds, methods, protocol, eval, json } => sweep(&scenario, &seeds, &methods, &protocol, &eval, json.as_deref()),
+        Command::Sweep {
+            scenario,
+            seeds,
+            methods,
+            protocol,
+            eval,
+            json,
+        } => sweep(
+            &scenario,
+            &seeds,
+            &methods,
+            &protocol,
+            &eval,
+            json.as_deref(),
+        ),
     }
 }
 
@@ -74,21 +144,49 @@ fn validate(dir: &Path) -> Result<()> {
 fn simulate(args: &ScenarioArgs, seed: u64, out: &Path) -> Result<()> {
     let scenario = load_scenario(args)?;
     let rec = aoifusion_sim::simulate(&scenario, seed)?;
-    write_recording(out, &rec).with_context(|| format!("cannot write the recording to {}", out.display()))?;
-    eprintln!("wrote {} ({} ranges, {} IMU samples, {} reference samples)", out.display(), rec.uwb.len(), rec.imu.len(), rec.truth.len());
+    write_recording(out, &rec)
+        .with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    eprintln!(
+        "wrote {} ({} ranges, {} IMU samples, {} reference samples)",
+        out.display(),
+        rec.uwb.len(),
+        rec.imu.len(),
+        rec.truth.len()
+    );
     Ok(())
 }
 
 fn print_residual_table(title: &str, rows: &[aoifusion_eval::residuals::ResidualStats]) {
     println!("{title}");
-    println!("{:<28} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8}", "group", "n", "mean", "median", "std", "P95|r|", "P99|r|", "outliers");
+    println!(
+        "{:<28} {:>7} {:>8} {:>8} {:>7} {:>8} {:>8} {:>8}",
+        "group", "n", "mean", "median", "std", "P95|r|", "P99|r|", "outliers"
+    );
     for r in rows {
-        println!("{:<28} {:>7} {:>8.3} {:>8.3} {:>7.3} {:>8.3} {:>8.3} {:>7.2}%", r.group, r.n, r.mean_m, r.median_m, r.std_m, r.p95_abs_m, r.p99_abs_m, 100.0 * r.outlier_share);
+        println!(
+            "{:<28} {:>7} {:>8.3} {:>8.3} {:>7.3} {:>8.3} {:>8.3} {:>7.2}%",
+            r.group,
+            r.n,
+            r.mean_m,
+            r.median_m,
+            r.std_m,
+            r.p95_abs_m,
+            r.p99_abs_m,
+            100.0 * r.outlier_share
+        );
     }
 }
 
-fn residuals(recording: Option<&Path>, static_dir: Option<&Path>, lag_s: f64, bin_m: f64, json: Option<&Path>) -> Result<()> {
-    use aoifusion_eval::residuals::{recording_residuals, static_residuals, stats_by_distance, stats_by_group};
+fn residuals(
+    recording: Option<&Path>,
+    static_dir: Option<&Path>,
+    lag_s: f64,
+    bin_m: f64,
+    json: Option<&Path>,
+) -> Result<()> {
+    use aoifusion_eval::residuals::{
+        recording_residuals, static_residuals, stats_by_distance, stats_by_group,
+    };
     if !(bin_m.is_finite() && bin_m > 0.0) {
         bail!("--bin-m must be a positive number");
     }
@@ -96,7 +194,10 @@ fn residuals(recording: Option<&Path>, static_dir: Option<&Path>, lag_s: f64, bi
         (Some(dir), _) => {
             let rec = load_recording(dir)?;
             let (res, outside) = recording_residuals(&rec, lag_s);
-            (res, serde_json::json!({ "recording": dir.display().to_string(), "lag_s": lag_s, "ranges_outside_reference_span": outside }))
+            (
+                res,
+                serde_json::json!({ "recording": dir.display().to_string(), "lag_s": lag_s, "ranges_outside_reference_span": outside }),
+            )
         }
         (None, Some(dir)) => {
             let (res, report) = static_residuals(dir).map_err(anyhow::Error::msg)?;
@@ -118,16 +219,29 @@ fn residuals(recording: Option<&Path>, static_dir: Option<&Path>, lag_s: f64, bi
     print_residual_table(&format!("by distance ({bin_m} m bins)"), &by_distance);
     if let Some(path) = json {
         let doc = serde_json::json!({ "source": note, "outlier_threshold_m": aoifusion_eval::residuals::OUTLIER_M, "groups": groups, "by_distance": by_distance });
-        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&doc)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
 }
 
 fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Result<()> {
-    let imported = aoifusion_io::hanyang::import_dynamic_run(run, trajectory).map_err(|e| anyhow::anyhow!("{e}"))?;
-    write_recording(out, &imported.recording).with_context(|| format!("cannot write the recording to {}", out.display()))?;
-    let per_anchor: Vec<String> = imported.ranges_per_anchor.iter().map(|(id, n)| format!("{id}: {n}")).collect();
-    eprintln!("wrote {} (trajectory {}, ranges per anchor {}, {} reference samples, no IMU)", out.display(), imported.trajectory, per_anchor.join(", "), imported.recording.truth.len());
+    let imported = aoifusion_io::hanyang::import_dynamic_run(run, trajectory)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_recording(out, &imported.recording)
+        .with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    let per_anchor: Vec<String> = imported
+        .ranges_per_anchor
+        .iter()
+        .map(|(id, n)| format!("{id}: {n}"))
+        .collect();
+    eprintln!(
+        "wrote {} (trajectory {}, ranges per anchor {}, {} reference samples, no IMU)",
+        out.display(),
+        imported.trajectory,
+        per_anchor.join(", "),
+        imported.recording.truth.len()
+    );
     if imported.out_of_order > 0 {
         eprintln!("warning: {} ranges had a sensor stamp before the previous row of their file; they were sorted into place", imported.out_of_order);
     }
@@ -147,7 +261,9 @@ fn split_methods(names: &[String]) -> Result<(Vec<Method>, bool)> {
             learned = true;
             continue;
         }
-        let m: Method = n.parse().map_err(|e: String| anyhow::anyhow!("{e}, {}", crate::learned::AOI_FUSIONNET))?;
+        let m: Method = n
+            .parse()
+            .map_err(|e: String| anyhow::anyhow!("{e}, {}", crate::learned::AOI_FUSIONNET))?;
         if !out.contains(&m) {
             out.push(m);
         }
@@ -163,7 +279,14 @@ fn train_config(eval: &EvalArgs, seed: u64) -> Result<aoifusion_nn::training::Tr
     if eval.epochs == 0 || eval.stride == 0 || eval.batch == 0 {
         bail!("--epochs, --stride and --batch must be at least 1");
     }
-    Ok(aoifusion_nn::training::TrainConfig { window: eval.window, stride: eval.stride, batch: eval.batch, max_epochs: eval.epochs, seed, ..Default::default() })
+    Ok(aoifusion_nn::training::TrainConfig {
+        window: eval.window,
+        stride: eval.stride,
+        batch: eval.batch,
+        max_epochs: eval.epochs,
+        seed,
+        ..Default::default()
+    })
 }
 
 /// Settings for a recording: the grid rate defaults to its UWB rate.
@@ -171,12 +294,19 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
     if eval.window == 0 {
         bail!("--window must be at least 1 step");
     }
-    let uwb_hz = rec.map(|r| r.meta.rates.uwb_hz).filter(|&r| r > 0.0).unwrap_or(20.0);
+    let uwb_hz = rec
+        .map(|r| r.meta.rates.uwb_hz)
+        .filter(|&r| r > 0.0)
+        .unwrap_or(20.0);
     let grid_hz = eval.grid_hz.unwrap_or(uwb_hz);
     if !(grid_hz.is_finite() && grid_hz > 0.0) {
         bail!("--grid-hz must be a positive number");
     }
-    let mut cfg = PipelineConfig { grid: GridConfig { rate_hz: grid_hz }, window_steps: eval.window, ..PipelineConfig::default() };
+    let mut cfg = PipelineConfig {
+        grid: GridConfig { rate_hz: grid_hz },
+        window_steps: eval.window,
+        ..PipelineConfig::default()
+    };
     cfg.robust.max_range_age_steps = eval.range_age;
     if eval.no_gate {
         cfg.robust.gate_m = None;
@@ -194,7 +324,10 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
             bail!("--height-prior Z,SIGMA needs a finite Z and a SIGMA > 0");
         }
         cfg.robust.height_prior = Some((z, sigma));
-        cfg.range.ranges.height_prior = Some(aoifusion_estimate::measurement::HeightPrior { z0_m: z, sigma_m: sigma });
+        cfg.range.ranges.height_prior = Some(aoifusion_estimate::measurement::HeightPrior {
+            z0_m: z,
+            sigma_m: sigma,
+        });
         cfg.eskf.ranges.height_prior = cfg.range.ranges.height_prior;
     }
     cfg.range.ranges.bias = match eval.range_bias.as_str() {
@@ -252,20 +385,46 @@ struct ImuReport {
 }
 
 fn stage(n: usize, total: usize, what: &str, start: &Instant) {
-    eprintln!("[{n}/{total}] {what} ({:.1} s)", start.elapsed().as_secs_f64());
+    eprintln!(
+        "[{n}/{total}] {what} ({:.1} s)",
+        start.elapsed().as_secs_f64()
+    );
 }
 
 /// The default method list of `reproduce`: every available method that the recording allows.
-const ALL_METHODS: &str = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts,aoi-fusionnet";
+const ALL_METHODS: &str =
+    "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts,aoi-fusionnet";
 
 fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -> Result<()> {
     let methods = match (methods, quick) {
         (Some(m), _) => m,
-        (None, true) => "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts".split(',').map(String::from).collect(),
+        (None, true) => "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts"
+            .split(',')
+            .map(String::from)
+            .collect(),
         (None, false) => ALL_METHODS.split(',').map(String::from).collect(),
     };
-    let source = SourceArgs { scenario: Some("nordkette".into()), scenario_file: None, recording: None };
-    let eval = EvalArgs { window: 200, grid_hz: None, height_prior: None, range_age: 1, no_gate: false, no_huber: false, three_anchor: false, range_bias: "none".into(), q_accel: 1.0, sigma_range: 0.15, passes: 1, epochs: 200, stride: 10, batch: 64 };
+    let source = SourceArgs {
+        scenario: Some("nordkette".into()),
+        scenario_file: None,
+        recording: None,
+    };
+    let eval = EvalArgs {
+        window: 200,
+        grid_hz: None,
+        height_prior: None,
+        range_age: 1,
+        no_gate: false,
+        no_huber: false,
+        three_anchor: false,
+        range_bias: "none".into(),
+        q_accel: 1.0,
+        sigma_range: 0.15,
+        passes: 1,
+        epochs: 200,
+        stride: 10,
+        batch: 64,
+    };
     let report = run(&source, seed, &methods, &eval, out, true)?;
     if let Some(index) = report {
         println!("report: {}", index.display());
@@ -274,7 +433,14 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
 }
 
 /// Runs the main job; returns the report's index.html when one was written.
-fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out: &Path, with_report: bool) -> Result<Option<std::path::PathBuf>> {
+fn run(
+    source: &SourceArgs,
+    seed: u64,
+    methods: &[String],
+    eval: &EvalArgs,
+    out: &Path,
+    with_report: bool,
+) -> Result<Option<std::path::PathBuf>> {
     let start = Instant::now();
     let (methods, learned) = split_methods(methods)?;
     pipeline_config(eval, None)?;
@@ -287,13 +453,19 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
         None => (loaded.name, None),
         Some(scenario) => {
             let dir = out.join("recording");
-            write_recording(&dir, &rec).with_context(|| format!("cannot write {}", dir.display()))?;
+            write_recording(&dir, &rec)
+                .with_context(|| format!("cannot write {}", dir.display()))?;
             std::fs::write(out.join("scenario.toml"), scenario.to_toml())?;
             (format!("scenario {}", scenario.name), Some(seed))
         }
     };
     let cfg = pipeline_config(eval, Some(&rec))?;
-    stage(2, 5, "preprocessing (grid, multilateration, IMU calibration, bias optimization)", &start);
+    stage(
+        2,
+        5,
+        "preprocessing (grid, multilateration, IMU calibration, bias optimization)",
+        &start,
+    );
     let prep = prepare(&rec, &cfg)?;
     if let Some(why) = &prep.imu_unusable {
         eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
@@ -301,21 +473,62 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
         eprintln!("warning: acceleration bias optimization skipped: {info}");
     }
-    stage(3, 5, &format!("estimating: {}{}", methods.iter().map(|m| m.name()).collect::<Vec<_>>().join(", "), if learned { ", aoi-fusionnet" } else { "" }), &start);
+    stage(
+        3,
+        5,
+        &format!(
+            "estimating: {}{}",
+            methods
+                .iter()
+                .map(|m| m.name())
+                .collect::<Vec<_>>()
+                .join(", "),
+            if learned { ", aoi-fusionnet" } else { "" }
+        ),
+        &start,
+    );
     let mut estimates = run_methods(&rec, &prep, &methods, &cfg)?;
     if learned {
         eprintln!("      training aoi-fusionnet on the training part (validation: the next 15 %)");
-        let (est, _) = crate::learned::train_and_predict(&prep, &tcfg, None, crate::learned::AOI_FUSIONNET, out, true)?;
+        let (est, _) = crate::learned::train_and_predict(
+            &prep,
+            &tcfg,
+            None,
+            crate::learned::AOI_FUSIONNET,
+            out,
+            true,
+        )?;
         estimates.push(est);
     }
-    stage(4, 5, "evaluating (absolute and window-relative protocols on the test segment)", &start);
+    stage(
+        4,
+        5,
+        "evaluating (absolute and window-relative protocols on the test segment)",
+        &start,
+    );
     let evaluated = evaluate_all(&prep, &estimates, &cfg);
     let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
     for r in rows.iter().filter(|r| r.n_steps == 0) {
-        let why = if rec.truth.is_empty() { "the recording has no reference" } else { "no step of the segment has both an estimate and a reference" };
-        eprintln!("warning: nothing scored for `{}` under `{}` ({why}); its row holds NaN", r.method, r.protocol);
+        let why = if rec.truth.is_empty() {
+            "the recording has no reference"
+        } else {
+            "no step of the segment has both an estimate and a reference"
+        };
+        eprintln!(
+            "warning: nothing scored for `{}` under `{}` ({why}); its row holds NaN",
+            r.method, r.protocol
+        );
     }
-    stage(5, 5, &format!("writing {}{}", out.display(), if with_report { " and the report" } else { "" }), &start);
+    stage(
+        5,
+        5,
+        &format!(
+            "writing {}{}",
+            out.display(),
+            if with_report { " and the report" } else { "" }
+        ),
+        &start,
+    );
     tables::write_imu_steps_csv(&out.join("imu_steps.csv"), &prep.grid)?;
     tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
     tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
@@ -324,22 +537,55 @@ fn run(source: &SourceArgs, seed: u64, methods: &[String], eval: &EvalArgs, out:
     tables::write_errors_csv(&out.join("errors.csv"), &prep.grid, &evaluated)?;
     tables::write_fixes_csv(&out.join("fixes_uwb-only.csv"), &prep.grid, &prep.uwb.fixes)?;
     for e in &estimates {
-        tables::write_trajectory_csv(&out.join(format!("trajectory_{}.csv", e.method)), &prep.grid, e)?;
+        tables::write_trajectory_csv(
+            &out.join(format!("trajectory_{}.csv", e.method)),
+            &prep.grid,
+            e,
+        )?;
     }
     let mut names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
     if learned {
         names.push(crate::learned::AOI_FUSIONNET.into());
     }
-    let mut prov = provenance(&prep, &source_name, seed_used, &names, &cfg, start.elapsed().as_secs_f64());
-    prov.method_info = estimates.iter().filter(|e| !e.info.is_empty()).map(|e| (e.method.clone(), e.info.iter().cloned().collect())).collect();
-    std::fs::write(out.join("run.json"), serde_json::to_string_pretty(&prov)? + "\n")?;
-    let index = if with_report { Some(aoifusion_report::write_report(out)?.index) } else { None };
+    let mut prov = provenance(
+        &prep,
+        &source_name,
+        seed_used,
+        &names,
+        &cfg,
+        start.elapsed().as_secs_f64(),
+    );
+    prov.method_info = estimates
+        .iter()
+        .filter(|e| !e.info.is_empty())
+        .map(|e| (e.method.clone(), e.info.iter().cloned().collect()))
+        .collect();
+    std::fs::write(
+        out.join("run.json"),
+        serde_json::to_string_pretty(&prov)? + "\n",
+    )?;
+    let index = if with_report {
+        Some(aoifusion_report::write_report(out)?.index)
+    } else {
+        None
+    };
     print!("{md}");
-    eprintln!("done in {:.2} s; outputs in {}", start.elapsed().as_secs_f64(), out.display());
+    eprintln!(
+        "done in {:.2} s; outputs in {}",
+        start.elapsed().as_secs_f64(),
+        out.display()
+    );
     Ok(index)
 }
 
-fn provenance(prep: &Prepared, source: &str, seed: Option<u64>, methods: &[String], cfg: &PipelineConfig, wall_time_s: f64) -> Provenance {
+fn provenance(
+    prep: &Prepared,
+    source: &str,
+    seed: Option<u64>,
+    methods: &[String],
+    cfg: &PipelineConfig,
+    wall_time_s: f64,
+) -> Provenance {
     let visible = prep.grid.visible_count();
     let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len().max(1) as f64;
     let v3 = |v: aoifusion_core::Vec3| [v.x, v.y, v.z];
@@ -389,33 +635,66 @@ fn source_recording(source: &SourceArgs, seed: u64, announce: impl Fn(&str)) -> 
     match (&source.recording, &source.scenario_file) {
         (Some(dir), _) => {
             announce(&format!("reading {}", dir.display()));
-            Ok(Loaded { recording: load_recording(dir)?, name: dir.display().to_string(), scenario: None })
+            Ok(Loaded {
+                recording: load_recording(dir)?,
+                name: dir.display().to_string(),
+                scenario: None,
+            })
         }
         (None, file) => {
-            let args = ScenarioArgs { scenario: source.scenario.clone().unwrap_or_else(|| "nordkette".into()), scenario_file: file.clone() };
+            let args = ScenarioArgs {
+                scenario: source
+                    .scenario
+                    .clone()
+                    .unwrap_or_else(|| "nordkette".into()),
+                scenario_file: file.clone(),
+            };
             let scenario = load_scenario(&args)?;
-            announce(&format!("simulating scenario `{}` with seed {seed}", scenario.name));
+            announce(&format!(
+                "simulating scenario `{}` with seed {seed}",
+                scenario.name
+            ));
             let recording = aoifusion_sim::simulate(&scenario, seed)?;
-            Ok(Loaded { recording, name: format!("scenario {} seed {seed}", scenario.name), scenario: Some(scenario) })
+            Ok(Loaded {
+                recording,
+                name: format!("scenario {} seed {seed}", scenario.name),
+                scenario: Some(scenario),
+            })
         }
     }
 }
 
-fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval: &EvalArgs) -> Result<()> {
+fn bench(
+    source: &SourceArgs,
+    seed: u64,
+    methods: &[String],
+    repeat: usize,
+    eval: &EvalArgs,
+) -> Result<()> {
     let methods = parse_methods(methods)?;
     if repeat == 0 {
         bail!("--repeat must be at least 1");
     }
-    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
+    let Loaded {
+        recording: rec,
+        name,
+        ..
+    } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let t = Instant::now();
     let prep = prepare(&rec, &cfg)?;
     let prep_s = t.elapsed().as_secs_f64();
     println!("bench on {name}: {} grid epochs at {} Hz, {} ranges, {} IMU samples; preprocessing {:.3} s", prep.grid.len(), cfg.grid.rate_hz, rec.uwb.len(), rec.imu.len(), prep_s);
-    println!("{:<14} {:>10} {:>14} {:>14} {:>16} {:>12}", "method", "best s", "epochs/s", "ranges/s", "IMU samples/s", "ms/epoch");
+    println!(
+        "{:<14} {:>10} {:>14} {:>14} {:>16} {:>12}",
+        "method", "best s", "epochs/s", "ranges/s", "IMU samples/s", "ms/epoch"
+    );
     for m in methods {
         if m == Method::UwbOnly {
-            println!("{:<14} runs inside the preprocessing above (its fixes feed lc-akf)", m.name());
+            println!(
+                "{:<14} runs inside the preprocessing above (its fixes feed lc-akf)",
+                m.name()
+            );
             continue;
         }
         let mut best = f64::INFINITY;
@@ -431,21 +710,43 @@ fn bench(source: &SourceArgs, seed: u64, methods: &[String], repeat: usize, eval
         }
         if best.is_finite() {
             let per = |n: usize| n as f64 / best;
-            let imu = if rec.imu.is_empty() || !matches!(m, Method::TcEskf | Method::TcRts | Method::LcAkf) { "-".to_string() } else { format!("{:.0}", per(rec.imu.len())) };
-            println!("{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4}", m.name(), best, per(prep.grid.len()), per(rec.uwb.len()), imu, 1e3 * best / prep.grid.len() as f64);
+            let imu = if rec.imu.is_empty()
+                || !matches!(m, Method::TcEskf | Method::TcRts | Method::LcAkf)
+            {
+                "-".to_string()
+            } else {
+                format!("{:.0}", per(rec.imu.len()))
+            };
+            println!(
+                "{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4}",
+                m.name(),
+                best,
+                per(prep.grid.len()),
+                per(rec.uwb.len()),
+                imu,
+                1e3 * best / prep.grid.len() as f64
+            );
         }
     }
     Ok(())
 }
 
 fn train_command(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
-    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
+    let Loaded {
+        recording: rec,
+        name,
+        ..
+    } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
     let trained = aoifusion_nn::training::train(&prep.grid, &prep.split, None, &tcfg, true)?;
     aoifusion_nn::training::save(&trained, out)?;
-    let best = trained.log.iter().map(|l| l.val_endpoint_m).fold(f64::INFINITY, f64::min);
+    let best = trained
+        .log
+        .iter()
+        .map(|l| l.val_endpoint_m)
+        .fold(f64::INFINITY, f64::min);
     println!("trained on {name}: {} epochs, best epoch {} (validation endpoint error {best:.3} m), {:.1} s; model in {}", trained.log.len(), trained.best_epoch, trained.log.last().map_or(0.0, |l| l.elapsed_s), out.display());
     Ok(())
 }
@@ -457,9 +758,20 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
     cfg.grid.rate_hz = 1.0 / norm.dt_s;
     let prep = prepare(&rec, &cfg)?;
     let whole = 0..prep.grid.len();
-    let pred = aoifusion_nn::inference::predict(&net, &norm, &prep.grid, whole, eval.window, crate::learned::AOI_FUSIONNET)?;
+    let pred = aoifusion_nn::inference::predict(
+        &net,
+        &norm,
+        &prep.grid,
+        whole,
+        eval.window,
+        crate::learned::AOI_FUSIONNET,
+    )?;
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    tables::write_trajectory_csv(&out.join("trajectory_aoi-fusionnet.csv"), &prep.grid, &pred.estimate)?;
+    tables::write_trajectory_csv(
+        &out.join("trajectory_aoi-fusionnet.csv"),
+        &prep.grid,
+        &pred.estimate,
+    )?;
     crate::learned::write_gates(&out.join("gates_aoi-fusionnet.csv"), &prep, &pred)?;
     println!("wrote {} and {} ({} steps; chained from the reference at the first step, or the origin without one)", out.join("trajectory_aoi-fusionnet.csv").display(), out.join("gates_aoi-fusionnet.csv").display(), prep.grid.len());
     Ok(())
@@ -467,7 +779,11 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
 
 fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
     use aoifusion_nn::model::{AoiWeighting, ModelConfig};
-    let Loaded { recording: rec, name, .. } = source_recording(source, seed, |_| {})?;
+    let Loaded {
+        recording: rec,
+        name,
+        ..
+    } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
@@ -484,18 +800,43 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
     let mut all = Vec::new();
     for (label, gate, aoi, weighting) in variants {
         eprintln!("variant {label}");
-        let mcfg = ModelConfig { use_gate: gate, use_aoi_decay: aoi, aoi_weighting: weighting, ..base };
+        let mcfg = ModelConfig {
+            use_gate: gate,
+            use_aoi_decay: aoi,
+            aoi_weighting: weighting,
+            ..base
+        };
         let dir = out.join(label);
         std::fs::create_dir_all(&dir)?;
-        let (est, _) = crate::learned::train_and_predict(&prep, &tcfg, Some(mcfg), crate::learned::AOI_FUSIONNET, &dir, true)?;
+        let (est, _) = crate::learned::train_and_predict(
+            &prep,
+            &tcfg,
+            Some(mcfg),
+            crate::learned::AOI_FUSIONNET,
+            &dir,
+            true,
+        )?;
         for (row, _) in evaluate_all(&prep, &[est], &cfg) {
             let mark = |b: bool| if b { "yes" } else { "no" };
-            md.push_str(&format!("| {} | {} | {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n", mark(gate), mark(aoi), weighting, row.protocol, row.rmse_m, row.mae_m, row.p95_m, row.p99_m));
+            md.push_str(&format!(
+                "| {} | {} | {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                mark(gate),
+                mark(aoi),
+                weighting,
+                row.protocol,
+                row.rmse_m,
+                row.mae_m,
+                row.p95_m,
+                row.p99_m
+            ));
             all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "row": row }));
         }
     }
     std::fs::write(out.join("ablation.md"), &md)?;
-    std::fs::write(out.join("ablation.json"), serde_json::to_string_pretty(&all)? + "\n")?;
+    std::fs::write(
+        out.join("ablation.json"),
+        serde_json::to_string_pretty(&all)? + "\n",
+    )?;
     print!("{md}");
     Ok(())
 }
@@ -503,13 +844,22 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
 /// Parses `A..B` or `a,b,c`.
 fn parse_seeds(text: &str) -> Result<Vec<u64>> {
     if let Some((a, b)) = text.split_once("..") {
-        let (a, b): (u64, u64) = (a.trim().parse().context("bad --seeds start")?, b.trim().parse().context("bad --seeds end")?);
+        let (a, b): (u64, u64) = (
+            a.trim().parse().context("bad --seeds start")?,
+            b.trim().parse().context("bad --seeds end")?,
+        );
         if b <= a {
             bail!("--seeds {text}: the end must be greater than the start");
         }
         return Ok((a..b).collect());
     }
-    text.split(',').map(|s| s.trim().parse::<u64>().with_context(|| format!("bad seed `{s}` in --seeds"))).collect()
+    text.split(',')
+        .map(|s| {
+            s.trim()
+                .parse::<u64>()
+                .with_context(|| format!("bad seed `{s}` in --seeds"))
+        })
+        .collect()
 }
 
 #[derive(Serialize)]
@@ -520,7 +870,14 @@ struct SweepRow {
     row: MetricsRow,
 }
 
-fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, eval: &EvalArgs, json: Option<&Path>) -> Result<()> {
+fn sweep(
+    args: &ScenarioArgs,
+    seeds: &str,
+    methods: &[String],
+    protocol: &str,
+    eval: &EvalArgs,
+    json: Option<&Path>,
+) -> Result<()> {
     let scenario = load_scenario(args)?;
     let seeds = parse_seeds(seeds)?;
     let methods = parse_methods(methods)?;
@@ -529,7 +886,12 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
         bail!("--protocol must be `absolute` or `window-relative`");
     }
     let bar = indicatif::ProgressBar::new(seeds.len() as u64);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} seeds, {elapsed} elapsed, eta {eta}").expect("valid template"));
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{bar:30} {pos}/{len} seeds, {elapsed} elapsed, eta {eta}",
+        )
+        .expect("valid template"),
+    );
     let mut rows = Vec::new();
     for &seed in &seeds {
         let rec = aoifusion_sim::simulate(&scenario, seed)?;
@@ -537,14 +899,38 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
         let estimates = run_methods(&rec, &prep, &methods, &cfg)?;
         let visible = prep.grid.visible_count();
         let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len() as f64;
-        for (row, _) in evaluate_all(&prep, &estimates, &cfg).into_iter().filter(|(r, _)| r.protocol == protocol) {
-            rows.push(SweepRow { seed, share_steps_below_4_anchors: below, row });
+        for (row, _) in evaluate_all(&prep, &estimates, &cfg)
+            .into_iter()
+            .filter(|(r, _)| r.protocol == protocol)
+        {
+            rows.push(SweepRow {
+                seed,
+                share_steps_below_4_anchors: below,
+                row,
+            });
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
-    println!("scenario `{}`, protocol `{protocol}`, seeds {:?}", scenario.name, seeds);
-    println!("{:<10} {:>5} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6}", "method", "seed", "RMSE", "MAE", "P50", "P95", "P99", "RMSE x", "RMSE y", "RMSE z", "coverage", "<4 anc");
+    println!(
+        "scenario `{}`, protocol `{protocol}`, seeds {:?}",
+        scenario.name, seeds
+    );
+    println!(
+        "{:<10} {:>5} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>6}",
+        "method",
+        "seed",
+        "RMSE",
+        "MAE",
+        "P50",
+        "P95",
+        "P99",
+        "RMSE x",
+        "RMSE y",
+        "RMSE z",
+        "coverage",
+        "<4 anc"
+    );
     for r in &rows {
         let m = &r.row;
         println!("{:<10} {:>5} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>7.3} {:>8.3} {:>6.3}", m.method, r.seed, m.rmse_m, m.mae_m, m.p50_m, m.p95_m, m.p99_m, m.rmse_x_m, m.rmse_y_m, m.rmse_z_m, m.coverage, r.share_steps_below_4_anchors);
@@ -554,7 +940,9 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
         let stat = |f: &dyn Fn(&SweepRow) -> f64| {
             let v: Vec<f64> = sel.iter().map(|r| f(r)).collect();
             let mean = v.iter().sum::<f64>() / v.len() as f64;
-            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len().max(2) - 1) as f64).sqrt();
+            let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>()
+                / (v.len().max(2) - 1) as f64)
+                .sqrt();
             format!("{mean:.3} ± {sd:.3}")
         };
         println!(
@@ -570,7 +958,8 @@ fn sweep(args: &ScenarioArgs, seeds: &str, methods: &[String], protocol: &str, e
         );
     }
     if let Some(path) = json {
-        std::fs::write(path, serde_json::to_string_pretty(&rows)? + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&rows)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
     }
     Ok(())
 }

@@ -63,7 +63,11 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Comma-separated methods to time.
-        #[arg(long, default_value = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts", value_delimiter = ',')]
+        #[arg(
+            long,
+            default_value = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts",
+            value_delimiter = ','
+        )]
         methods: Vec<String>,
         /// Timed repetitions per method (the best is reported).
         #[arg(long, default_value_t = 3)]

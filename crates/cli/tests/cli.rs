@@ -4,59 +4,130 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 fn aoifusion(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aoifusion")).args(args).output().expect("the binary runs")
+    Command::new(env!("CARGO_BIN_EXE_aoifusion"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
 }
 
 fn text(o: &Output) -> String {
-    format!("status {:?}\n--- stdout\n{}\n--- stderr\n{}", o.status.code(), String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
 #[test]
 fn run_writes_every_documented_output() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let o = aoifusion(&["run", "--scenario", "nordkette", "--seed", "2", "--methods", "uwb-only,lc-akf", "--out", out.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "run",
+        "--scenario",
+        "nordkette",
+        "--seed",
+        "2",
+        "--methods",
+        "uwb-only,lc-akf",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
-    for f in ["metrics.json", "metrics.csv", "metrics.md", "errors.csv", "trajectory_uwb-only.csv", "trajectory_lc-akf.csv", "fixes_uwb-only.csv", "run.json", "scenario.toml", "recording/uwb.csv"] {
+    for f in [
+        "metrics.json",
+        "metrics.csv",
+        "metrics.md",
+        "errors.csv",
+        "trajectory_uwb-only.csv",
+        "trajectory_lc-akf.csv",
+        "fixes_uwb-only.csv",
+        "run.json",
+        "scenario.toml",
+        "recording/uwb.csv",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}\n{}", text(&o));
     }
-    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
     assert_eq!(rows.len(), 4);
-    for key in ["method", "protocol", "rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m", "rmse_z_m", "coverage"] {
+    for key in [
+        "method", "protocol", "rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m",
+        "rmse_z_m", "coverage",
+    ] {
         assert!(rows.iter().all(|r| r.get(key).is_some()), "rows lack {key}");
     }
-    let protocols: Vec<&str> = rows.iter().map(|r| r["protocol"].as_str().unwrap()).collect();
+    let protocols: Vec<&str> = rows
+        .iter()
+        .map(|r| r["protocol"].as_str().unwrap())
+        .collect();
     assert!(protocols.contains(&"absolute") && protocols.contains(&"window-relative"));
     let md = std::fs::read_to_string(out.join("metrics.md")).unwrap();
     assert!(md.contains("| uwb-only |") && md.contains("| lc-akf |"));
     // same seed, same numbers
     let again = dir.path().join("again");
-    assert!(aoifusion(&["run", "--seed", "2", "--out", again.to_str().unwrap()]).status.success());
-    assert_eq!(std::fs::read_to_string(out.join("metrics.json")).unwrap(), std::fs::read_to_string(again.join("metrics.json")).unwrap());
+    assert!(
+        aoifusion(&["run", "--seed", "2", "--out", again.to_str().unwrap()])
+            .status
+            .success()
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("metrics.json")).unwrap(),
+        std::fs::read_to_string(again.join("metrics.json")).unwrap()
+    );
     // and the simulated recording runs again from disk with the same result
     let from_disk = dir.path().join("disk");
-    let o = aoifusion(&["run", "--recording", out.join("recording").to_str().unwrap(), "--out", from_disk.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        out.join("recording").to_str().unwrap(),
+        "--out",
+        from_disk.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
-    assert_eq!(std::fs::read_to_string(out.join("metrics.json")).unwrap(), std::fs::read_to_string(from_disk.join("metrics.json")).unwrap());
+    assert_eq!(
+        std::fs::read_to_string(out.join("metrics.json")).unwrap(),
+        std::fs::read_to_string(from_disk.join("metrics.json")).unwrap()
+    );
 }
 
 #[test]
 fn simulate_then_validate_prints_a_summary() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    let o = aoifusion(&["simulate", "--scenario", "nordkette", "--seed", "5", "--out", rec.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario",
+        "nordkette",
+        "--seed",
+        "5",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let o = aoifusion(&["validate", rec.to_str().unwrap()]);
     let out = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success() && out.contains("valid") && out.contains("400.00 Hz") && out.contains("4:"), "{}", text(&o));
+    assert!(
+        o.status.success()
+            && out.contains("valid")
+            && out.contains("400.00 Hz")
+            && out.contains("4:"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
 fn validate_lists_every_problem_and_fails() {
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    assert!(aoifusion(&["simulate", "--seed", "1", "--out", rec.to_str().unwrap()]).status.success());
+    assert!(
+        aoifusion(&["simulate", "--seed", "1", "--out", rec.to_str().unwrap()])
+            .status
+            .success()
+    );
     let uwb = std::fs::read_to_string(rec.join("uwb.csv")).unwrap();
     let mut lines: Vec<String> = uwb.lines().map(String::from).collect();
     lines[2] = "0.1,77,12.0,,,,".into();
@@ -65,8 +136,16 @@ fn validate_lists_every_problem_and_fails() {
     let o = aoifusion(&["validate", rec.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1), "{}", text(&o));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("uwb.csv:3: column `anchor_id`: unknown anchor 77"), "{}", text(&o));
-    assert!(err.contains("uwb.csv:6: column `range_m`: negative range"), "{}", text(&o));
+    assert!(
+        err.contains("uwb.csv:3: column `anchor_id`: unknown anchor 77"),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        err.contains("uwb.csv:6: column `range_m`: negative range"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
@@ -74,11 +153,20 @@ fn scenario_show_round_trips_through_scenario_file() {
     let dir = tempfile::tempdir().unwrap();
     let o = aoifusion(&["scenario", "show", "nordkette"]);
     assert!(o.status.success());
-    let toml = String::from_utf8_lossy(&o.stdout).replace("range_limit_m = 380.0", "range_limit_m = 300.0");
+    let toml = String::from_utf8_lossy(&o.stdout)
+        .replace("range_limit_m = 380.0", "range_limit_m = 300.0");
     let file = dir.path().join("mine.toml");
     std::fs::write(&file, toml).unwrap();
     let rec = dir.path().join("rec");
-    let o = aoifusion(&["simulate", "--scenario-file", file.to_str().unwrap(), "--seed", "3", "--out", rec.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario-file",
+        file.to_str().unwrap(),
+        "--seed",
+        "3",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
 }
 
@@ -86,50 +174,138 @@ fn scenario_show_round_trips_through_scenario_file() {
 fn user_errors_are_clear() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o");
-    let o = aoifusion(&["run", "--methods", "uwb-only,magic", "--out", out.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "run",
+        "--methods",
+        "uwb-only,magic",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown method `magic` (available: uwb-only, uwb-robust, lc-akf"), "{}", text(&o));
-    let o = aoifusion(&["simulate", "--scenario", "everest", "--out", out.to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("unknown scenario `everest`"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("unknown method `magic` (available: uwb-only, uwb-robust, lc-akf"),
+        "{}",
+        text(&o)
+    );
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario",
+        "everest",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("unknown scenario `everest`"),
+        "{}",
+        text(&o)
+    );
     let bad = dir.path().join("bad.toml");
     std::fs::write(&bad, "name = 1\n").unwrap();
-    let o = aoifusion(&["simulate", "--scenario-file", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario-file",
+        bad.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.toml"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("bad.toml"),
+        "{}",
+        text(&o)
+    );
     assert!(!Path::new(&out).join("metrics.json").exists());
 }
 
 #[test]
 fn import_hanyang_then_run_writes_the_authors_protocol() {
-    let run = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_B/Case_3");
+    let run = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_B/Case_3");
     if !run.is_dir() {
         eprintln!("skipped: {} not found", run.display());
         return;
     }
     let dir = tempfile::tempdir().unwrap();
     let rec = dir.path().join("rec");
-    let o = aoifusion(&["import", "hanyang", "--run", run.to_str().unwrap(), "--out", rec.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "import",
+        "hanyang",
+        "--run",
+        run.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let o = aoifusion(&["validate", rec.to_str().unwrap()]);
-    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("imu             none"), "{}", text(&o));
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("imu             none"),
+        "{}",
+        text(&o)
+    );
     let out = dir.path().join("out");
-    let o = aoifusion(&["run", "--recording", rec.to_str().unwrap(), "--methods", "uwb-only,uwb-robust", "--height-prior", "1.0", "0.3", "--out", out.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "uwb-only,uwb-robust",
+        "--height-prior",
+        "1.0",
+        "0.3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
-    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-    let has = |m: &str, p: &str| rows.as_array().unwrap().iter().any(|r| r["method"] == m && r["protocol"] == p);
-    assert!(has("uwb-robust+z", "hanyang") && has("uwb-only", "hanyang-lag") && has("uwb-only", "absolute-run"));
-    let o = aoifusion(&["run", "--recording", rec.to_str().unwrap(), "--methods", "lc-akf", "--out", out.to_str().unwrap()]);
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let has = |m: &str, p: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .any(|r| r["method"] == m && r["protocol"] == p)
+    };
+    assert!(
+        has("uwb-robust+z", "hanyang")
+            && has("uwb-only", "hanyang-lag")
+            && has("uwb-only", "absolute-run")
+    );
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "lc-akf",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("needs an IMU"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("needs an IMU"),
+        "{}",
+        text(&o)
+    );
     let o = aoifusion(&["residuals", "--recording", rec.to_str().unwrap()]);
-    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("anchor 12"), "{}", text(&o));
+    assert!(
+        o.status.success() && String::from_utf8_lossy(&o.stdout).contains("anchor 12"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
 fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let o = aoifusion(&["run", "--seed", "4", "--methods", "uwb-only,lc-akf,tc-rts", "--out", out.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "run",
+        "--seed",
+        "4",
+        "--methods",
+        "uwb-only,lc-akf,tc-rts",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let report = out.join("report");
     let html = std::fs::read_to_string(report.join("index.html")).unwrap();
@@ -140,19 +316,51 @@ fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json()
         assert!(report.join(name).is_file(), "missing {name}");
         linked += 1;
     }
-    for id in ["fig_error_box", "fig_error_cdf", "fig_rmse_mae", "fig_percentiles", "fig_uwb_z_error", "fig_imu_accel", "fig_imu_gyro", "fig_anchors_visible", "fig_trajectory_plan", "fig_trajectory_height"] {
-        assert!(html.contains(&format!("<figure id=\"{id}\">")), "figure {id} not in the page");
-        assert!(report.join(format!("{id}.png")).is_file() && report.join(format!("{id}.svg")).is_file());
+    for id in [
+        "fig_error_box",
+        "fig_error_cdf",
+        "fig_rmse_mae",
+        "fig_percentiles",
+        "fig_uwb_z_error",
+        "fig_imu_accel",
+        "fig_imu_gyro",
+        "fig_anchors_visible",
+        "fig_trajectory_plan",
+        "fig_trajectory_height",
+    ] {
+        assert!(
+            html.contains(&format!("<figure id=\"{id}\">")),
+            "figure {id} not in the page"
+        );
+        assert!(
+            report.join(format!("{id}.png")).is_file()
+                && report.join(format!("{id}.svg")).is_file()
+        );
     }
     assert!(linked >= 20, "{linked} links");
     // the table equals metrics.json (to its three printed decimals)
-    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     for r in rows.as_array().unwrap() {
-        let key = format!("<tr data-method=\"{}\" data-protocol=\"{}\">", r["method"].as_str().unwrap(), r["protocol"].as_str().unwrap());
+        let key = format!(
+            "<tr data-method=\"{}\" data-protocol=\"{}\">",
+            r["method"].as_str().unwrap(),
+            r["protocol"].as_str().unwrap()
+        );
         let start = html.find(&key).unwrap_or_else(|| panic!("no row {key}"));
         let row = &html[start..start + html[start..].find("</tr>").unwrap()];
-        let cells: Vec<&str> = row.split("<td>").skip(2).map(|c| &c[..c.find("</td>").unwrap()]).collect();
-        let want: Vec<String> = ["rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m", "rmse_z_m", "coverage"].iter().map(|k| format!("{:.3}", r[*k].as_f64().unwrap())).collect();
+        let cells: Vec<&str> = row
+            .split("<td>")
+            .skip(2)
+            .map(|c| &c[..c.find("</td>").unwrap()])
+            .collect();
+        let want: Vec<String> = [
+            "rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m", "rmse_z_m",
+            "coverage",
+        ]
+        .iter()
+        .map(|k| format!("{:.3}", r[*k].as_f64().unwrap()))
+        .collect();
         assert_eq!(cells, want, "{key}");
     }
     // the standalone command rewrites it
@@ -160,7 +368,11 @@ fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json()
     assert!(o.status.success(), "{}", text(&o));
     let o = aoifusion(&["report", "--run", dir.path().to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("metrics.json"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("metrics.json"),
+        "{}",
+        text(&o)
+    );
 }
 
 #[test]
@@ -168,30 +380,82 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let tiny = ["--epochs", "2", "--window", "40", "--stride", "40"];
-    let mut args = vec!["run", "--seed", "1", "--methods", "uwb-only,aoi-fusionnet", "--out", out.to_str().unwrap()];
+    let mut args = vec![
+        "run",
+        "--seed",
+        "1",
+        "--methods",
+        "uwb-only,aoi-fusionnet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
     args.extend(tiny);
     let o = aoifusion(&args);
     assert!(o.status.success(), "{}", text(&o));
-    let rows: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
-    assert!(rows.as_array().unwrap().iter().any(|r| r["method"] == "aoi-fusionnet" && r["protocol"] == "window-relative" && r["rmse_m"].is_number()));
-    for f in ["model_aoi-fusionnet/model.bpk", "training_log_aoi-fusionnet.csv", "gates_aoi-fusionnet.csv", "report/fig_loss_aoi-fusionnet.png", "report/fig_gate_time_aoi-fusionnet.svg", "report/fig_gate_regime_aoi-fusionnet.png"] {
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert!(rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|r| r["method"] == "aoi-fusionnet"
+            && r["protocol"] == "window-relative"
+            && r["rmse_m"].is_number()));
+    for f in [
+        "model_aoi-fusionnet/model.bpk",
+        "training_log_aoi-fusionnet.csv",
+        "gates_aoi-fusionnet.csv",
+        "report/fig_loss_aoi-fusionnet.png",
+        "report/fig_gate_time_aoi-fusionnet.svg",
+        "report/fig_gate_regime_aoi-fusionnet.png",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     // predict with the saved model on the simulated recording
     let pred = dir.path().join("pred");
     let model = out.join("model_aoi-fusionnet");
     let recording = out.join("recording");
-    let o = aoifusion(&["predict", "--model", model.to_str().unwrap(), "--recording", recording.to_str().unwrap(), "--out", pred.to_str().unwrap(), "--window", "40"]);
+    let o = aoifusion(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--recording",
+        recording.to_str().unwrap(),
+        "--out",
+        pred.to_str().unwrap(),
+        "--window",
+        "40",
+    ]);
     assert!(o.status.success(), "{}", text(&o));
     let gates = std::fs::read_to_string(pred.join("gates_aoi-fusionnet.csv")).unwrap();
     assert!(gates.starts_with("step,t,w_imu,w_uwb,anchors_ranged") && gates.lines().count() > 100);
     // a recording without IMU is refused clearly
     let hanyang_like = dir.path().join("noimu");
-    let o = aoifusion(&["simulate", "--seed", "2", "--out", hanyang_like.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "simulate",
+        "--seed",
+        "2",
+        "--out",
+        hanyang_like.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
-    let meta = std::fs::read_to_string(hanyang_like.join("recording.toml")).unwrap().replace("has_imu = true", "has_imu = false");
+    let meta = std::fs::read_to_string(hanyang_like.join("recording.toml"))
+        .unwrap()
+        .replace("has_imu = true", "has_imu = false");
     std::fs::write(hanyang_like.join("recording.toml"), meta).unwrap();
-    let o = aoifusion(&["predict", "--model", out.join("model_aoi-fusionnet").to_str().unwrap(), "--recording", hanyang_like.to_str().unwrap(), "--out", pred.to_str().unwrap()]);
+    let o = aoifusion(&[
+        "predict",
+        "--model",
+        out.join("model_aoi-fusionnet").to_str().unwrap(),
+        "--recording",
+        hanyang_like.to_str().unwrap(),
+        "--out",
+        pred.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("IMU"), "{}", text(&o));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("IMU"),
+        "{}",
+        text(&o)
+    );
 }

@@ -79,7 +79,12 @@ pub struct Units {
 
 impl Default for Units {
     fn default() -> Self {
-        Self { time: "s".into(), length: "m".into(), accel: "m/s^2".into(), gyro: "rad/s".into() }
+        Self {
+            time: "s".into(),
+            length: "m".into(),
+            accel: "m/s^2".into(),
+            gyro: "rad/s".into(),
+        }
     }
 }
 
@@ -155,7 +160,11 @@ impl Recording {
 
     /// Time span covered by UWB and IMU samples together, s (start, end).
     pub fn sensor_span_s(&self) -> Option<(f64, f64)> {
-        let times = self.uwb.iter().map(|s| s.t_s).chain(self.imu.iter().map(|s| s.t_s));
+        let times = self
+            .uwb
+            .iter()
+            .map(|s| s.t_s)
+            .chain(self.imu.iter().map(|s| s.t_s));
         let mut span: Option<(f64, f64)> = None;
         for t in times {
             span = Some(match span {

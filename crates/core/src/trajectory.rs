@@ -14,7 +14,11 @@ pub struct Trajectory {
 impl Trajectory {
     /// Builds a trajectory from parallel time and position vectors (equal lengths).
     pub fn new(t_s: Vec<f64>, pos_m: Vec<Vec3>) -> Self {
-        assert_eq!(t_s.len(), pos_m.len(), "times and positions differ in length");
+        assert_eq!(
+            t_s.len(),
+            pos_m.len(),
+            "times and positions differ in length"
+        );
         Self { t_s, pos_m }
     }
 
@@ -52,7 +56,14 @@ mod tests {
 
     #[test]
     fn interpolates_between_and_refuses_outside() {
-        let tr = Trajectory::new(vec![0.0, 1.0, 3.0], vec![Vec3::zeros(), Vec3::new(1.0, 0.0, 0.0), Vec3::new(1.0, 2.0, 0.0)]);
+        let tr = Trajectory::new(
+            vec![0.0, 1.0, 3.0],
+            vec![
+                Vec3::zeros(),
+                Vec3::new(1.0, 0.0, 0.0),
+                Vec3::new(1.0, 2.0, 0.0),
+            ],
+        );
         assert_eq!(tr.interpolate(0.5), Some(Vec3::new(0.5, 0.0, 0.0)));
         assert_eq!(tr.interpolate(2.0), Some(Vec3::new(1.0, 1.0, 0.0)));
         assert_eq!(tr.interpolate(3.0), Some(Vec3::new(1.0, 2.0, 0.0)));

@@ -13,8 +13,8 @@
 //! [`crate::measurement`]. The error is injected into the nominal state after each update
 //! (the reset Jacobian is taken as identity, as usual for small errors).
 
-use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::rotation::log_so3;
+use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::{Mat3, Recording, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
@@ -22,7 +22,9 @@ use nalgebra::{DMatrix, DVector, Rotation3};
 
 use crate::measurement::{RangeModel, RobustDecision};
 use crate::multilateration::Fix;
-use crate::range_filter::{bias_estimates, scalar_update, tight_output, RangeCounts, RangeUpdateConfig, TightOutput};
+use crate::range_filter::{
+    bias_estimates, scalar_update, tight_output, RangeCounts, RangeUpdateConfig, TightOutput,
+};
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
 use crate::EstimateError;
 
@@ -117,10 +119,12 @@ impl ErrorState for NavState {
         let mut d = DVector::zeros(CORE_DIM + self.br.len());
         d.fixed_rows_mut::<3>(P).copy_from(&(self.p - y.p));
         d.fixed_rows_mut::<3>(V).copy_from(&(self.v - y.v));
-        d.fixed_rows_mut::<3>(TH).copy_from(&log_so3((y.rot.inverse() * self.rot).matrix()));
+        d.fixed_rows_mut::<3>(TH)
+            .copy_from(&log_so3((y.rot.inverse() * self.rot).matrix()));
         d.fixed_rows_mut::<3>(BA).copy_from(&(self.ba - y.ba));
         d.fixed_rows_mut::<3>(BG).copy_from(&(self.bg - y.bg));
-        d.rows_mut(CORE_DIM, self.br.len()).copy_from(&(&self.br - &y.br));
+        d.rows_mut(CORE_DIM, self.br.len())
+            .copy_from(&(&self.br - &y.br));
         d
     }
 }
@@ -134,7 +138,12 @@ pub fn propagate_nominal(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3, dt: f64) -
     let f = accel_b - x.ba;
     let w = gyro_b - x.bg;
     let a = x.rot * f - Vec3::new(0.0, 0.0, GRAVITY_MPS2);
-    NavState { p: x.p + x.v * dt + a * (dt * dt / 2.0), v: x.v + a * dt, rot: x.rot * Rotation3::from_scaled_axis(w * dt), ..x.clone() }
+    NavState {
+        p: x.p + x.v * dt + a * (dt * dt / 2.0),
+        v: x.v + a * dt,
+        rot: x.rot * Rotation3::from_scaled_axis(w * dt),
+        ..x.clone()
+    }
 }
 
 /// Continuous error-state matrix F at the nominal state and measurements.
@@ -209,24 +218,45 @@ pub struct EskfInputs<'a> {
 /// fitted it, bias-corrected) acceleration integrated from the leading rest, where v = 0.
 /// Far better along the poorly observed vertical than a slope through noisy fixes.
 fn initial_velocity(nav: &[NavSample], i: usize) -> Vec3 {
-    (0..i).map(|j| nav[j].acc_n_mps2 * (nav[j + 1].t_s - nav[j].t_s)).sum()
+    (0..i)
+        .map(|j| nav[j].acc_n_mps2 * (nav[j + 1].t_s - nav[j].t_s))
+        .sum()
 }
 
 fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError> {
     let (rec, grid) = (inp.rec, inp.grid);
     if rec.imu.is_empty() || inp.nav.len() != rec.imu.len() {
-        return Err(EstimateError::MissingInput { method: "tc-eskf", what: "an IMU" });
+        return Err(EstimateError::MissingInput {
+            method: "tc-eskf",
+            what: "an IMU",
+        });
     }
     let na = rec.anchors.len();
     let nb = cfg.ranges.bias.states(na);
     let n = CORE_DIM + nb;
-    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.ranges.sigma_range_m }).collect();
+    let models: Vec<RangeModel> = rec
+        .anchors
+        .iter()
+        .map(|a| RangeModel {
+            anchor_m: a.pos_m,
+            sigma_m: cfg.ranges.sigma_range_m,
+        })
+        .collect();
     let qc = continuous_noise(n, cfg);
-    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
-    let Some(k0) = inp.fixes.iter().position(Option::is_some) else { return Ok(fw) };
+    let mut fw = Forward {
+        nodes: Vec::new(),
+        grid_node: vec![None; grid.len()],
+        counts: RangeCounts::default(),
+    };
+    let Some(k0) = inp.fixes.iter().position(Option::is_some) else {
+        return Ok(fw);
+    };
     let fix = inp.fixes[k0].expect("fix at k0");
     let t0 = grid.t_s[k0];
-    let mut i = rec.imu.partition_point(|s| s.t_s < t0).min(rec.imu.len() - 1);
+    let mut i = rec
+        .imu
+        .partition_point(|s| s.t_s < t0)
+        .min(rec.imu.len() - 1);
     let mut x = NavState {
         p: fix.pos_m,
         v: initial_velocity(inp.nav, i),
@@ -236,25 +266,46 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         br: DVector::zeros(nb),
     };
     let mut p = DMatrix::zeros(n, n);
-    let sig = [(P, 0.0), (V, cfg.sigma_v0_mps), (TH, cfg.sigma_theta0_rad), (BA, cfg.sigma_ba0), (BG, cfg.sigma_bg0)];
+    let sig = [
+        (P, 0.0),
+        (V, cfg.sigma_v0_mps),
+        (TH, cfg.sigma_theta0_rad),
+        (BA, cfg.sigma_ba0),
+        (BG, cfg.sigma_bg0),
+    ];
     for (b, s) in sig {
         for j in 0..3 {
             p[(b + j, b + j)] = s * s;
         }
     }
-    p.view_mut((P, P), (3, 3)).copy_from(&(fix.cov_m2 + Mat3::identity() * 0.25));
+    p.view_mut((P, P), (3, 3))
+        .copy_from(&(fix.cov_m2 + Mat3::identity() * 0.25));
     for j in CORE_DIM..n {
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
     let mut phi_acc = DMatrix::identity(n, n);
     let mut q_acc = DMatrix::zeros(n, n);
     let mut last: Option<(NavState, DMatrix<f64>)> = None;
-    let push = |fw: &mut Forward, x: &NavState, p: &DMatrix<f64>, t: f64, phi_acc: &mut DMatrix<f64>, q_acc: &mut DMatrix<f64>, pred: Option<NavState>, last: &mut Option<(NavState, DMatrix<f64>)>| {
+    let push = |fw: &mut Forward,
+                x: &NavState,
+                p: &DMatrix<f64>,
+                t: f64,
+                phi_acc: &mut DMatrix<f64>,
+                q_acc: &mut DMatrix<f64>,
+                pred: Option<NavState>,
+                last: &mut Option<(NavState, DMatrix<f64>)>| {
         let (predicted, p_predicted) = match (last.as_ref(), pred) {
             (Some((_, pf)), Some(xp)) => (xp, &*phi_acc * pf * phi_acc.transpose() + &*q_acc),
             _ => (x.clone(), p.clone()),
         };
-        fw.nodes.push(SmootherNode { t_s: t, filtered: x.clone(), p_filtered: p.clone(), predicted, p_predicted, phi: phi_acc.clone() });
+        fw.nodes.push(SmootherNode {
+            t_s: t,
+            filtered: x.clone(),
+            p_filtered: p.clone(),
+            predicted,
+            p_predicted,
+            phi: phi_acc.clone(),
+        });
         *last = Some((x.clone(), p.clone()));
         *phi_acc = DMatrix::identity(n, n);
         *q_acc = DMatrix::zeros(n, n);
@@ -263,7 +314,16 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     let mut x_pred: Option<NavState> = None;
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut k = k0;
-    push(&mut fw, &x, &p, rec.imu[i].t_s, &mut phi_acc, &mut q_acc, None, &mut last);
+    push(
+        &mut fw,
+        &x,
+        &p,
+        rec.imu[i].t_s,
+        &mut phi_acc,
+        &mut q_acc,
+        None,
+        &mut last,
+    );
     fw.grid_node[k0] = Some(0);
     k += 1;
     while i + 1 < rec.imu.len() && k < grid.len() {
@@ -286,10 +346,13 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         while ri < rec.uwb.len() && rec.uwb[ri].t_s <= t {
             let r = rec.uwb[ri];
             ri += 1;
-            let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
+            let Some(a) = rec.anchor_index(r.anchor_id) else {
+                continue;
+            };
             let bias = cfg.ranges.bias.index(a).map_or(0.0, |j| x.br[j]);
             let mut h = DVector::zeros(n);
-            h.fixed_rows_mut::<3>(P).copy_from(&models[a].jacobian_position(&x.p));
+            h.fixed_rows_mut::<3>(P)
+                .copy_from(&models[a].jacobian_position(&x.p));
             if let Some(j) = cfg.ranges.bias.index(a) {
                 h[CORE_DIM + j] = 1.0;
             }
@@ -307,7 +370,9 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
                 RobustDecision::Accept { variance_scale } => {
                     fw.counts.accept(variance_scale);
                     let mut dx = DVector::zeros(n);
-                    fw.counts.nis.push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
+                    fw.counts
+                        .nis
+                        .push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
                     x = x.boxplus(&dx);
                     updated = true;
                 }
@@ -326,7 +391,16 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         }
         if updated || at_grid {
             let pred = x_pred.take();
-            push(&mut fw, &x, &p, t, &mut phi_acc, &mut q_acc, pred, &mut last);
+            push(
+                &mut fw,
+                &x,
+                &p,
+                t,
+                &mut phi_acc,
+                &mut q_acc,
+                pred,
+                &mut last,
+            );
             while k < grid.len() && t >= grid.t_s[k] {
                 fw.grid_node[k] = Some(fw.nodes.len() - 1);
                 k += 1;
@@ -336,9 +410,24 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     Ok(fw)
 }
 
-fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, states: &[(NavState, DMatrix<f64>)], bias_from: Option<&(NavState, DMatrix<f64>)>) -> TightOutput {
-    let pos: Vec<Option<Vec3>> = fw.grid_node.iter().map(|n| n.map(|i| states[i].0.p)).collect();
-    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(P, P).into_owned())).collect();
+fn output(
+    method: String,
+    rec: &Recording,
+    cfg: &EskfConfig,
+    fw: &Forward,
+    states: &[(NavState, DMatrix<f64>)],
+    bias_from: Option<&(NavState, DMatrix<f64>)>,
+) -> TightOutput {
+    let pos: Vec<Option<Vec3>> = fw
+        .grid_node
+        .iter()
+        .map(|n| n.map(|i| states[i].0.p))
+        .collect();
+    let cov = fw
+        .grid_node
+        .iter()
+        .map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(P, P).into_owned()))
+        .collect();
     let biases = bias_from.map_or(Vec::new(), |(x, p)| {
         let mut full = DVector::zeros(CORE_DIM + x.br.len());
         full.rows_mut(CORE_DIM, x.br.len()).copy_from(&x.br);
@@ -346,8 +435,14 @@ fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, state
     });
     let extra = states.last().map_or(Vec::new(), |(x, _)| {
         vec![
-            ("final_accel_bias_b_mps2".into(), format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z)),
-            ("final_gyro_bias_b_radps".into(), format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z)),
+            (
+                "final_accel_bias_b_mps2".into(),
+                format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z),
+            ),
+            (
+                "final_gyro_bias_b_radps".into(),
+                format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z),
+            ),
         ]
     });
     tight_output(method, pos, cov, biases, &fw.counts, extra)
@@ -356,15 +451,33 @@ fn output(method: String, rec: &Recording, cfg: &EskfConfig, fw: &Forward, state
 /// `tc-eskf`: the forward filter.
 pub fn tc_eskf(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
     let fw = forward(inp, cfg)?;
-    let states: Vec<(NavState, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
-    Ok(output(format!("tc-eskf{}", suffix(cfg)), inp.rec, cfg, &fw, &states, states.last()))
+    let states: Vec<(NavState, DMatrix<f64>)> = fw
+        .nodes
+        .iter()
+        .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
+        .collect();
+    Ok(output(
+        format!("tc-eskf{}", suffix(cfg)),
+        inp.rec,
+        cfg,
+        &fw,
+        &states,
+        states.last(),
+    ))
 }
 
 /// `tc-rts`: the forward filter and the RTS smoother over it.
 pub fn tc_rts(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
     let fw = forward(inp, cfg)?;
     let states = rts_smooth(&fw.nodes);
-    Ok(output(format!("tc-rts{}", suffix(cfg)), inp.rec, cfg, &fw, &states, states.first()))
+    Ok(output(
+        format!("tc-rts{}", suffix(cfg)),
+        inp.rec,
+        cfg,
+        &fw,
+        &states,
+        states.first(),
+    ))
 }
 
 #[cfg(test)]
@@ -372,7 +485,14 @@ mod tests {
     use super::*;
 
     fn state() -> NavState {
-        NavState { p: Vec3::new(1.0, 2.0, 3.0), v: Vec3::new(4.0, -1.0, 0.5), rot: Rotation3::from_euler_angles(0.1, -0.2, 1.2), ba: Vec3::new(0.02, -0.01, 0.03), bg: Vec3::new(0.001, 0.002, -0.003), br: DVector::zeros(0) }
+        NavState {
+            p: Vec3::new(1.0, 2.0, 3.0),
+            v: Vec3::new(4.0, -1.0, 0.5),
+            rot: Rotation3::from_euler_angles(0.1, -0.2, 1.2),
+            ba: Vec3::new(0.02, -0.01, 0.03),
+            bg: Vec3::new(0.001, 0.002, -0.003),
+            br: DVector::zeros(0),
+        }
     }
 
     #[test]
@@ -391,7 +511,11 @@ mod tests {
             let col = plus / eps; // ~ Phi e_j
             for i in 0..CORE_DIM {
                 let want = if i == j { 1.0 } else { 0.0 } + f[(i, j)] * dt;
-                assert!((col[i] - want).abs() < 2e-5, "Phi[{i},{j}] = {} vs {want}", col[i]);
+                assert!(
+                    (col[i] - want).abs() < 2e-5,
+                    "Phi[{i},{j}] = {} vs {want}",
+                    col[i]
+                );
             }
         }
     }

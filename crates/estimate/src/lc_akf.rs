@@ -46,7 +46,17 @@ pub struct LcAkfConfig {
 
 impl Default for LcAkfConfig {
     fn default() -> Self {
-        Self { sigma_jerk_mps3: 2.0, window: 20, sigma_uwb0_m: 2.0, sigma_acc0_mps2: 0.05, var_uwb_floor_m2: 0.01, var_acc_floor: 2.5e-3, var_uwb_cap_m2: 25.0, var_acc_cap: 1.0, gdop_ref: 10.0 }
+        Self {
+            sigma_jerk_mps3: 2.0,
+            window: 20,
+            sigma_uwb0_m: 2.0,
+            sigma_acc0_mps2: 0.05,
+            var_uwb_floor_m2: 0.01,
+            var_acc_floor: 2.5e-3,
+            var_uwb_cap_m2: 25.0,
+            var_acc_cap: 1.0,
+            gdop_ref: 10.0,
+        }
     }
 }
 
@@ -55,7 +65,11 @@ pub const GDOP_SCALE_MAX: f64 = 10.0;
 
 /// GDOP scaling factor alpha(g) = clamp(g / g_ref, 1, GDOP_SCALE_MAX).
 pub fn gdop_scale(gdop: f64, gdop_ref: f64) -> f64 {
-    if gdop.is_finite() { (gdop / gdop_ref).clamp(1.0, GDOP_SCALE_MAX) } else { GDOP_SCALE_MAX }
+    if gdop.is_finite() {
+        (gdop / gdop_ref).clamp(1.0, GDOP_SCALE_MAX)
+    } else {
+        GDOP_SCALE_MAX
+    }
 }
 
 /// F for the constant-acceleration model with step dt.
@@ -106,7 +120,13 @@ struct AdaptiveR {
 
 impl AdaptiveR {
     fn new(window: usize, sigma0: f64, floor: f64, cap: f64) -> Self {
-        Self { innovations: VecDeque::new(), window, r0: M3::identity() * sigma0 * sigma0, floor, cap }
+        Self {
+            innovations: VecDeque::new(),
+            window,
+            r0: M3::identity() * sigma0 * sigma0,
+            floor,
+            cap,
+        }
     }
 
     /// R_k = C_hat - H P H^T (unscaled), kept positive definite by flooring its diagonal and
@@ -117,10 +137,19 @@ impl AdaptiveR {
         }
         let n = self.innovations.len() as f64;
         // C_hat = 1/(N-1) sum y y^T
-        let c: M3 = self.innovations.iter().map(|y| y * y.transpose()).sum::<M3>() / (n - 1.0);
+        let c: M3 = self
+            .innovations
+            .iter()
+            .map(|y| y * y.transpose())
+            .sum::<M3>()
+            / (n - 1.0);
         let r = c - hph_unscaled;
         let clamp = |v: f64| v.max(self.floor).min(self.cap);
-        M3::from_diagonal(&Vec3::new(clamp(r[(0, 0)]), clamp(r[(1, 1)]), clamp(r[(2, 2)])))
+        M3::from_diagonal(&Vec3::new(
+            clamp(r[(0, 0)]),
+            clamp(r[(1, 1)]),
+            clamp(r[(2, 2)]),
+        ))
     }
 
     fn push(&mut self, y_unscaled: Vec3) {
@@ -162,16 +191,36 @@ impl Kf {
 }
 
 /// Runs LC-AKF over the grid with the UWB-only fixes (one per step, `None` without fix).
-pub fn lc_akf(grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &LcAkfConfig) -> Result<Estimate, EstimateError> {
-    let imu = grid.imu.as_ref().ok_or(EstimateError::MissingInput { method: "lc-akf", what: "an IMU" })?;
+pub fn lc_akf(
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &LcAkfConfig,
+) -> Result<Estimate, EstimateError> {
+    let imu = grid.imu.as_ref().ok_or(EstimateError::MissingInput {
+        method: "lc-akf",
+        what: "an IMU",
+    })?;
     if cfg.window < 2 {
-        return Err(EstimateError::InvalidParameter(format!("lc-akf window {} must be >= 2", cfg.window)));
+        return Err(EstimateError::InvalidParameter(format!(
+            "lc-akf window {} must be >= 2",
+            cfg.window
+        )));
     }
     let f = transition(grid.dt_s);
     let q = process_noise(grid.dt_s, cfg.sigma_jerk_mps3);
     let (h_pos, h_acc) = (selector(0), selector(2));
-    let mut r_uwb = AdaptiveR::new(cfg.window, cfg.sigma_uwb0_m, cfg.var_uwb_floor_m2, cfg.var_uwb_cap_m2);
-    let mut r_acc = AdaptiveR::new(cfg.window, cfg.sigma_acc0_mps2, cfg.var_acc_floor, cfg.var_acc_cap);
+    let mut r_uwb = AdaptiveR::new(
+        cfg.window,
+        cfg.sigma_uwb0_m,
+        cfg.var_uwb_floor_m2,
+        cfg.var_uwb_cap_m2,
+    );
+    let mut r_acc = AdaptiveR::new(
+        cfg.window,
+        cfg.sigma_acc0_mps2,
+        cfg.var_acc_floor,
+        cfg.var_acc_cap,
+    );
     let mut kf: Option<Kf> = None;
     let mut pos = Vec::with_capacity(grid.len());
     for k in 0..grid.len() {
@@ -183,9 +232,11 @@ pub fn lc_akf(grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &LcAkfConfig) -> Resu
                     x.fixed_rows_mut::<3>(0).copy_from(&fix.pos_m);
                     x.fixed_rows_mut::<3>(6).copy_from(&imu[k].acc_n_mps2);
                     let mut p = Mat9::identity();
-                    p.fixed_view_mut::<3, 3>(0, 0).copy_from(&(fix.cov_m2 + M3::identity() * 0.01));
+                    p.fixed_view_mut::<3, 3>(0, 0)
+                        .copy_from(&(fix.cov_m2 + M3::identity() * 0.01));
                     // the node may already move at the first fix: a wide velocity prior (10 m/s)
-                    p.fixed_view_mut::<3, 3>(3, 3).copy_from(&(M3::identity() * 100.0));
+                    p.fixed_view_mut::<3, 3>(3, 3)
+                        .copy_from(&(M3::identity() * 100.0));
                     kf = Some(Kf { x, p });
                 }
             }
@@ -193,14 +244,24 @@ pub fn lc_akf(grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &LcAkfConfig) -> Resu
                 state.predict(&f, &q);
                 state.update(&h_acc, imu[k].acc_n_mps2, &mut r_acc, 1.0);
                 if let Some(fix) = &fixes[k] {
-                    state.update(&h_pos, fix.pos_m, &mut r_uwb, gdop_scale(fix.gdop, cfg.gdop_ref));
+                    state.update(
+                        &h_pos,
+                        fix.pos_m,
+                        &mut r_uwb,
+                        gdop_scale(fix.gdop, cfg.gdop_ref),
+                    );
                 }
             }
         }
         pos.push(kf.as_ref().map(|s| Vec3::new(s.x[0], s.x[1], s.x[2])));
     }
     let covered = pos.iter().map(Option::is_some).collect();
-    Ok(Estimate { method: "lc-akf".into(), pos_m: pos, covered, info: Vec::new() })
+    Ok(Estimate {
+        method: "lc-akf".into(),
+        pos_m: pos,
+        covered,
+        info: Vec::new(),
+    })
 }
 
 #[cfg(test)]
@@ -228,19 +289,44 @@ mod tests {
     #[test]
     fn tracks_a_noiseless_constant_acceleration_path() {
         let (n, dt) = (400, 0.05);
-        let (p0, v0, a) = (Vec3::new(1.0, -2.0, 3.0), Vec3::new(2.0, 0.5, -1.0), Vec3::new(0.3, -0.2, 0.1));
+        let (p0, v0, a) = (
+            Vec3::new(1.0, -2.0, 3.0),
+            Vec3::new(2.0, 0.5, -1.0),
+            Vec3::new(0.3, -0.2, 0.1),
+        );
         let truth = |t: f64| p0 + v0 * t + a * (t * t / 2.0);
         let mut grid = empty_grid(n, dt);
-        grid.imu = Some(vec![ImuStep { acc_n_mps2: a, accel_b_mps2: Vec3::zeros(), gyro_b_radps: Vec3::zeros(), samples: 1 }; n]);
+        grid.imu = Some(vec![
+            ImuStep {
+                acc_n_mps2: a,
+                accel_b_mps2: Vec3::zeros(),
+                gyro_b_radps: Vec3::zeros(),
+                samples: 1
+            };
+            n
+        ]);
         let fixes: Vec<Option<Fix>> = (0..n)
-            .map(|k| Some(Fix { pos_m: truth(k as f64 * dt), cov_m2: M3::identity() * 0.01, gdop: 1.0, rms_residual_m: 0.0, n_anchors: 4, iterations: 1 }))
+            .map(|k| {
+                Some(Fix {
+                    pos_m: truth(k as f64 * dt),
+                    cov_m2: M3::identity() * 0.01,
+                    gdop: 1.0,
+                    rms_residual_m: 0.0,
+                    n_anchors: 4,
+                    iterations: 1,
+                })
+            })
             .collect();
         let est = lc_akf(&grid, &fixes, &LcAkfConfig::default()).unwrap();
         let last = est.pos_m[n - 1].unwrap();
         let err = (last - truth((n - 1) as f64 * dt)).norm();
         assert!(err < 1e-3, "final error {err}");
         // and it bridges a 2 s gap with the accelerations alone
-        let gap: Vec<Option<Fix>> = fixes.iter().enumerate().map(|(k, f)| if (300..340).contains(&k) { None } else { *f }).collect();
+        let gap: Vec<Option<Fix>> = fixes
+            .iter()
+            .enumerate()
+            .map(|(k, f)| if (300..340).contains(&k) { None } else { *f })
+            .collect();
         let est = lc_akf(&grid, &gap, &LcAkfConfig::default()).unwrap();
         let err = (est.pos_m[339].unwrap() - truth(339.0 * dt)).norm();
         assert!(err < 1e-2, "error after the gap {err}");
@@ -249,7 +335,10 @@ mod tests {
     #[test]
     fn refuses_without_imu() {
         let grid = empty_grid(3, 0.05);
-        assert!(matches!(lc_akf(&grid, &[None, None, None], &LcAkfConfig::default()), Err(EstimateError::MissingInput { .. })));
+        assert!(matches!(
+            lc_akf(&grid, &[None, None, None], &LcAkfConfig::default()),
+            Err(EstimateError::MissingInput { .. })
+        ));
     }
 
     #[test]

@@ -10,8 +10,8 @@ pub mod lc_akf;
 pub mod measurement;
 pub mod multilateration;
 pub mod range_filter;
-pub mod rts;
 pub mod robust;
+pub mod rts;
 pub mod uwb_only;
 
 use aoifusion_core::Vec3;
@@ -35,7 +35,10 @@ pub struct Estimate {
 pub enum EstimateError {
     /// The method needs data the recording lacks.
     #[error("method `{method}` needs {what}, which this recording does not have")]
-    MissingInput { method: &'static str, what: &'static str },
+    MissingInput {
+        method: &'static str,
+        what: &'static str,
+    },
     /// Parameters out of range.
     #[error("{0}")]
     InvalidParameter(String),

@@ -59,7 +59,10 @@ pub struct RobustNoise {
 
 impl Default for RobustNoise {
     fn default() -> Self {
-        Self { gate_chi2: 10.83, huber_k: 1.345 }
+        Self {
+            gate_chi2: 10.83,
+            huber_k: 1.345,
+        }
     }
 }
 
@@ -71,7 +74,13 @@ impl RobustNoise {
             return RobustDecision::Reject;
         }
         let r = r2.sqrt();
-        RobustDecision::Accept { variance_scale: if r > self.huber_k { r / self.huber_k } else { 1.0 } }
+        RobustDecision::Accept {
+            variance_scale: if r > self.huber_k {
+                r / self.huber_k
+            } else {
+                1.0
+            },
+        }
     }
 }
 
@@ -81,8 +90,15 @@ mod tests {
 
     #[test]
     fn range_jacobian_matches_a_numerical_derivative() {
-        let m = RangeModel { anchor_m: Vec3::new(1.0, -2.0, 0.5), sigma_m: 0.1 };
-        for p in [Vec3::new(10.0, 3.0, 1.0), Vec3::new(-4.0, 0.5, 7.0), Vec3::new(1.2, -2.1, 0.4)] {
+        let m = RangeModel {
+            anchor_m: Vec3::new(1.0, -2.0, 0.5),
+            sigma_m: 0.1,
+        };
+        for p in [
+            Vec3::new(10.0, 3.0, 1.0),
+            Vec3::new(-4.0, 0.5, 7.0),
+            Vec3::new(1.2, -2.1, 0.4),
+        ] {
             let j = m.jacobian_position(&p);
             let h = 1e-6;
             for k in 0..3 {
@@ -99,8 +115,18 @@ mod tests {
     #[test]
     fn robust_noise_gates_and_downweights() {
         let r = RobustNoise::default();
-        assert_eq!(r.decide(1.0, 1.0), RobustDecision::Accept { variance_scale: 1.0 });
-        assert_eq!(r.decide(2.69, 1.0), RobustDecision::Accept { variance_scale: 2.0 });
+        assert_eq!(
+            r.decide(1.0, 1.0),
+            RobustDecision::Accept {
+                variance_scale: 1.0
+            }
+        );
+        assert_eq!(
+            r.decide(2.69, 1.0),
+            RobustDecision::Accept {
+                variance_scale: 2.0
+            }
+        );
         assert_eq!(r.decide(4.0, 1.0), RobustDecision::Reject);
     }
 }

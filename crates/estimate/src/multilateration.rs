@@ -23,7 +23,13 @@ pub struct MultilaterationConfig {
 
 impl Default for MultilaterationConfig {
     fn default() -> Self {
-        Self { max_iterations: 50, step_tolerance_m: 1e-6, min_anchors: 4, sigma_range_floor_m: 0.05, accept_rms_m: 1.0 }
+        Self {
+            max_iterations: 50,
+            step_tolerance_m: 1e-6,
+            min_anchors: 4,
+            sigma_range_floor_m: 0.05,
+            accept_rms_m: 1.0,
+        }
     }
 }
 
@@ -56,7 +62,12 @@ pub(crate) struct ZPrior {
 
 /// Weighted cost sum_i w_i (|p - a_i| - d_i)^2, plus the squared prior row.
 fn cost(anchors: &[Vec3], ranges: &[f64], weights: &[f64], prior: Option<ZPrior>, p: &Vec3) -> f64 {
-    let mut c: f64 = anchors.iter().zip(ranges).zip(weights).map(|((a, d), w)| w * ((p - a).norm() - d).powi(2)).sum();
+    let mut c: f64 = anchors
+        .iter()
+        .zip(ranges)
+        .zip(weights)
+        .map(|((a, d), w)| w * ((p - a).norm() - d).powi(2))
+        .sum();
     if let Some(z) = prior {
         c += ((p.z - z.z0_m) * z.sigma_r_m / z.sigma_z_m).powi(2);
     }
@@ -67,7 +78,15 @@ fn cost(anchors: &[Vec3], ranges: &[f64], weights: &[f64], prior: Option<ZPrior>
 /// `init`: (J^T J + lambda diag(J^T J)) delta = -J^T r with rows sqrt(w_i) times the unit
 /// line-of-sight vector. Returns the position, its cost and the iterations taken; shared by
 /// the plain solver (unit weights) and each reweighting pass of the robust one.
-pub(crate) fn levenberg_marquardt(anchors: &[Vec3], ranges: &[f64], weights: &[f64], prior: Option<ZPrior>, init: Vec3, max_iterations: usize, step_tolerance_m: f64) -> (Vec3, f64, usize) {
+pub(crate) fn levenberg_marquardt(
+    anchors: &[Vec3],
+    ranges: &[f64],
+    weights: &[f64],
+    prior: Option<ZPrior>,
+    init: Vec3,
+    max_iterations: usize,
+    step_tolerance_m: f64,
+) -> (Vec3, f64, usize) {
     let n = anchors.len();
     let mut p = init;
     let mut lambda = 1e-3;
@@ -99,7 +118,9 @@ pub(crate) fn levenberg_marquardt(anchors: &[Vec3], ranges: &[f64], weights: &[f
             for k in 0..3 {
                 a[(k, k)] += lambda * jtj[(k, k)].max(1e-12);
             }
-            let Some(delta) = a.lu().solve(&(-&g)) else { break };
+            let Some(delta) = a.lu().solve(&(-&g)) else {
+                break;
+            };
             let cand = p + Vec3::new(delta[0], delta[1], delta[2]);
             let c_new = cost(anchors, ranges, weights, prior, &cand);
             if c_new.is_finite() && c_new <= c {
@@ -131,16 +152,31 @@ fn normal_matrix(anchors: &[Vec3], p: &Vec3) -> Mat3 {
 
 /// GDOP of anchors seen from p: sqrt(trace((J^T J)^-1)); infinite when singular.
 pub fn gdop(anchors: &[Vec3], p: &Vec3) -> f64 {
-    normal_matrix(anchors, p).try_inverse().map_or(f64::INFINITY, |inv| inv.trace().max(0.0).sqrt())
+    normal_matrix(anchors, p)
+        .try_inverse()
+        .map_or(f64::INFINITY, |inv| inv.trace().max(0.0).sqrt())
 }
 
 /// Levenberg-Marquardt from `init`; `None` with fewer than `min_anchors` or on divergence.
-pub fn solve(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &MultilaterationConfig) -> Option<Fix> {
+pub fn solve(
+    anchors: &[Vec3],
+    ranges: &[f64],
+    init: Vec3,
+    cfg: &MultilaterationConfig,
+) -> Option<Fix> {
     if anchors.len() < cfg.min_anchors.max(3) || anchors.len() != ranges.len() {
         return None;
     }
     let weights = vec![1.0; anchors.len()];
-    let (p, c, iterations) = levenberg_marquardt(anchors, ranges, &weights, None, init, cfg.max_iterations, cfg.step_tolerance_m);
+    let (p, c, iterations) = levenberg_marquardt(
+        anchors,
+        ranges,
+        &weights,
+        None,
+        init,
+        cfg.max_iterations,
+        cfg.step_tolerance_m,
+    );
     if !p.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -149,7 +185,14 @@ pub fn solve(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &Multilateration
     let dof = n.saturating_sub(3).max(1) as f64;
     let sigma2 = (c / dof).max(cfg.sigma_range_floor_m.powi(2));
     let inv = normal_matrix(anchors, &p).try_inverse()?;
-    Some(Fix { pos_m: p, cov_m2: inv * sigma2, gdop: inv.trace().max(0.0).sqrt(), rms_residual_m: rms, n_anchors: n, iterations })
+    Some(Fix {
+        pos_m: p,
+        cov_m2: inv * sigma2,
+        gdop: inv.trace().max(0.0).sqrt(),
+        rms_residual_m: rms,
+        n_anchors: n,
+        iterations,
+    })
 }
 
 /// Initial guesses used when there is no previous fix: the anchors' centroid and points
@@ -177,7 +220,12 @@ pub fn initial_guesses(anchors: &[Vec3]) -> Vec<Vec3> {
 /// A fix started from the previous fix when that converges with an RMS residual below
 /// `accept_rms_m` (continuity keeps a near-planar layout from flipping to its mirror
 /// solution); otherwise the lowest-cost fix over [`initial_guesses`].
-pub fn multilaterate(anchors: &[Vec3], ranges: &[f64], previous: Option<Vec3>, cfg: &MultilaterationConfig) -> Option<Fix> {
+pub fn multilaterate(
+    anchors: &[Vec3],
+    ranges: &[f64],
+    previous: Option<Vec3>,
+    cfg: &MultilaterationConfig,
+) -> Option<Fix> {
     if let Some(fix) = previous.and_then(|p0| solve(anchors, ranges, p0, cfg)) {
         if fix.rms_residual_m < cfg.accept_rms_m {
             return Some(fix);
@@ -194,7 +242,13 @@ mod tests {
     use super::*;
 
     fn square_layout() -> Vec<Vec3> {
-        vec![Vec3::new(0.0, 0.0, 0.0), Vec3::new(10.0, 0.0, 1.0), Vec3::new(0.0, 10.0, 2.0), Vec3::new(10.0, 10.0, 5.0), Vec3::new(5.0, 5.0, 8.0)]
+        vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(10.0, 0.0, 1.0),
+            Vec3::new(0.0, 10.0, 2.0),
+            Vec3::new(10.0, 10.0, 5.0),
+            Vec3::new(5.0, 5.0, 8.0),
+        ]
     }
 
     #[test]
@@ -202,19 +256,38 @@ mod tests {
         let anchors = square_layout();
         let truth = Vec3::new(3.0, 4.0, 2.5);
         let ranges: Vec<f64> = anchors.iter().map(|a| (truth - a).norm()).collect();
-        let fix = multilaterate(&anchors, &ranges, None, &MultilaterationConfig::default()).unwrap();
+        let fix =
+            multilaterate(&anchors, &ranges, None, &MultilaterationConfig::default()).unwrap();
         assert!((fix.pos_m - truth).norm() < 1e-6, "{}", fix.pos_m);
         assert!(fix.rms_residual_m < 1e-6);
-        assert!(solve(&anchors[..3], &ranges[..3], truth, &MultilaterationConfig::default()).is_none());
+        assert!(solve(
+            &anchors[..3],
+            &ranges[..3],
+            truth,
+            &MultilaterationConfig::default()
+        )
+        .is_none());
     }
 
     #[test]
     fn gdop_of_a_known_layout() {
         // six anchors on the axes around the origin: J^T J = 2 I, GDOP = sqrt(3 / 2)
-        let anchors = vec![Vec3::x(), -Vec3::x(), Vec3::y(), -Vec3::y(), Vec3::z(), -Vec3::z()];
+        let anchors = vec![
+            Vec3::x(),
+            -Vec3::x(),
+            Vec3::y(),
+            -Vec3::y(),
+            Vec3::z(),
+            -Vec3::z(),
+        ];
         assert!((gdop(&anchors, &Vec3::zeros()) - 1.5f64.sqrt()).abs() < 1e-12);
         // four coplanar anchors seen from inside their plane: unobservable vertical
-        let flat = vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(-1.0, 0.0, 0.0), Vec3::new(0.0, 1.0, 0.0), Vec3::new(0.0, -1.0, 0.0)];
+        let flat = vec![
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(-1.0, 0.0, 0.0),
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(0.0, -1.0, 0.0),
+        ];
         assert!(gdop(&flat, &Vec3::zeros()).is_infinite() || gdop(&flat, &Vec3::zeros()) > 1e6);
     }
 
@@ -228,16 +301,24 @@ mod tests {
         let mut gauss = || {
             let mut s = 0.0;
             for _ in 0..12 {
-                state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
                 s += (state >> 11) as f64 / (1u64 << 53) as f64;
             }
             s - 6.0
         };
-        let cfg = MultilaterationConfig { sigma_range_floor_m: sigma, ..Default::default() };
+        let cfg = MultilaterationConfig {
+            sigma_range_floor_m: sigma,
+            ..Default::default()
+        };
         let mut scatter = Mat3::zeros();
         let n = 2000;
         for _ in 0..n {
-            let ranges: Vec<f64> = anchors.iter().map(|a| (truth - a).norm() + sigma * gauss()).collect();
+            let ranges: Vec<f64> = anchors
+                .iter()
+                .map(|a| (truth - a).norm() + sigma * gauss())
+                .collect();
             let fix = solve(&anchors, &ranges, truth, &cfg).unwrap();
             let e = fix.pos_m - truth;
             scatter += e * e.transpose();

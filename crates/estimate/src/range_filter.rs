@@ -67,7 +67,14 @@ pub struct RangeUpdateConfig {
 
 impl Default for RangeUpdateConfig {
     fn default() -> Self {
-        Self { sigma_range_m: 0.15, robust: RobustNoise::default(), height_prior: None, bias: BiasMode::None, bias_prior_sigma_m: 0.5, bias_walk: 1e-3 }
+        Self {
+            sigma_range_m: 0.15,
+            robust: RobustNoise::default(),
+            height_prior: None,
+            bias: BiasMode::None,
+            bias_prior_sigma_m: 0.5,
+            bias_walk: 1e-3,
+        }
     }
 }
 
@@ -101,7 +108,14 @@ pub struct RangeFilterConfig {
 
 impl Default for RangeFilterConfig {
     fn default() -> Self {
-        Self { q_accel: 1.0, ranges: RangeUpdateConfig::default(), sigma_v0_mps: 3.0, reject_streak_reset: 8, smoother_passes: 1, robust_gate_in_passes: 25.0 }
+        Self {
+            q_accel: 1.0,
+            ranges: RangeUpdateConfig::default(),
+            sigma_v0_mps: 3.0,
+            reject_streak_reset: 8,
+            smoother_passes: 1,
+            robust_gate_in_passes: 25.0,
+        }
     }
 }
 
@@ -190,7 +204,13 @@ fn process_noise(dim: usize, dt: f64, cfg: &RangeFilterConfig) -> DMatrix<f64> {
 
 /// Scalar EKF update with measurement row `h`, innovation `nu`, variance `r`; returns the
 /// normalized innovation squared. Joseph form keeps P symmetric positive definite.
-pub(crate) fn scalar_update(x: &mut DVector<f64>, p: &mut DMatrix<f64>, h: &DVector<f64>, nu: f64, r: f64) -> f64 {
+pub(crate) fn scalar_update(
+    x: &mut DVector<f64>,
+    p: &mut DMatrix<f64>,
+    h: &DVector<f64>,
+    nu: f64,
+    r: f64,
+) -> f64 {
     let ph = &*p * h;
     let s = h.dot(&ph) + r;
     let k = &ph / s;
@@ -210,22 +230,45 @@ fn linearization_point(lin: &[LinNode], t: f64) -> Option<(Vec3, nalgebra::Matri
     let i = lin.partition_point(|(tn, _, _)| *tn <= t).checked_sub(1)?;
     let (tn, x, p) = &lin[i];
     let dt = t - tn;
-    Some((Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt), *p))
+    Some((
+        Vec3::new(x[0] + x[3] * dt, x[1] + x[4] * dt, x[2] + x[5] * dt),
+        *p,
+    ))
 }
 
 /// The forward pass over the recording's ranges, initialized at the first fix; with `lin`
 /// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
-fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig, lin: Option<&[LinNode]>) -> Forward {
+fn forward(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &RangeFilterConfig,
+    lin: Option<&[LinNode]>,
+) -> Forward {
     let na = rec.anchors.len();
     let dim = 6 + cfg.ranges.bias.states(na);
-    let models: Vec<RangeModel> = rec.anchors.iter().map(|a| RangeModel { anchor_m: a.pos_m, sigma_m: cfg.ranges.sigma_range_m }).collect();
-    let mut fw = Forward { nodes: Vec::new(), grid_node: vec![None; grid.len()], counts: RangeCounts::default() };
-    let Some(k0) = fixes.iter().position(Option::is_some) else { return fw };
+    let models: Vec<RangeModel> = rec
+        .anchors
+        .iter()
+        .map(|a| RangeModel {
+            anchor_m: a.pos_m,
+            sigma_m: cfg.ranges.sigma_range_m,
+        })
+        .collect();
+    let mut fw = Forward {
+        nodes: Vec::new(),
+        grid_node: vec![None; grid.len()],
+        counts: RangeCounts::default(),
+    };
+    let Some(k0) = fixes.iter().position(Option::is_some) else {
+        return fw;
+    };
     let fix = fixes[k0].expect("a fix at k0");
     let mut x = DVector::zeros(dim);
     x.fixed_rows_mut::<3>(0).copy_from(&fix.pos_m);
     let mut p = DMatrix::identity(dim, dim);
-    p.view_mut((0, 0), (3, 3)).copy_from(&(fix.cov_m2 + nalgebra::Matrix3::identity() * 0.25));
+    p.view_mut((0, 0), (3, 3))
+        .copy_from(&(fix.cov_m2 + nalgebra::Matrix3::identity() * 0.25));
     for i in 3..6 {
         p[(i, i)] = cfg.sigma_v0_mps.powi(2);
     }
@@ -239,7 +282,12 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
     let first_range = rec.uwb.partition_point(|r| r.t_s <= t);
     let mut ri = first_range;
     // predict x, p to time t_new, accumulating the transition since the last node
-    let predict = |x: &mut DVector<f64>, p: &mut DMatrix<f64>, t: &mut f64, t_new: f64, phi: &mut DMatrix<f64>, qacc: &mut DMatrix<f64>| {
+    let predict = |x: &mut DVector<f64>,
+                   p: &mut DMatrix<f64>,
+                   t: &mut f64,
+                   t_new: f64,
+                   phi: &mut DMatrix<f64>,
+                   qacc: &mut DMatrix<f64>| {
         let dt = t_new - *t;
         if dt <= 0.0 {
             return;
@@ -252,13 +300,26 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
         *phi = &f * &*phi;
         *t = t_new;
     };
-    let push_node = |nodes: &mut Vec<SmootherNode<DVector<f64>>>, last: &mut Option<(DVector<f64>, DMatrix<f64>)>, x: &DVector<f64>, p: &DMatrix<f64>, t: f64, phi: &mut DMatrix<f64>, qacc: &mut DMatrix<f64>| {
+    let push_node = |nodes: &mut Vec<SmootherNode<DVector<f64>>>,
+                     last: &mut Option<(DVector<f64>, DMatrix<f64>)>,
+                     x: &DVector<f64>,
+                     p: &DMatrix<f64>,
+                     t: f64,
+                     phi: &mut DMatrix<f64>,
+                     qacc: &mut DMatrix<f64>| {
         let (predicted, p_predicted) = match last.as_ref() {
             // the prediction from the previous node: Phi x_f, Phi P_f Phi^T + Q
             Some((xf, pf)) => (&*phi * xf, &*phi * pf * phi.transpose() + &*qacc),
             None => (x.clone(), p.clone()),
         };
-        nodes.push(SmootherNode { t_s: t, filtered: x.clone(), p_filtered: p.clone(), predicted, p_predicted, phi: phi.clone() });
+        nodes.push(SmootherNode {
+            t_s: t,
+            filtered: x.clone(),
+            p_filtered: p.clone(),
+            predicted,
+            p_predicted,
+            phi: phi.clone(),
+        });
         *last = Some((x.clone(), p.clone()));
         *phi = DMatrix::identity(x.len(), x.len());
         *qacc = DMatrix::zeros(x.len(), x.len());
@@ -268,8 +329,17 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
         while ri < rec.uwb.len() && rec.uwb[ri].t_s <= tk {
             let r = rec.uwb[ri];
             ri += 1;
-            let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
-            predict(&mut x, &mut p, &mut t, r.t_s, &mut pending_phi, &mut pending_q);
+            let Some(a) = rec.anchor_index(r.anchor_id) else {
+                continue;
+            };
+            predict(
+                &mut x,
+                &mut p,
+                &mut t,
+                r.t_s,
+                &mut pending_phi,
+                &mut pending_q,
+            );
             let pos = Vec3::new(x[0], x[1], x[2]);
             let bias = cfg.ranges.bias.index(a).map_or(0.0, |i| x[6 + i]);
             // linearize about the previous pass's trajectory when there is one:
@@ -293,7 +363,11 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
                     // the residual at the smoothed trajectory, against its smoothed variance
                     let res = r.range_m - models[a].predict(&pl, bias);
                     let s_smooth = (u.transpose() * ps * u)[(0, 0)] + r0;
-                    RobustNoise { gate_chi2: cfg.robust_gate_in_passes, ..cfg.ranges.robust }.decide(res, s_smooth)
+                    RobustNoise {
+                        gate_chi2: cfg.robust_gate_in_passes,
+                        ..cfg.ranges.robust
+                    }
+                    .decide(res, s_smooth)
                 }
                 None => cfg.ranges.robust.decide(nu, s),
             };
@@ -308,7 +382,15 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
                     fw.counts.accept(variance_scale);
                     let nis = scalar_update(&mut x, &mut p, &h, nu, r0 * variance_scale);
                     fw.counts.nis.push(nis);
-                    push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
+                    push_node(
+                        &mut fw.nodes,
+                        &mut last_node,
+                        &x,
+                        &p,
+                        t,
+                        &mut pending_phi,
+                        &mut pending_q,
+                    );
                 }
             }
         }
@@ -319,17 +401,35 @@ fn forward(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeF
             let nu = hp.z0_m - x[2];
             scalar_update(&mut x, &mut p, &h, nu, hp.sigma_m.powi(2));
         }
-        push_node(&mut fw.nodes, &mut last_node, &x, &p, t, &mut pending_phi, &mut pending_q);
+        push_node(
+            &mut fw.nodes,
+            &mut last_node,
+            &x,
+            &p,
+            t,
+            &mut pending_phi,
+            &mut pending_q,
+        );
         fw.grid_node[k] = Some(fw.nodes.len() - 1);
     }
     fw
 }
 
 /// Bias estimates from the states `offset..` of a state vector and its covariance.
-pub(crate) fn bias_estimates(rec: &Recording, mode: BiasMode, offset: usize, x: &DVector<f64>, p: &DMatrix<f64>) -> Vec<BiasEstimate> {
+pub(crate) fn bias_estimates(
+    rec: &Recording,
+    mode: BiasMode,
+    offset: usize,
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+) -> Vec<BiasEstimate> {
     (0..mode.states(rec.anchors.len()))
         .map(|i| BiasEstimate {
-            label: if mode == BiasMode::Common { "common".into() } else { format!("anchor {}", rec.anchors[i].id) },
+            label: if mode == BiasMode::Common {
+                "common".into()
+            } else {
+                format!("anchor {}", rec.anchors[i].id)
+            },
             value_m: x[offset + i],
             sigma_m: p[(offset + i, offset + i)].max(0.0).sqrt(),
         })
@@ -377,44 +477,109 @@ impl RangeCounts {
 }
 
 /// Assembles a [`TightOutput`] with its `info` lines (counts, biases, `extra`).
-pub(crate) fn tight_output(method: String, pos: Vec<Option<Vec3>>, cov_m2: Vec<Option<nalgebra::Matrix3<f64>>>, biases: Vec<BiasEstimate>, counts: &RangeCounts, extra: Vec<(String, String)>) -> TightOutput {
+pub(crate) fn tight_output(
+    method: String,
+    pos: Vec<Option<Vec3>>,
+    cov_m2: Vec<Option<nalgebra::Matrix3<f64>>>,
+    biases: Vec<BiasEstimate>,
+    counts: &RangeCounts,
+    extra: Vec<(String, String)>,
+) -> TightOutput {
     let covered = pos.iter().map(Option::is_some).collect();
     let mut info = vec![
         ("ranges_used".to_string(), counts.used.to_string()),
-        ("ranges_downweighted_huber".to_string(), counts.downweighted.to_string()),
-        ("ranges_rejected_gate".to_string(), counts.rejected.to_string()),
+        (
+            "ranges_downweighted_huber".to_string(),
+            counts.downweighted.to_string(),
+        ),
+        (
+            "ranges_rejected_gate".to_string(),
+            counts.rejected.to_string(),
+        ),
     ];
     for b in &biases {
-        info.push((format!("range_bias {}", b.label), format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m)));
+        info.push((
+            format!("range_bias {}", b.label),
+            format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m),
+        ));
     }
     info.extend(extra);
-    TightOutput { estimate: Estimate { method, pos_m: pos, covered, info }, cov_m2, biases, ranges_used: counts.used, ranges_downweighted: counts.downweighted, ranges_rejected: counts.rejected, nis: counts.nis.clone() }
+    TightOutput {
+        estimate: Estimate {
+            method,
+            pos_m: pos,
+            covered,
+            info,
+        },
+        cov_m2,
+        biases,
+        ranges_used: counts.used,
+        ranges_downweighted: counts.downweighted,
+        ranges_rejected: counts.rejected,
+        nis: counts.nis.clone(),
+    }
 }
 
-fn output(method: String, fw: &Forward, states: &[(DVector<f64>, DMatrix<f64>)], biases: Vec<BiasEstimate>) -> TightOutput {
-    let pos = fw.grid_node.iter().map(|n| n.map(|i| Vec3::new(states[i].0[0], states[i].0[1], states[i].0[2]))).collect::<Vec<_>>();
-    let cov = fw.grid_node.iter().map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+fn output(
+    method: String,
+    fw: &Forward,
+    states: &[(DVector<f64>, DMatrix<f64>)],
+    biases: Vec<BiasEstimate>,
+) -> TightOutput {
+    let pos = fw
+        .grid_node
+        .iter()
+        .map(|n| n.map(|i| Vec3::new(states[i].0[0], states[i].0[1], states[i].0[2])))
+        .collect::<Vec<_>>();
+    let cov = fw
+        .grid_node
+        .iter()
+        .map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned()))
+        .collect();
     tight_output(method, pos, cov, biases, &fw.counts, Vec::new())
 }
 
 /// `range-ekf`: the forward filter. `fixes` (e.g. from `uwb-robust`) give the initial position.
-pub fn range_ekf(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
+pub fn range_ekf(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &RangeFilterConfig,
+) -> TightOutput {
     let fw = forward(rec, grid, fixes, cfg, None);
-    let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw.nodes.iter().map(|n| (n.filtered.clone(), n.p_filtered.clone())).collect();
-    let biases = states.last().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.ranges.bias, 6, x, p));
+    let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw
+        .nodes
+        .iter()
+        .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
+        .collect();
+    let biases = states.last().map_or(Vec::new(), |(x, p)| {
+        bias_estimates(rec, cfg.ranges.bias, 6, x, p)
+    });
     output(format!("range-ekf{}", cfg.suffix()), &fw, &states, biases)
 }
 
 /// `range-rts`: the forward filter followed by the RTS smoother, iterated
 /// `cfg.smoother_passes` times.
-pub fn range_rts(rec: &Recording, grid: &TimeGrid, fixes: &[Option<Fix>], cfg: &RangeFilterConfig) -> TightOutput {
+pub fn range_rts(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &RangeFilterConfig,
+) -> TightOutput {
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);
     for _ in 1..cfg.smoother_passes.max(1) {
-        let lin: Vec<LinNode> = fw.nodes.iter().zip(&states).map(|(n, (x, p))| (n.t_s, x.clone(), p.fixed_view::<3, 3>(0, 0).into_owned())).collect();
+        let lin: Vec<LinNode> = fw
+            .nodes
+            .iter()
+            .zip(&states)
+            .map(|(n, (x, p))| (n.t_s, x.clone(), p.fixed_view::<3, 3>(0, 0).into_owned()))
+            .collect();
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }
-    let biases = states.first().map_or(Vec::new(), |(x, p)| bias_estimates(rec, cfg.ranges.bias, 6, x, p));
+    let biases = states.first().map_or(Vec::new(), |(x, p)| {
+        bias_estimates(rec, cfg.ranges.bias, 6, x, p)
+    });
     output(format!("range-rts{}", cfg.suffix()), &fw, &states, biases)
 }

@@ -16,7 +16,9 @@
 use aoifusion_core::Vec3;
 use aoifusion_preprocess::TimeGrid;
 
-use crate::multilateration::{initial_guesses, levenberg_marquardt, Fix, MultilaterationConfig, ZPrior};
+use crate::multilateration::{
+    initial_guesses, levenberg_marquardt, Fix, MultilaterationConfig, ZPrior,
+};
 use crate::uwb_only::UwbOnly;
 use crate::Estimate;
 
@@ -46,21 +48,38 @@ pub struct RobustConfig {
 
 impl Default for RobustConfig {
     fn default() -> Self {
-        Self { base: MultilaterationConfig::default(), max_range_age_steps: 1, gate_m: Some(1.5), gate_m_per_s: 2.0, gate_horizon_s: 2.0, huber_k_m: Some(0.2), height_prior: None, three_anchor_fixes: false }
+        Self {
+            base: MultilaterationConfig::default(),
+            max_range_age_steps: 1,
+            gate_m: Some(1.5),
+            gate_m_per_s: 2.0,
+            gate_horizon_s: 2.0,
+            huber_k_m: Some(0.2),
+            height_prior: None,
+            three_anchor_fixes: false,
+        }
     }
 }
 
 impl RobustConfig {
     /// Method name: `uwb-robust`, with `+z` when the height prior is on.
     pub fn method_name(&self) -> String {
-        if self.height_prior.is_some() { "uwb-robust+z".into() } else { "uwb-robust".into() }
+        if self.height_prior.is_some() {
+            "uwb-robust+z".into()
+        } else {
+            "uwb-robust".into()
+        }
     }
 
     /// Fewest ranges for a fix: 3 with the height prior and a recent fix to start from (a
     /// three-anchor fix started anywhere else may land on the mirror solution), else the
     /// base minimum (4).
     fn min_ranges(&self, tracking: bool) -> usize {
-        if self.height_prior.is_some() && self.three_anchor_fixes && tracking { 3 } else { self.base.min_anchors }
+        if self.height_prior.is_some() && self.three_anchor_fixes && tracking {
+            3
+        } else {
+            self.base.min_anchors
+        }
     }
 }
 
@@ -71,19 +90,43 @@ fn solve_robust(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &RobustConfig
     let mut weights = vec![1.0; n];
     let sigma_r = cfg.base.sigma_range_floor_m.max(0.05);
     let mut iterations = 0;
-    let prior = cfg.height_prior.map(|(z0_m, sigma_z_m)| ZPrior { z0_m, sigma_r_m: sigma_r, sigma_z_m });
+    let prior = cfg.height_prior.map(|(z0_m, sigma_z_m)| ZPrior {
+        z0_m,
+        sigma_r_m: sigma_r,
+        sigma_z_m,
+    });
     for _outer in 0..8 {
         // LM on the weighted problem
-        let (p_new, _, it) = levenberg_marquardt(anchors, ranges, &weights, prior, p, cfg.base.max_iterations, cfg.base.step_tolerance_m);
+        let (p_new, _, it) = levenberg_marquardt(
+            anchors,
+            ranges,
+            &weights,
+            prior,
+            p,
+            cfg.base.max_iterations,
+            cfg.base.step_tolerance_m,
+        );
         p = p_new;
         iterations += it;
         let Some(k) = cfg.huber_k_m else { break };
         // Huber weights w = min(1, k / |r|)
-        let new_w: Vec<f64> = anchors.iter().zip(ranges).map(|(a, d)| {
-            let res = ((p - a).norm() - d).abs();
-            if res <= k { 1.0 } else { k / res }
-        }).collect();
-        let change = new_w.iter().zip(&weights).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let new_w: Vec<f64> = anchors
+            .iter()
+            .zip(ranges)
+            .map(|(a, d)| {
+                let res = ((p - a).norm() - d).abs();
+                if res <= k {
+                    1.0
+                } else {
+                    k / res
+                }
+            })
+            .collect();
+        let change = new_w
+            .iter()
+            .zip(&weights)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         weights = new_w;
         if change < 1e-3 {
             break;
@@ -104,10 +147,19 @@ fn solve_robust(anchors: &[Vec3], ranges: &[f64], init: Vec3, cfg: &RobustConfig
         info[(2, 2)] += (sigma_r / sz).powi(2);
     }
     let inv = info.try_inverse()?;
-    let dof = (n + usize::from(cfg.height_prior.is_some())).saturating_sub(3).max(1) as f64;
+    let dof = (n + usize::from(cfg.height_prior.is_some()))
+        .saturating_sub(3)
+        .max(1) as f64;
     let sigma2 = (ssr / dof).max(sigma_r * sigma_r);
     let rms = (ssr / weights.iter().sum::<f64>().max(1e-9)).sqrt();
-    Some(Fix { pos_m: p, cov_m2: inv * sigma2, gdop: inv.trace().max(0.0).sqrt(), rms_residual_m: rms, n_anchors: n, iterations })
+    Some(Fix {
+        pos_m: p,
+        cov_m2: inv * sigma2,
+        gdop: inv.trace().max(0.0).sqrt(),
+        rms_residual_m: rms,
+        n_anchors: n,
+        iterations,
+    })
 }
 
 /// Runs the robust multilateration over the grid.
@@ -128,7 +180,12 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
             // gated ranges are dropped; if too few remain, the step gets no fix rather
             // than one pulled by an outlier
             let limit = gate + cfg.gate_m_per_s * dt;
-            (anchors, ranges) = anchors.iter().zip(&ranges).filter(|(a, d)| ((p_pred - *a).norm() - *d).abs() <= limit).map(|(a, d)| (*a, *d)).unzip();
+            (anchors, ranges) = anchors
+                .iter()
+                .zip(&ranges)
+                .filter(|(a, d)| ((p_pred - *a).norm() - *d).abs() <= limit)
+                .map(|(a, d)| (*a, *d))
+                .unzip();
         }
         let fix = if anchors.len() >= min_ranges {
             let inits: Vec<Vec3> = match prediction {
@@ -141,7 +198,10 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
                     v
                 }
             };
-            inits.into_iter().filter_map(|p0| solve_robust(&anchors, &ranges, p0, cfg)).min_by(|a, b| a.rms_residual_m.total_cmp(&b.rms_residual_m))
+            inits
+                .into_iter()
+                .filter_map(|p0| solve_robust(&anchors, &ranges, p0, cfg))
+                .min_by(|a, b| a.rms_residual_m.total_cmp(&b.rms_residual_m))
         } else {
             None
         };
@@ -156,7 +216,15 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
         fixes.push(fix);
     }
     let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly { estimate: Estimate { method: cfg.method_name(), pos_m: pos, covered, info: Vec::new() }, fixes }
+    UwbOnly {
+        estimate: Estimate {
+            method: cfg.method_name(),
+            pos_m: pos,
+            covered,
+            info: Vec::new(),
+        },
+        fixes,
+    }
 }
 
 /// Constant-velocity prediction at `t` from the recent fixes, with the time since the last
@@ -168,7 +236,12 @@ fn predict(history: &[(f64, Vec3)], t: f64, horizon_s: f64) -> Option<(Vec3, f64
         return None;
     }
     // velocity over the recent fixes (at least 0.3 s apart to limit noise)
-    let vel = history.iter().rev().skip(1).find(|(t0, _)| t1 - t0 >= 0.3).map_or(Vec3::zeros(), |(t0, p0)| (p1 - p0) / (t1 - t0));
+    let vel = history
+        .iter()
+        .rev()
+        .skip(1)
+        .find(|(t0, _)| t1 - t0 >= 0.3)
+        .map_or(Vec3::zeros(), |(t0, p0)| (p1 - p0) / (t1 - t0));
     Some((p1 + vel * dt, dt))
 }
 
@@ -177,7 +250,13 @@ mod tests {
     use super::*;
 
     fn layout() -> Vec<Vec3> {
-        vec![Vec3::new(0.0, 0.0, 0.5), Vec3::new(20.0, 0.0, 2.0), Vec3::new(0.0, 20.0, 1.5), Vec3::new(20.0, 20.0, 0.8), Vec3::new(10.0, -5.0, 2.5)]
+        vec![
+            Vec3::new(0.0, 0.0, 0.5),
+            Vec3::new(20.0, 0.0, 2.0),
+            Vec3::new(0.0, 20.0, 1.5),
+            Vec3::new(20.0, 20.0, 0.8),
+            Vec3::new(10.0, -5.0, 2.5),
+        ]
     }
 
     #[test]
@@ -186,11 +265,25 @@ mod tests {
         let truth = Vec3::new(7.0, 9.0, 1.0);
         let mut ranges: Vec<f64> = anchors.iter().map(|a| (truth - a).norm()).collect();
         ranges[1] += 8.0;
-        let plain = RobustConfig { huber_k_m: None, ..Default::default() };
+        let plain = RobustConfig {
+            huber_k_m: None,
+            ..Default::default()
+        };
         let robust = RobustConfig::default();
-        let e_plain = (solve_robust(&anchors, &ranges, truth, &plain).unwrap().pos_m - truth).norm();
-        let e_robust = (solve_robust(&anchors, &ranges, truth, &robust).unwrap().pos_m - truth).norm();
-        assert!(e_robust < e_plain / 3.0, "robust {e_robust} plain {e_plain}");
+        let e_plain = (solve_robust(&anchors, &ranges, truth, &plain)
+            .unwrap()
+            .pos_m
+            - truth)
+            .norm();
+        let e_robust = (solve_robust(&anchors, &ranges, truth, &robust)
+            .unwrap()
+            .pos_m
+            - truth)
+            .norm();
+        assert!(
+            e_robust < e_plain / 3.0,
+            "robust {e_robust} plain {e_plain}"
+        );
     }
 
     #[test]
@@ -198,7 +291,11 @@ mod tests {
         let anchors = layout()[..3].to_vec();
         let truth = Vec3::new(7.0, 9.0, 1.0);
         let ranges: Vec<f64> = anchors.iter().map(|a| (truth - a).norm()).collect();
-        let cfg = RobustConfig { height_prior: Some((1.0, 0.1)), three_anchor_fixes: true, ..Default::default() };
+        let cfg = RobustConfig {
+            height_prior: Some((1.0, 0.1)),
+            three_anchor_fixes: true,
+            ..Default::default()
+        };
         assert_eq!(cfg.min_ranges(true), 3);
         assert_eq!(cfg.min_ranges(false), 4);
         let fix = solve_robust(&anchors, &ranges, Vec3::new(5.0, 5.0, 1.0), &cfg).unwrap();

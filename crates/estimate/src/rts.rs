@@ -51,7 +51,10 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
     if n == 0 {
         return out;
     }
-    out.push((nodes[n - 1].filtered.clone(), nodes[n - 1].p_filtered.clone()));
+    out.push((
+        nodes[n - 1].filtered.clone(),
+        nodes[n - 1].p_filtered.clone(),
+    ));
     for i in (0..n - 1).rev() {
         let (next_s, next_p) = out.last().expect("one smoothed node").clone();
         let node = &nodes[i];

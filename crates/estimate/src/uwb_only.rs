@@ -22,8 +22,15 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
     let mut pos = Vec::with_capacity(grid.len());
     let mut previous = None;
     for k in 0..grid.len() {
-        let (anchors, ranges): (Vec<_>, Vec<_>) = (0..grid.anchor_ids.len()).filter(|&a| grid.mask[k][a]).map(|a| (grid.anchor_pos_m[a], grid.range_m[k][a])).unzip();
-        let fix = if anchors.len() >= cfg.min_anchors { multilaterate(&anchors, &ranges, previous, cfg) } else { None };
+        let (anchors, ranges): (Vec<_>, Vec<_>) = (0..grid.anchor_ids.len())
+            .filter(|&a| grid.mask[k][a])
+            .map(|a| (grid.anchor_pos_m[a], grid.range_m[k][a]))
+            .unzip();
+        let fix = if anchors.len() >= cfg.min_anchors {
+            multilaterate(&anchors, &ranges, previous, cfg)
+        } else {
+            None
+        };
         if let Some(f) = &fix {
             previous = Some(f.pos_m);
         }
@@ -31,5 +38,13 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
         fixes.push(fix);
     }
     let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly { estimate: Estimate { method: "uwb-only".into(), pos_m: pos, covered, info: Vec::new() }, fixes }
+    UwbOnly {
+        estimate: Estimate {
+            method: "uwb-only".into(),
+            pos_m: pos,
+            covered,
+            info: Vec::new(),
+        },
+        fixes,
+    }
 }

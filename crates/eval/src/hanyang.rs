@@ -33,13 +33,24 @@ pub fn segment(truth: &[TruthSample], trajectory: &str) -> Option<(f64, f64)> {
 
 /// The reference rows the authors keep (original |z| < 0.5 m).
 pub fn kept_reference(truth: &[TruthSample]) -> Vec<TruthSample> {
-    truth.iter().copied().filter(|s| (s.pos_m.z - TAG_HEIGHT_M).abs() < 0.5).collect()
+    truth
+        .iter()
+        .copied()
+        .filter(|s| (s.pos_m.z - TAG_HEIGHT_M).abs() < 0.5)
+        .collect()
 }
 
 /// Errors (estimate - reference) of the estimates `(t, p)` under the authors' rule, with
 /// every estimate time shifted by `lag_s` first.
-pub fn errors(estimates: &[(f64, Vec3)], truth: &[TruthSample], trajectory: &str, lag_s: f64) -> Vec<Vec3> {
-    let Some((start, end)) = segment(truth, trajectory) else { return Vec::new() };
+pub fn errors(
+    estimates: &[(f64, Vec3)],
+    truth: &[TruthSample],
+    trajectory: &str,
+    lag_s: f64,
+) -> Vec<Vec3> {
+    let Some((start, end)) = segment(truth, trajectory) else {
+        return Vec::new();
+    };
     let kept = kept_reference(truth);
     let times: Vec<f64> = kept.iter().map(|s| s.t_s).collect();
     let mut out = Vec::new();
@@ -66,9 +77,18 @@ mod tests {
     #[test]
     fn segment_rule_and_interpolation() {
         // along x from 60 down to 0 at y = 4, z = 1.0 (original 0)
-        let truth: Vec<TruthSample> = (0..61).map(|k| TruthSample { t_s: k as f64, pos_m: Vec3::new(60.0 - k as f64, 4.0, 1.0) }).collect();
+        let truth: Vec<TruthSample> = (0..61)
+            .map(|k| TruthSample {
+                t_s: k as f64,
+                pos_m: Vec3::new(60.0 - k as f64, 4.0, 1.0),
+            })
+            .collect();
         assert_eq!(segment(&truth, "A"), Some((0.0, 48.0)));
-        let est = vec![(0.5, Vec3::new(59.5, 4.0, 2.0)), (10.25, Vec3::new(49.75, 5.0, 1.0)), (50.0, Vec3::zeros())];
+        let est = vec![
+            (0.5, Vec3::new(59.5, 4.0, 2.0)),
+            (10.25, Vec3::new(49.75, 5.0, 1.0)),
+            (50.0, Vec3::zeros()),
+        ];
         let e = errors(&est, &truth, "A", 0.0);
         assert_eq!(e, vec![Vec3::new(0.0, 0.0, 1.0), Vec3::new(0.0, 1.0, 0.0)]);
     }

@@ -48,7 +48,8 @@ pub fn error_stats(errors: &[Vec3]) -> Option<ErrorStats> {
     let n = errors.len() as f64;
     let mut norms: Vec<f64> = errors.iter().map(|e| e.norm()).collect();
     norms.sort_by(f64::total_cmp);
-    let rms = |f: &dyn Fn(&Vec3) -> f64| (errors.iter().map(|e| f(e).powi(2)).sum::<f64>() / n).sqrt();
+    let rms =
+        |f: &dyn Fn(&Vec3) -> f64| (errors.iter().map(|e| f(e).powi(2)).sum::<f64>() / n).sqrt();
     Some(ErrorStats {
         rmse_m: rms(&|e| e.norm()),
         mae_m: norms.iter().sum::<f64>() / n,
@@ -69,13 +70,22 @@ mod tests {
     #[test]
     fn hand_made_error_set() {
         // norms 3, 4, 0, 12 (from (3,0,0), (0,4,0), 0, (0,0,12))
-        let e = vec![Vec3::new(3.0, 0.0, 0.0), Vec3::new(0.0, 4.0, 0.0), Vec3::zeros(), Vec3::new(0.0, 0.0, 12.0)];
+        let e = vec![
+            Vec3::new(3.0, 0.0, 0.0),
+            Vec3::new(0.0, 4.0, 0.0),
+            Vec3::zeros(),
+            Vec3::new(0.0, 0.0, 12.0),
+        ];
         let s = error_stats(&e).unwrap();
         assert!((s.rmse_m - (169.0f64 / 4.0).sqrt()).abs() < 1e-12);
         assert!((s.mae_m - 19.0 / 4.0).abs() < 1e-12);
         assert!((s.p50_m - 3.5).abs() < 1e-12); // between 3 and 4
         assert!((s.p95_m - (4.0 + 8.0 * 0.85)).abs() < 1e-12); // pos 2.85
-        assert!((s.rmse_x_m - 1.5).abs() < 1e-12 && (s.rmse_y_m - 2.0).abs() < 1e-12 && (s.rmse_z_m - 6.0).abs() < 1e-12);
+        assert!(
+            (s.rmse_x_m - 1.5).abs() < 1e-12
+                && (s.rmse_y_m - 2.0).abs() < 1e-12
+                && (s.rmse_z_m - 6.0).abs() < 1e-12
+        );
         assert!(error_stats(&[]).is_none());
     }
 }

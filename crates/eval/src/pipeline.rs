@@ -13,7 +13,9 @@ use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
 use aoifusion_estimate::{Estimate, EstimateError};
 use aoifusion_preprocess::bias::{optimize_accel_bias_displacement, AccelBiasFit};
-use aoifusion_preprocess::imu::{calibrate, strapdown, yaw_alignment_rad, ImuCalibration, NavSample, RestDetector};
+use aoifusion_preprocess::imu::{
+    calibrate, strapdown, yaw_alignment_rad, ImuCalibration, NavSample, RestDetector,
+};
 use aoifusion_preprocess::{GridConfig, PreprocessError, SequenceSplit, SplitFractions, TimeGrid};
 
 use crate::protocol::{evaluate, MetricsRow, Protocol, StepError};
@@ -39,7 +41,15 @@ pub enum Method {
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 7] = [Method::UwbOnly, Method::UwbRobust, Method::LcAkf, Method::RangeEkf, Method::RangeRts, Method::TcEskf, Method::TcRts];
+    pub const ALL: [Method; 7] = [
+        Method::UwbOnly,
+        Method::UwbRobust,
+        Method::LcAkf,
+        Method::RangeEkf,
+        Method::RangeRts,
+        Method::TcEskf,
+        Method::TcRts,
+    ];
 
     /// Output name.
     pub fn name(&self) -> &'static str {
@@ -64,10 +74,14 @@ impl fmt::Display for Method {
 impl FromStr for Method {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Method::ALL.iter().copied().find(|m| m.name() == s).ok_or_else(|| {
-            let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown method `{s}` (available: {})", names.join(", "))
-        })
+        Method::ALL
+            .iter()
+            .copied()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                format!("unknown method `{s}` (available: {})", names.join(", "))
+            })
     }
 }
 
@@ -98,7 +112,18 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        Self { grid: GridConfig::default(), split: SplitFractions::default(), window_steps: 200, multilateration: MultilaterationConfig::default(), robust: RobustConfig::default(), lc_akf: LcAkfConfig::default(), range: RangeFilterConfig::default(), eskf: EskfConfig::default(), rest: RestDetector::default(), bias_fixes: 20 }
+        Self {
+            grid: GridConfig::default(),
+            split: SplitFractions::default(),
+            window_steps: 200,
+            multilateration: MultilaterationConfig::default(),
+            robust: RobustConfig::default(),
+            lc_akf: LcAkfConfig::default(),
+            range: RangeFilterConfig::default(),
+            eskf: EskfConfig::default(),
+            rest: RestDetector::default(),
+            bias_fixes: 20,
+        }
     }
 }
 
@@ -174,16 +199,34 @@ pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, Pipeli
     } else {
         (None, Vec::new())
     };
-    Ok(Prepared { grid, uwb, imu, split, truth: rec.truth.clone(), scoring: rec.meta.scoring.clone(), nav, imu_unusable })
+    Ok(Prepared {
+        grid,
+        uwb,
+        imu,
+        split,
+        truth: rec.truth.clone(),
+        scoring: rec.meta.scoring.clone(),
+        nav,
+        imu_unusable,
+    })
 }
 
 /// Fresh fixes as (time, position).
 fn fix_times(grid: &TimeGrid, uwb: &UwbOnly) -> Vec<(f64, Vec3)> {
-    uwb.fixes.iter().enumerate().filter_map(|(k, f)| f.map(|f| (grid.t_s[k], f.pos_m))).collect()
+    uwb.fixes
+        .iter()
+        .enumerate()
+        .filter_map(|(k, f)| f.map(|f| (grid.t_s[k], f.pos_m)))
+        .collect()
 }
 
 /// Calibration, heading, strapdown and bias optimization.
-fn imu_navigation(rec: &Recording, grid: &TimeGrid, uwb: &UwbOnly, cfg: &PipelineConfig) -> Result<(Vec<NavSample>, ImuPreprocessing), PipelineError> {
+fn imu_navigation(
+    rec: &Recording,
+    grid: &TimeGrid,
+    uwb: &UwbOnly,
+    cfg: &PipelineConfig,
+) -> Result<(Vec<NavSample>, ImuPreprocessing), PipelineError> {
     let fixes = fix_times(grid, uwb);
     let (yaw0, declared) = match rec.meta.imu_yaw0_rad {
         Some(y) => (y, true),
@@ -200,15 +243,30 @@ fn imu_navigation(rec: &Recording, grid: &TimeGrid, uwb: &UwbOnly, cfg: &Pipelin
             s.acc_n_mps2 = fit.apply(s.t_s, s.acc_n_mps2);
         }
     }
-    Ok((nav, ImuPreprocessing { calibration: cal, yaw0_rad: yaw0, yaw0_declared: declared, bias, bias_skipped }))
+    Ok((
+        nav,
+        ImuPreprocessing {
+            calibration: cal,
+            yaw0_rad: yaw0,
+            yaw0_declared: declared,
+            bias,
+            bias_skipped,
+        },
+    ))
 }
 
 /// Heading from UWB fixes when the recording does not declare it: the yaw that best aligns
 /// the yaw-0 strapdown displacements with the fixes' displacements over the first 60 s of fixes.
-fn estimate_yaw(rec: &Recording, fixes: &[(f64, Vec3)], cfg: &PipelineConfig) -> Result<f64, PipelineError> {
+fn estimate_yaw(
+    rec: &Recording,
+    fixes: &[(f64, Vec3)],
+    cfg: &PipelineConfig,
+) -> Result<f64, PipelineError> {
     let cal = calibrate(&rec.imu, 0.0, &cfg.rest)?;
     let nav = strapdown(&rec.imu, &cal);
-    let Some(&(t_first, p_first)) = fixes.first() else { return Ok(0.0) };
+    let Some(&(t_first, p_first)) = fixes.first() else {
+        return Ok(0.0);
+    };
     let at = |t: f64| nav[nav.partition_point(|s| s.t_s < t).min(nav.len() - 1)].pos_n_m;
     let base = at(t_first);
     let (mut a, mut b) = (Vec::new(), Vec::new());
@@ -222,7 +280,13 @@ fn estimate_yaw(rec: &Recording, fixes: &[(f64, Vec3)], cfg: &PipelineConfig) ->
 /// Bias optimization between the end of the leading rest and the start of the trailing
 /// rest, with the displacement between the mean of the first and of the last
 /// `cfg.bias_fixes` fixes inside that window.
-fn fit_bias(rec: &Recording, nav: &[NavSample], cal: &ImuCalibration, fixes: &[(f64, Vec3)], cfg: &PipelineConfig) -> Result<AccelBiasFit, String> {
+fn fit_bias(
+    rec: &Recording,
+    nav: &[NavSample],
+    cal: &ImuCalibration,
+    fixes: &[(f64, Vec3)],
+    cfg: &PipelineConfig,
+) -> Result<AccelBiasFit, String> {
     let trailing = cfg.rest.trailing_rest(&rec.imu);
     if trailing == 0 {
         return Err("no rest at the end of the IMU data".into());
@@ -233,23 +297,39 @@ fn fit_bias(rec: &Recording, nav: &[NavSample], cal: &ImuCalibration, fixes: &[(
     }
     let window = &nav[i0..=i1];
     let (t_a, t_b) = (window[0].t_s, window[window.len() - 1].t_s);
-    let inside: Vec<&(f64, Vec3)> = fixes.iter().filter(|(t, _)| *t >= t_a && *t <= t_b).collect();
+    let inside: Vec<&(f64, Vec3)> = fixes
+        .iter()
+        .filter(|(t, _)| *t >= t_a && *t <= t_b)
+        .collect();
     let k = cfg.bias_fixes.max(1);
     if inside.len() < 2 * k {
-        return Err(format!("only {} UWB fixes during the motion, {} needed", inside.len(), 2 * k));
+        return Err(format!(
+            "only {} UWB fixes during the motion, {} needed",
+            inside.len(),
+            2 * k
+        ));
     }
     let idx = |t: f64| window.partition_point(|s| s.t_s < t).min(window.len() - 1);
     let early: Vec<usize> = inside[..k].iter().map(|(t, _)| idx(*t)).collect();
-    let late: Vec<usize> = inside[inside.len() - k..].iter().map(|(t, _)| idx(*t)).collect();
+    let late: Vec<usize> = inside[inside.len() - k..]
+        .iter()
+        .map(|(t, _)| idx(*t))
+        .collect();
     let mean = |v: &[&(f64, Vec3)]| v.iter().map(|(_, p)| *p).sum::<Vec3>() / v.len() as f64;
     let displacement = mean(&inside[inside.len() - k..]) - mean(&inside[..k]);
     let t: Vec<f64> = window.iter().map(|s| s.t_s).collect();
     let acc: Vec<Vec3> = window.iter().map(|s| s.acc_n_mps2).collect();
-    optimize_accel_bias_displacement(&t, &acc, &early, &late, displacement).map_err(|e| e.to_string())
+    optimize_accel_bias_displacement(&t, &acc, &early, &late, displacement)
+        .map_err(|e| e.to_string())
 }
 
 /// Runs the chosen methods on the prepared recording `rec`.
-pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &PipelineConfig) -> Result<Vec<Estimate>, PipelineError> {
+pub fn run_methods(
+    rec: &Recording,
+    prep: &Prepared,
+    methods: &[Method],
+    cfg: &PipelineConfig,
+) -> Result<Vec<Estimate>, PipelineError> {
     // computed once, on first use: `uwb-robust` itself and the first fix of the tightly
     // coupled filters
     let robust = std::cell::OnceCell::new();
@@ -257,16 +337,40 @@ pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &P
     methods
         .iter()
         .map(|m| match m {
-            Method::LcAkf | Method::TcEskf | Method::TcRts if prep.imu_unusable.is_some() => Err(PipelineError::ImuUnusable { method: m.name(), why: prep.imu_unusable.clone().unwrap_or_default() }),
+            Method::LcAkf | Method::TcEskf | Method::TcRts if prep.imu_unusable.is_some() => {
+                Err(PipelineError::ImuUnusable {
+                    method: m.name(),
+                    why: prep.imu_unusable.clone().unwrap_or_default(),
+                })
+            }
             Method::UwbOnly => Ok(prep.uwb.estimate.clone()),
             Method::UwbRobust => Ok(robust().estimate.clone()),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
-            Method::RangeEkf => Ok(range_ekf(rec, &prep.grid, &robust().fixes, &cfg.range).estimate),
-            Method::RangeRts => Ok(range_rts(rec, &prep.grid, &robust().fixes, &cfg.range).estimate),
+            Method::RangeEkf => {
+                Ok(range_ekf(rec, &prep.grid, &robust().fixes, &cfg.range).estimate)
+            }
+            Method::RangeRts => {
+                Ok(range_rts(rec, &prep.grid, &robust().fixes, &cfg.range).estimate)
+            }
             Method::TcEskf | Method::TcRts => {
-                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(EstimateError::MissingInput { method: m.name(), what: "an IMU" })?;
-                let inputs = EskfInputs { rec, grid: &prep.grid, nav: &prep.nav, calibration: &calibration, fixes: &robust().fixes };
-                let out = if *m == Method::TcEskf { tc_eskf(&inputs, &cfg.eskf)? } else { tc_rts(&inputs, &cfg.eskf)? };
+                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(
+                    EstimateError::MissingInput {
+                        method: m.name(),
+                        what: "an IMU",
+                    },
+                )?;
+                let inputs = EskfInputs {
+                    rec,
+                    grid: &prep.grid,
+                    nav: &prep.nav,
+                    calibration: &calibration,
+                    fixes: &robust().fixes,
+                };
+                let out = if *m == Method::TcEskf {
+                    tc_eskf(&inputs, &cfg.eskf)?
+                } else {
+                    tc_rts(&inputs, &cfg.eskf)?
+                };
                 Ok(out.estimate)
             }
         })
@@ -278,17 +382,47 @@ pub fn run_methods(rec: &Recording, prep: &Prepared, methods: &[Method], cfg: &P
 /// lag-corrected variant (`hanyang-lag`) and our absolute protocol over the whole run
 /// (`absolute-run`). Classical methods fit nothing, so scoring them on the whole run is fair;
 /// learned methods must not be scored there on a run they trained on.
-pub fn evaluate_all(prep: &Prepared, estimates: &[Estimate], cfg: &PipelineConfig) -> Vec<(MetricsRow, Vec<StepError>)> {
-    let protocols = [Protocol::Absolute, Protocol::WindowRelative(cfg.window_steps)];
-    let mut out: Vec<(MetricsRow, Vec<StepError>)> = protocols.iter().flat_map(|&p| estimates.iter().map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))).collect();
+pub fn evaluate_all(
+    prep: &Prepared,
+    estimates: &[Estimate],
+    cfg: &PipelineConfig,
+) -> Vec<(MetricsRow, Vec<StepError>)> {
+    let protocols = [
+        Protocol::Absolute,
+        Protocol::WindowRelative(cfg.window_steps),
+    ];
+    let mut out: Vec<(MetricsRow, Vec<StepError>)> = protocols
+        .iter()
+        .flat_map(|&p| {
+            estimates
+                .iter()
+                .map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))
+        })
+        .collect();
     if let Some(hint) = prep.scoring.as_ref().filter(|h| h.protocol == "hanyang") {
         for e in estimates {
-            let points: Vec<(f64, Vec3)> = (0..prep.grid.len()).filter(|&k| e.covered[k]).filter_map(|k| e.pos_m[k].map(|p| (prep.grid.t_s[k], p))).collect();
-            for (name, lag) in [("hanyang", 0.0), ("hanyang-lag", crate::hanyang::DEFAULT_LAG_S)] {
+            let points: Vec<(f64, Vec3)> = (0..prep.grid.len())
+                .filter(|&k| e.covered[k])
+                .filter_map(|k| e.pos_m[k].map(|p| (prep.grid.t_s[k], p)))
+                .collect();
+            for (name, lag) in [
+                ("hanyang", 0.0),
+                ("hanyang-lag", crate::hanyang::DEFAULT_LAG_S),
+            ] {
                 let errs = crate::hanyang::errors(&points, &prep.truth, &hint.variant, lag);
                 // coverage: scored estimates per grid step inside the scored span
-                let steps = crate::hanyang::segment(&prep.truth, &hint.variant).map_or(0, |(a, b)| prep.grid.t_s.iter().filter(|&&t| t + lag >= a && t + lag <= b).count());
-                out.push((MetricsRow::named(&e.method, name, crate::metrics::error_stats(&errs), steps), Vec::new()));
+                let steps =
+                    crate::hanyang::segment(&prep.truth, &hint.variant).map_or(0, |(a, b)| {
+                        prep.grid
+                            .t_s
+                            .iter()
+                            .filter(|&&t| t + lag >= a && t + lag <= b)
+                            .count()
+                    });
+                out.push((
+                    MetricsRow::named(&e.method, name, crate::metrics::error_stats(&errs), steps),
+                    Vec::new(),
+                ));
             }
             let (mut row, errs) = evaluate(e, &prep.grid, 0..prep.grid.len(), Protocol::Absolute);
             row.protocol = "absolute-run".into();
@@ -306,6 +440,9 @@ mod tests {
     fn method_names_parse_and_unknown_ones_are_listed() {
         assert_eq!("lc-akf".parse::<Method>().unwrap(), Method::LcAkf);
         let err = "kalman".parse::<Method>().unwrap_err();
-        assert!(err.contains("uwb-only") && err.contains("uwb-robust") && err.contains("lc-akf"), "{err}");
+        assert!(
+            err.contains("uwb-only") && err.contains("uwb-robust") && err.contains("lc-akf"),
+            "{err}"
+        );
     }
 }

@@ -50,10 +50,21 @@ pub struct StepError {
 }
 
 /// Per-step errors of `est` on `segment` under `protocol`.
-pub fn step_errors(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, protocol: Protocol) -> Vec<StepError> {
+pub fn step_errors(
+    est: &Estimate,
+    grid: &TimeGrid,
+    segment: Range<usize>,
+    protocol: Protocol,
+) -> Vec<StepError> {
     let usable = |k: usize| est.covered[k] && est.pos_m[k].is_some() && grid.truth_m[k].is_some();
     match protocol {
-        Protocol::Absolute => segment.filter(|&k| usable(k)).map(|k| StepError { step: k, err_m: est.pos_m[k].unwrap() - grid.truth_m[k].unwrap() }).collect(),
+        Protocol::Absolute => segment
+            .filter(|&k| usable(k))
+            .map(|k| StepError {
+                step: k,
+                err_m: est.pos_m[k].unwrap() - grid.truth_m[k].unwrap(),
+            })
+            .collect(),
         Protocol::WindowRelative(window) => {
             let window = window.max(1);
             let mut out = Vec::new();
@@ -67,7 +78,10 @@ pub fn step_errors(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, proto
                     for k in (ta..end).filter(|&k| usable(k)) {
                         let rel_est = est.pos_m[k].unwrap() - e0;
                         let rel_true = grid.truth_m[k].unwrap() - p0;
-                        out.push(StepError { step: k, err_m: rel_est - rel_true });
+                        out.push(StepError {
+                            step: k,
+                            err_m: rel_est - rel_true,
+                        });
                     }
                 }
                 t0 = end;
@@ -110,13 +124,33 @@ pub struct MetricsRow {
 
 impl MetricsRow {
     /// A row from statistics (NaN metrics when nothing could be evaluated).
-    pub fn new(method: &str, protocol: Protocol, stats: Option<ErrorStats>, segment_len: usize) -> Self {
+    pub fn new(
+        method: &str,
+        protocol: Protocol,
+        stats: Option<ErrorStats>,
+        segment_len: usize,
+    ) -> Self {
         Self::named(method, protocol.name(), stats, segment_len)
     }
 
     /// A row for a protocol given by name (e.g. a dataset's own scoring).
-    pub fn named(method: &str, protocol: &str, stats: Option<ErrorStats>, segment_len: usize) -> Self {
-        let s = stats.unwrap_or(ErrorStats { rmse_m: f64::NAN, mae_m: f64::NAN, p50_m: f64::NAN, p95_m: f64::NAN, p99_m: f64::NAN, rmse_x_m: f64::NAN, rmse_y_m: f64::NAN, rmse_z_m: f64::NAN, n: 0 });
+    pub fn named(
+        method: &str,
+        protocol: &str,
+        stats: Option<ErrorStats>,
+        segment_len: usize,
+    ) -> Self {
+        let s = stats.unwrap_or(ErrorStats {
+            rmse_m: f64::NAN,
+            mae_m: f64::NAN,
+            p50_m: f64::NAN,
+            p95_m: f64::NAN,
+            p99_m: f64::NAN,
+            rmse_x_m: f64::NAN,
+            rmse_y_m: f64::NAN,
+            rmse_z_m: f64::NAN,
+            n: 0,
+        });
         Self {
             method: method.to_string(),
             protocol: protocol.to_string(),
@@ -129,7 +163,11 @@ impl MetricsRow {
             rmse_y_m: s.rmse_y_m,
             rmse_z_m: s.rmse_z_m,
             rmse_2d_m: (s.rmse_x_m.powi(2) + s.rmse_y_m.powi(2)).sqrt(),
-            coverage: if segment_len > 0 { s.n as f64 / segment_len as f64 } else { 0.0 },
+            coverage: if segment_len > 0 {
+                s.n as f64 / segment_len as f64
+            } else {
+                0.0
+            },
             n_steps: s.n,
         }
     }
@@ -137,11 +175,22 @@ impl MetricsRow {
 
 /// Evaluates `est` on `segment` under `protocol`: the row and the per-step errors.
 /// Coverage is relative to the segment's steps that have a reference.
-pub fn evaluate(est: &Estimate, grid: &TimeGrid, segment: Range<usize>, protocol: Protocol) -> (MetricsRow, Vec<StepError>) {
-    let len = segment.clone().filter(|&k| grid.truth_m[k].is_some()).count();
+pub fn evaluate(
+    est: &Estimate,
+    grid: &TimeGrid,
+    segment: Range<usize>,
+    protocol: Protocol,
+) -> (MetricsRow, Vec<StepError>) {
+    let len = segment
+        .clone()
+        .filter(|&k| grid.truth_m[k].is_some())
+        .count();
     let errors = step_errors(est, grid, segment, protocol);
     let vecs: Vec<Vec3> = errors.iter().map(|e| e.err_m).collect();
-    (MetricsRow::new(&est.method, protocol, error_stats(&vecs), len), errors)
+    (
+        MetricsRow::new(&est.method, protocol, error_stats(&vecs), len),
+        errors,
+    )
 }
 
 #[cfg(test)]
@@ -150,14 +199,34 @@ mod tests {
 
     fn grid_with_truth(truth: Vec<Vec3>) -> TimeGrid {
         let n = truth.len();
-        TimeGrid { dt_s: 1.0, t_s: (0..n).map(|k| k as f64).collect(), anchor_ids: vec![], anchor_pos_m: vec![], range_m: vec![vec![]; n], mask: vec![vec![]; n], aoi_steps: vec![vec![]; n], held_range_m: vec![vec![]; n], imu: None, truth_m: truth.into_iter().map(Some).collect(), merged_ranges: 0 }
+        TimeGrid {
+            dt_s: 1.0,
+            t_s: (0..n).map(|k| k as f64).collect(),
+            anchor_ids: vec![],
+            anchor_pos_m: vec![],
+            range_m: vec![vec![]; n],
+            mask: vec![vec![]; n],
+            aoi_steps: vec![vec![]; n],
+            held_range_m: vec![vec![]; n],
+            imu: None,
+            truth_m: truth.into_iter().map(Some).collect(),
+            merged_ranges: 0,
+        }
     }
 
     #[test]
     fn a_constant_offset_vanishes_window_relative_but_not_absolute() {
         let truth: Vec<Vec3> = (0..10).map(|k| Vec3::new(k as f64, 0.0, 0.0)).collect();
         let grid = grid_with_truth(truth.clone());
-        let est = Estimate { method: "m".into(), pos_m: truth.iter().map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0))).collect(), covered: vec![true; 10], info: Vec::new() };
+        let est = Estimate {
+            method: "m".into(),
+            pos_m: truth
+                .iter()
+                .map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0)))
+                .collect(),
+            covered: vec![true; 10],
+            info: Vec::new(),
+        };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
         let (rel, _) = evaluate(&est, &grid, 4..10, Protocol::WindowRelative(3));
         assert!((abs.rmse_m - 2.0).abs() < 1e-12 && abs.coverage == 1.0 && abs.n_steps == 6);
@@ -169,7 +238,14 @@ mod tests {
         // estimate drifts by 1 m per step in y
         let truth: Vec<Vec3> = (0..6).map(|_| Vec3::zeros()).collect();
         let grid = grid_with_truth(truth);
-        let mut est = Estimate { method: "m".into(), pos_m: (0..6).map(|k| Some(Vec3::new(0.0, k as f64, 0.0))).collect(), covered: vec![true; 6], info: Vec::new() };
+        let mut est = Estimate {
+            method: "m".into(),
+            pos_m: (0..6)
+                .map(|k| Some(Vec3::new(0.0, k as f64, 0.0)))
+                .collect(),
+            covered: vec![true; 6],
+            info: Vec::new(),
+        };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));
         let ys: Vec<f64> = errs.iter().map(|e| e.err_m.y).collect();
         assert_eq!(ys, vec![0.0, 1.0, 2.0, 0.0, 1.0, 2.0]);

@@ -51,7 +51,8 @@ pub fn stats(group: &str, residuals: &[f64]) -> Option<ResidualStats> {
     }
     let n = residuals.len() as f64;
     let mean = residuals.iter().sum::<f64>() / n;
-    let std = (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
+    let std =
+        (residuals.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0)).sqrt();
     let mut sorted = residuals.to_vec();
     sorted.sort_by(f64::total_cmp);
     let mut abs: Vec<f64> = residuals.iter().map(|r| r.abs()).collect();
@@ -75,11 +76,17 @@ pub fn recording_residuals(rec: &Recording, lag_s: f64) -> (Vec<Residual>, usize
     let mut out = Vec::new();
     let mut outside = 0;
     for r in &rec.uwb {
-        let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
+        let Some(a) = rec.anchor_index(r.anchor_id) else {
+            continue;
+        };
         match truth.interpolate(r.t_s + lag_s) {
             Some(p) => {
                 let d = (p - rec.anchors[a].pos_m).norm();
-                out.push(Residual { group: format!("anchor {}", r.anchor_id), residual_m: r.range_m - d, distance_m: d });
+                out.push(Residual {
+                    group: format!("anchor {}", r.anchor_id),
+                    residual_m: r.range_m - d,
+                    distance_m: d,
+                });
             }
             None => outside += 1,
         }
@@ -109,20 +116,41 @@ pub fn static_residuals(root: &Path) -> Result<(Vec<Residual>, StaticReport), St
     let mut report = StaticReport::default();
     for cond in ["LOS", "NLOS"] {
         let dir = root.join(cond);
-        let heights = std::fs::read_dir(&dir).map_err(|e| format!("{}: {e} (expected the Static_measurements folder with LOS and NLOS inside)", dir.display()))?;
-        let mut files: Vec<_> = heights.flatten().flat_map(|h| std::fs::read_dir(h.path()).into_iter().flatten().flatten().map(|f| f.path())).filter(|p| p.extension().is_some_and(|e| e == "csv")).collect();
+        let heights = std::fs::read_dir(&dir).map_err(|e| {
+            format!(
+                "{}: {e} (expected the Static_measurements folder with LOS and NLOS inside)",
+                dir.display()
+            )
+        })?;
+        let mut files: Vec<_> = heights
+            .flatten()
+            .flat_map(|h| {
+                std::fs::read_dir(h.path())
+                    .into_iter()
+                    .flatten()
+                    .flatten()
+                    .map(|f| f.path())
+            })
+            .filter(|p| p.extension().is_some_and(|e| e == "csv"))
+            .collect();
         files.sort();
         for f in files {
             let file = read_static_file(&f).map_err(|e| e.to_string())?;
             report.files += 1;
             report.summary_rows += file.summary_rows;
             report.blank_rows += file.blank_rows;
-            report.garbled_rows.extend(file.bad_rows.iter().map(|e| e.to_string()));
+            report
+                .garbled_rows
+                .extend(file.bad_rows.iter().map(|e| e.to_string()));
             if file.samples.is_empty() {
                 report.empty_files.push(f.display().to_string());
             }
             for s in &file.samples {
-                out.push(Residual { group: cond.to_string(), residual_m: s.distance_m - file.true_range_m, distance_m: file.true_range_m });
+                out.push(Residual {
+                    group: cond.to_string(),
+                    residual_m: s.distance_m - file.true_range_m,
+                    distance_m: file.true_range_m,
+                });
             }
         }
     }
@@ -138,22 +166,51 @@ pub fn stats_by_group(residuals: &[Residual]) -> Vec<ResidualStats> {
         }
     }
     groups.sort();
-    let mut out: Vec<ResidualStats> = groups.iter().filter_map(|g| stats(g, &residuals.iter().filter(|r| r.group == *g).map(|r| r.residual_m).collect::<Vec<_>>())).collect();
+    let mut out: Vec<ResidualStats> = groups
+        .iter()
+        .filter_map(|g| {
+            stats(
+                g,
+                &residuals
+                    .iter()
+                    .filter(|r| r.group == *g)
+                    .map(|r| r.residual_m)
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
     if groups.len() > 1 {
-        out.extend(stats("all", &residuals.iter().map(|r| r.residual_m).collect::<Vec<_>>()));
+        out.extend(stats(
+            "all",
+            &residuals.iter().map(|r| r.residual_m).collect::<Vec<_>>(),
+        ));
     }
     out
 }
 
 /// Statistics per group and distance bin of `bin_m` metres (label `GROUP [a, b) m`).
 pub fn stats_by_distance(residuals: &[Residual], bin_m: f64) -> Vec<ResidualStats> {
-    let mut keys: Vec<(String, i64)> = residuals.iter().map(|r| (r.group.clone(), (r.distance_m / bin_m).floor() as i64)).collect();
+    let mut keys: Vec<(String, i64)> = residuals
+        .iter()
+        .map(|r| (r.group.clone(), (r.distance_m / bin_m).floor() as i64))
+        .collect();
     keys.sort();
     keys.dedup();
     keys.iter()
         .filter_map(|(g, b)| {
-            let sel: Vec<f64> = residuals.iter().filter(|r| &r.group == g && (r.distance_m / bin_m).floor() as i64 == *b).map(|r| r.residual_m).collect();
-            stats(&format!("{g} [{:.0}, {:.0}) m", *b as f64 * bin_m, (*b + 1) as f64 * bin_m), &sel)
+            let sel: Vec<f64> = residuals
+                .iter()
+                .filter(|r| &r.group == g && (r.distance_m / bin_m).floor() as i64 == *b)
+                .map(|r| r.residual_m)
+                .collect();
+            stats(
+                &format!(
+                    "{g} [{:.0}, {:.0}) m",
+                    *b as f64 * bin_m,
+                    (*b + 1) as f64 * bin_m
+                ),
+                &sel,
+            )
         })
         .collect()
 }

@@ -32,13 +32,26 @@ pub fn metrics_markdown(rows: &[MetricsRow]) -> String {
     let mut protocols: Vec<&str> = rows.iter().map(|r| r.protocol.as_str()).collect();
     protocols.dedup();
     for p in protocols {
-        out.push_str(&format!("### Localization error statistics (m), protocol `{p}`\n\n"));
-        out.push_str("| Method | RMSE | MAE | P50 | P95 | P99 | RMSE x | RMSE y | RMSE z | coverage |\n");
+        out.push_str(&format!(
+            "### Localization error statistics (m), protocol `{p}`\n\n"
+        ));
+        out.push_str(
+            "| Method | RMSE | MAE | P50 | P95 | P99 | RMSE x | RMSE y | RMSE z | coverage |\n",
+        );
         out.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
         for r in rows.iter().filter(|r| r.protocol == p) {
             out.push_str(&format!(
                 "| {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
-                r.method, r.rmse_m, r.mae_m, r.p50_m, r.p95_m, r.p99_m, r.rmse_x_m, r.rmse_y_m, r.rmse_z_m, r.coverage
+                r.method,
+                r.rmse_m,
+                r.mae_m,
+                r.p50_m,
+                r.p95_m,
+                r.p99_m,
+                r.rmse_x_m,
+                r.rmse_y_m,
+                r.rmse_z_m,
+                r.coverage
             ));
         }
         out.push('\n');
@@ -47,12 +60,27 @@ pub fn metrics_markdown(rows: &[MetricsRow]) -> String {
 }
 
 /// Writes per-step errors: method, protocol, step, t, ex, ey, ez, e.
-pub fn write_errors_csv(path: &Path, grid: &TimeGrid, evaluated: &[(MetricsRow, Vec<StepError>)]) -> std::io::Result<()> {
+pub fn write_errors_csv(
+    path: &Path,
+    grid: &TimeGrid,
+    evaluated: &[(MetricsRow, Vec<StepError>)],
+) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(fs::File::create(path)?);
     writeln!(w, "method,protocol,step,t,ex_m,ey_m,ez_m,e_m")?;
     for (row, errs) in evaluated {
         for e in errs {
-            writeln!(w, "{},{},{},{},{},{},{},{}", row.method, row.protocol, e.step, grid.t_s[e.step], e.err_m.x, e.err_m.y, e.err_m.z, e.err_m.norm())?;
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{},{}",
+                row.method,
+                row.protocol,
+                e.step,
+                grid.t_s[e.step],
+                e.err_m.x,
+                e.err_m.y,
+                e.err_m.z,
+                e.err_m.norm()
+            )?;
         }
     }
     w.flush()
@@ -66,9 +94,19 @@ pub fn write_trajectory_csv(path: &Path, grid: &TimeGrid, est: &Estimate) -> std
     writeln!(w, "step,t,x,y,z,covered,ref_x,ref_y,ref_z,anchors_ranged")?;
     let visible = grid.visible_count();
     for k in 0..grid.len() {
-        let p = est.pos_m[k].map(|p| format!("{},{},{}", p.x, p.y, p.z)).unwrap_or_else(|| ",,".into());
-        let r = grid.truth_m[k].map(|p| format!("{},{},{}", p.x, p.y, p.z)).unwrap_or_else(|| ",,".into());
-        writeln!(w, "{k},{},{p},{},{r},{}", grid.t_s[k], u8::from(est.covered[k]), visible[k])?;
+        let p = est.pos_m[k]
+            .map(|p| format!("{},{},{}", p.x, p.y, p.z))
+            .unwrap_or_else(|| ",,".into());
+        let r = grid.truth_m[k]
+            .map(|p| format!("{},{},{}", p.x, p.y, p.z))
+            .unwrap_or_else(|| ",,".into());
+        writeln!(
+            w,
+            "{k},{},{p},{},{r},{}",
+            grid.t_s[k],
+            u8::from(est.covered[k]),
+            visible[k]
+        )?;
     }
     w.flush()
 }
@@ -77,12 +115,28 @@ pub fn write_trajectory_csv(path: &Path, grid: &TimeGrid, est: &Estimate) -> std
 /// used and the fix's standard deviations per axis.
 pub fn write_fixes_csv(path: &Path, grid: &TimeGrid, fixes: &[Option<Fix>]) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(fs::File::create(path)?);
-    writeln!(w, "step,t,x,y,z,gdop,rms_residual_m,n_anchors,sigma_x_m,sigma_y_m,sigma_z_m")?;
+    writeln!(
+        w,
+        "step,t,x,y,z,gdop,rms_residual_m,n_anchors,sigma_x_m,sigma_y_m,sigma_z_m"
+    )?;
     for (k, f) in fixes.iter().enumerate() {
         if let Some(f) = f {
             let p = f.pos_m;
             let sd = |i: usize| f.cov_m2[(i, i)].max(0.0).sqrt();
-            writeln!(w, "{k},{},{},{},{},{},{},{},{},{},{}", grid.t_s[k], p.x, p.y, p.z, f.gdop, f.rms_residual_m, f.n_anchors, sd(0), sd(1), sd(2))?;
+            writeln!(
+                w,
+                "{k},{},{},{},{},{},{},{},{},{},{}",
+                grid.t_s[k],
+                p.x,
+                p.y,
+                p.z,
+                f.gdop,
+                f.rms_residual_m,
+                f.n_anchors,
+                sd(0),
+                sd(1),
+                sd(2)
+            )?;
         }
     }
     w.flush()
@@ -96,7 +150,11 @@ pub fn write_imu_steps_csv(path: &Path, grid: &TimeGrid) -> std::io::Result<()> 
     writeln!(w, "t,fx_b,fy_b,fz_b,wx_b,wy_b,wz_b,ax_n,ay_n,az_n,samples")?;
     for (t, s) in grid.t_s.iter().zip(imu) {
         let (f, g, a) = (s.accel_b_mps2, s.gyro_b_radps, s.acc_n_mps2);
-        writeln!(w, "{t},{},{},{},{},{},{},{},{},{},{}", f.x, f.y, f.z, g.x, g.y, g.z, a.x, a.y, a.z, s.samples)?;
+        writeln!(
+            w,
+            "{t},{},{},{},{},{},{},{},{},{},{}",
+            f.x, f.y, f.z, g.x, g.y, g.z, a.x, a.y, a.z, s.samples
+        )?;
     }
     w.flush()
 }

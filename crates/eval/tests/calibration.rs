@@ -18,7 +18,12 @@ fn uwb_only_on_the_default_scenario_matches_the_paper_within_25_percent() {
         let rec = simulate(&s, seed).unwrap();
         let prep = prepare(&rec, &cfg).unwrap();
         let est = run_methods(&rec, &prep, &[Method::UwbOnly], &cfg).unwrap();
-        let (row, _) = evaluate(&est[0], &prep.grid, prep.split.test.clone(), Protocol::Absolute);
+        let (row, _) = evaluate(
+            &est[0],
+            &prep.grid,
+            prep.split.test.clone(),
+            Protocol::Absolute,
+        );
         assert!(row.coverage > 0.3, "seed {seed}: coverage {}", row.coverage);
         rmse += row.rmse_m / 5.0;
         p95 += row.p95_m / 5.0;
@@ -39,16 +44,40 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
     let prep = prepare(&rec, &cfg).unwrap();
     let estimates = run_methods(&rec, &prep, &[Method::UwbOnly, Method::LcAkf], &cfg).unwrap();
     // trivial baseline: the anchors' centroid, whatever the data
-    let centroid = prep.grid.anchor_pos_m.iter().sum::<Vec3>() / prep.grid.anchor_pos_m.len() as f64;
+    let centroid =
+        prep.grid.anchor_pos_m.iter().sum::<Vec3>() / prep.grid.anchor_pos_m.len() as f64;
     let n = prep.grid.len();
-    let trivial = Estimate { method: "centroid".into(), pos_m: vec![Some(centroid); n], covered: vec![true; n], info: Vec::new() };
-    let (base, _) = evaluate(&trivial, &prep.grid, prep.split.test.clone(), Protocol::Absolute);
-    let rows: Vec<_> = evaluate_all(&prep, &estimates, &cfg).into_iter().map(|(r, _)| r).collect();
+    let trivial = Estimate {
+        method: "centroid".into(),
+        pos_m: vec![Some(centroid); n],
+        covered: vec![true; n],
+        info: Vec::new(),
+    };
+    let (base, _) = evaluate(
+        &trivial,
+        &prep.grid,
+        prep.split.test.clone(),
+        Protocol::Absolute,
+    );
+    let rows: Vec<_> = evaluate_all(&prep, &estimates, &cfg)
+        .into_iter()
+        .map(|(r, _)| r)
+        .collect();
     assert_eq!(rows.len(), 4);
-    let get = |m: &str, p: &str| rows.iter().find(|r| r.method == m && r.protocol == p).unwrap().clone();
+    let get = |m: &str, p: &str| {
+        rows.iter()
+            .find(|r| r.method == m && r.protocol == p)
+            .unwrap()
+            .clone()
+    };
     for m in ["uwb-only", "lc-akf"] {
         let abs = get(m, "absolute");
-        assert!(abs.rmse_m < base.rmse_m / 20.0, "{m}: {} vs trivial {}", abs.rmse_m, base.rmse_m);
+        assert!(
+            abs.rmse_m < base.rmse_m / 20.0,
+            "{m}: {} vs trivial {}",
+            abs.rmse_m,
+            base.rmse_m
+        );
         assert!(get(m, "window-relative").n_steps > 0);
     }
     assert!(get("lc-akf", "absolute").rmse_m < get("uwb-only", "absolute").rmse_m);

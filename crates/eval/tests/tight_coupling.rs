@@ -4,10 +4,14 @@
 //! biases recovered within their stated uncertainty, and the accuracy goals on the default
 //! scenario.
 
-use aoifusion_core::{Anchor, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, Units, Vec3};
+use aoifusion_core::{
+    Anchor, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, Units, Vec3,
+};
 use aoifusion_estimate::measurement::{HeightPrior, RobustNoise};
 use aoifusion_estimate::multilateration::Fix;
-use aoifusion_estimate::range_filter::{range_ekf, range_rts, BiasMode, RangeFilterConfig, RangeUpdateConfig};
+use aoifusion_estimate::range_filter::{
+    range_ekf, range_rts, BiasMode, RangeFilterConfig, RangeUpdateConfig,
+};
 use aoifusion_eval::pipeline::{prepare, run_methods, Method, PipelineConfig};
 use aoifusion_eval::protocol::{evaluate, Protocol};
 use aoifusion_preprocess::{GridConfig, TimeGrid};
@@ -21,11 +25,21 @@ const SIGMA_R: f64 = 0.15;
 const Q: f64 = 1.0;
 
 fn anchors() -> Vec<Anchor> {
-    [(0.0, 0.0, 0.0), (40.0, 0.0, 5.0), (0.0, 40.0, 10.0), (40.0, 40.0, 0.0), (20.0, -10.0, 20.0), (20.0, 50.0, -5.0)]
-        .iter()
-        .enumerate()
-        .map(|(i, &(x, y, z))| Anchor { id: i as u32, pos_m: Vec3::new(x, y, z) })
-        .collect()
+    [
+        (0.0, 0.0, 0.0),
+        (40.0, 0.0, 5.0),
+        (0.0, 40.0, 10.0),
+        (40.0, 40.0, 0.0),
+        (20.0, -10.0, 20.0),
+        (20.0, 50.0, -5.0),
+    ]
+    .iter()
+    .enumerate()
+    .map(|(i, &(x, y, z))| Anchor {
+        id: i as u32,
+        pos_m: Vec3::new(x, y, z),
+    })
+    .collect()
 }
 
 /// A recording whose truth follows the filter's own model: white-noise acceleration sampled
@@ -56,15 +70,55 @@ fn model_recording(seed: u64) -> (Recording, Vec<(Vec3, Vec3)>) {
         states.push((p, v));
         truth.push(TruthSample { t_s: t, pos_m: p });
         for a in &anchors {
-            uwb.push(RangeSample { t_s: t, anchor_id: a.id, range_m: (p - a.pos_m).norm() + SIGMA_R * g(), raw: None });
+            uwb.push(RangeSample {
+                t_s: t,
+                anchor_id: a.id,
+                range_m: (p - a.pos_m).norm() + SIGMA_R * g(),
+                raw: None,
+            });
         }
     }
-    let meta = RecordingMeta { name: "model".into(), frame: "local".into(), origin_lla: None, rates: SensorRates { uwb_hz: 20.0, imu_hz: 0.0, truth_hz: 20.0 }, units: Units::default(), has_imu: false, imu_yaw0_rad: None, source: String::new(), scoring: None };
-    (Recording { meta, anchors, uwb, imu: vec![], truth }, states)
+    let meta = RecordingMeta {
+        name: "model".into(),
+        frame: "local".into(),
+        origin_lla: None,
+        rates: SensorRates {
+            uwb_hz: 20.0,
+            imu_hz: 0.0,
+            truth_hz: 20.0,
+        },
+        units: Units::default(),
+        has_imu: false,
+        imu_yaw0_rad: None,
+        source: String::new(),
+        scoring: None,
+    };
+    (
+        Recording {
+            meta,
+            anchors,
+            uwb,
+            imu: vec![],
+            truth,
+        },
+        states,
+    )
 }
 
 fn gaussian_config() -> RangeFilterConfig {
-    RangeFilterConfig { q_accel: Q, ranges: RangeUpdateConfig { sigma_range_m: SIGMA_R, robust: RobustNoise { gate_chi2: f64::INFINITY, huber_k: f64::INFINITY }, ..RangeUpdateConfig::default() }, smoother_passes: 1, ..RangeFilterConfig::default() }
+    RangeFilterConfig {
+        q_accel: Q,
+        ranges: RangeUpdateConfig {
+            sigma_range_m: SIGMA_R,
+            robust: RobustNoise {
+                gate_chi2: f64::INFINITY,
+                huber_k: f64::INFINITY,
+            },
+            ..RangeUpdateConfig::default()
+        },
+        smoother_passes: 1,
+        ..RangeFilterConfig::default()
+    }
 }
 
 /// The initial fix: truth plus N(0, 0.5^2) per axis, matching the filter's initial P.
@@ -73,7 +127,14 @@ fn initial_fix(grid: &TimeGrid, p0: Vec3, seed: u64) -> Vec<Option<Fix>> {
     let n = Normal::new(0.0, 0.5).unwrap();
     let pos = p0 + Vec3::new(n.sample(&mut rng), n.sample(&mut rng), n.sample(&mut rng));
     let mut fixes = vec![None; grid.len()];
-    fixes[0] = Some(Fix { pos_m: pos, cov_m2: Mat3::zeros(), gdop: 1.0, rms_residual_m: 0.0, n_anchors: 6, iterations: 1 });
+    fixes[0] = Some(Fix {
+        pos_m: pos,
+        cov_m2: Mat3::zeros(),
+        gdop: 1.0,
+        rms_residual_m: 0.0,
+        n_anchors: 6,
+        iterations: 1,
+    });
     fixes
 }
 
@@ -90,7 +151,9 @@ fn nees_and_nis_are_within_chi_square_bounds_over_monte_carlo_runs() {
         let fixes = initial_fix(&grid, states[0].0, seed);
         let out = range_ekf(&rec, &grid, &fixes, &gaussian_config());
         for k in 0..grid.len() {
-            let (Some(p), Some(cov)) = (out.estimate.pos_m[k], out.cov_m2[k]) else { continue };
+            let (Some(p), Some(cov)) = (out.estimate.pos_m[k], out.cov_m2[k]) else {
+                continue;
+            };
             let e = p - states[k].0;
             nees_sum += (e.transpose() * cov.try_inverse().unwrap() * e)[(0, 0)];
             nees_n += 1.0;
@@ -101,13 +164,22 @@ fn nees_and_nis_are_within_chi_square_bounds_over_monte_carlo_runs() {
     // for independent samples; consecutive steps are correlated, so allow 10 %
     let mean_nees = nees_sum / nees_n;
     eprintln!("mean position NEES {mean_nees:.3} over {nees_n} samples");
-    assert!((mean_nees - 3.0).abs() < 0.3, "mean position NEES {mean_nees}");
+    assert!(
+        (mean_nees - 3.0).abs() < 0.3,
+        "mean position NEES {mean_nees}"
+    );
     let mean_nis = nis.iter().sum::<f64>() / nis.len() as f64;
     assert!((mean_nis - 1.0).abs() < 0.05, "mean NIS {mean_nis}");
     // the share of NIS above the 99 % point of chi-square(1) is about 1 %
     let above = nis.iter().filter(|&&x| x > 6.635).count() as f64 / nis.len() as f64;
-    eprintln!("mean NIS {mean_nis:.4}, share above the 99 % bound {above:.4}, {} ranges", nis.len());
-    assert!((0.005..0.02).contains(&above), "NIS above the 99 % bound: {above}");
+    eprintln!(
+        "mean NIS {mean_nis:.4}, share above the 99 % bound {above:.4}, {} ranges",
+        nis.len()
+    );
+    assert!(
+        (0.005..0.02).contains(&above),
+        "NIS above the 99 % bound: {above}"
+    );
 }
 
 #[test]
@@ -122,7 +194,10 @@ fn smoother_covariance_never_exceeds_the_filters_and_smoothing_helps() {
     for k in 0..grid.len() {
         let (pf, ps) = (f.cov_m2[k].unwrap(), s.cov_m2[k].unwrap());
         let min_eig = (pf - ps).symmetric_eigen().eigenvalues.min();
-        assert!(min_eig > -1e-9, "step {k}: filtered minus smoothed covariance has eigenvalue {min_eig}");
+        assert!(
+            min_eig > -1e-9,
+            "step {k}: filtered minus smoothed covariance has eigenvalue {min_eig}"
+        );
         ef += (f.estimate.pos_m[k].unwrap() - states[k].0).norm_squared();
         es += (s.estimate.pos_m[k].unwrap() - states[k].0).norm_squared();
     }
@@ -137,7 +212,10 @@ fn the_linear_case_equals_a_plain_kalman_filter() {
     let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
     rec.uwb.clear();
     let fixes = initial_fix(&grid, states[0].0, 5);
-    let hp = HeightPrior { z0_m: 2.0, sigma_m: 0.3 };
+    let hp = HeightPrior {
+        z0_m: 2.0,
+        sigma_m: 0.3,
+    };
     let mut cfg = gaussian_config();
     cfg.ranges.height_prior = Some(hp);
     let out = range_ekf(&rec, &grid, &fixes, &cfg);
@@ -156,7 +234,12 @@ fn the_linear_case_equals_a_plain_kalman_filter() {
     assert!((out.estimate.pos_m[0].unwrap().z - x[0]).abs() < 1e-12);
     for k in 1..grid.len() {
         let f = nalgebra::Matrix2::new(1.0, DT, 0.0, 1.0);
-        let q = nalgebra::Matrix2::new(Q * DT.powi(3) / 3.0, Q * DT * DT / 2.0, Q * DT * DT / 2.0, Q * DT);
+        let q = nalgebra::Matrix2::new(
+            Q * DT.powi(3) / 3.0,
+            Q * DT * DT / 2.0,
+            Q * DT * DT / 2.0,
+            Q * DT,
+        );
         x = f * x;
         p = f * p * f.transpose() + q;
         update(&mut x, &mut p);
@@ -183,14 +266,24 @@ fn planted_range_biases_are_recovered_within_their_uncertainty() {
             BiasMode::PerAnchor => {
                 assert_eq!(out.biases.len(), 6);
                 for (b, want) in out.biases.iter().zip(planted) {
-                    assert!((b.value_m - want).abs() < 3.0 * b.sigma_m, "{}: {} +- {} vs {want}", b.label, b.value_m, b.sigma_m);
+                    assert!(
+                        (b.value_m - want).abs() < 3.0 * b.sigma_m,
+                        "{}: {} +- {} vs {want}",
+                        b.label,
+                        b.value_m,
+                        b.sigma_m
+                    );
                     assert!(b.sigma_m < 0.1);
                 }
             }
             _ => {
                 // one common bias absorbs the mean of the planted ones
                 let want = planted.iter().sum::<f64>() / 6.0;
-                assert!((out.biases[0].value_m - want).abs() < 0.1, "{:?}", out.biases);
+                assert!(
+                    (out.biases[0].value_m - want).abs() < 0.1,
+                    "{:?}",
+                    out.biases
+                );
             }
         }
     }
@@ -204,11 +297,34 @@ fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
     for seed in 0..3 {
         let rec = aoifusion_sim::simulate(&s, seed).unwrap();
         let prep = prepare(&rec, &cfg).unwrap();
-        let est = run_methods(&rec, &prep, &[Method::LcAkf, Method::TcRts, Method::TcEskf], &cfg).unwrap();
-        let rmse = |i: usize| evaluate(&est[i], &prep.grid, prep.split.test.clone(), Protocol::Absolute).0.rmse_m;
+        let est = run_methods(
+            &rec,
+            &prep,
+            &[Method::LcAkf, Method::TcRts, Method::TcEskf],
+            &cfg,
+        )
+        .unwrap();
+        let rmse = |i: usize| {
+            evaluate(
+                &est[i],
+                &prep.grid,
+                prep.split.test.clone(),
+                Protocol::Absolute,
+            )
+            .0
+            .rmse_m
+        };
         akf += rmse(0);
         rts += rmse(1);
-        assert!(rmse(1) <= rmse(2) + 1e-9, "seed {seed}: smoother {} vs filter {}", rmse(1), rmse(2));
+        assert!(
+            rmse(1) <= rmse(2) + 1e-9,
+            "seed {seed}: smoother {} vs filter {}",
+            rmse(1),
+            rmse(2)
+        );
     }
-    assert!(rts <= 0.5 * akf, "tc-rts {rts} vs lc-akf {akf} (sums over three seeds)");
+    assert!(
+        rts <= 0.5 * akf,
+        "tc-rts {rts} vs lc-akf {akf} (sums over three seeds)"
+    );
 }

@@ -19,12 +19,27 @@ pub struct InputError {
 impl InputError {
     /// A problem about a whole file.
     pub fn file(file: impl Into<PathBuf>, message: impl Into<String>) -> Self {
-        Self { file: file.into(), line: None, column: None, message: message.into() }
+        Self {
+            file: file.into(),
+            line: None,
+            column: None,
+            message: message.into(),
+        }
     }
 
     /// A problem at a line and column.
-    pub fn at(file: impl Into<PathBuf>, line: u64, column: impl Into<String>, message: impl Into<String>) -> Self {
-        Self { file: file.into(), line: Some(line), column: Some(column.into()), message: message.into() }
+    pub fn at(
+        file: impl Into<PathBuf>,
+        line: u64,
+        column: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            file: file.into(),
+            line: Some(line),
+            column: Some(column.into()),
+            message: message.into(),
+        }
     }
 }
 

@@ -49,19 +49,49 @@ pub fn read_static_file(path: &Path) -> Result<StaticFile, InputError> {
         .strip_suffix('m')
         .and_then(|s| s.parse().ok())
         .ok_or_else(|| InputError::file(path, "file name is not `<distance>m.csv`"))?;
-    let folder = path.parent().and_then(|p| p.file_name()).and_then(|s| s.to_str()).unwrap_or("");
+    let folder = path
+        .parent()
+        .and_then(|p| p.file_name())
+        .and_then(|s| s.to_str())
+        .unwrap_or("");
     let anchor_height_m: f64 = folder
         .strip_prefix("height_")
         .and_then(|s| s.strip_suffix("cm"))
         .and_then(|s| s.parse::<f64>().ok())
         .map(|cm| cm / 100.0)
         .ok_or_else(|| InputError::file(path, "parent folder is not `height_<cm>cm`"))?;
-    let true_range_m = (horizontal_m.powi(2) + (anchor_height_m - STATIC_TAG_HEIGHT_M).powi(2)).sqrt();
+    let true_range_m =
+        (horizontal_m.powi(2) + (anchor_height_m - STATIC_TAG_HEIGHT_M).powi(2)).sqrt();
 
-    let mut reader = csv::ReaderBuilder::new().flexible(true).from_path(path).map_err(|e| InputError::file(path, format!("cannot open: {e}")))?;
-    let headers = reader.headers().map_err(|e| InputError::file(path, format!("cannot read header: {e}")))?.clone();
-    let col = |name: &str| headers.iter().position(|h| h == name).ok_or_else(|| InputError { file: path.into(), line: Some(1), column: Some(name.into()), message: "required column is missing".into() });
-    let names = ["timestamp", "Distance", "rtd_init", "rtd_resp", "resp_rx_ts", "poll_tx_ts", "resp_tx_ts", "poll_rx_ts"];
+    let mut reader = csv::ReaderBuilder::new()
+        .flexible(true)
+        .from_path(path)
+        .map_err(|e| InputError::file(path, format!("cannot open: {e}")))?;
+    let headers = reader
+        .headers()
+        .map_err(|e| InputError::file(path, format!("cannot read header: {e}")))?
+        .clone();
+    let col = |name: &str| {
+        headers
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| InputError {
+                file: path.into(),
+                line: Some(1),
+                column: Some(name.into()),
+                message: "required column is missing".into(),
+            })
+    };
+    let names = [
+        "timestamp",
+        "Distance",
+        "rtd_init",
+        "rtd_resp",
+        "resp_rx_ts",
+        "poll_tx_ts",
+        "resp_tx_ts",
+        "poll_rx_ts",
+    ];
     let idx: Vec<usize> = names.iter().map(|n| col(n)).collect::<Result<_, _>>()?;
     let mut samples = Vec::new();
     let mut summary_rows = 0;
@@ -81,16 +111,37 @@ pub fn read_static_file(path: &Path) -> Result<StaticFile, InputError> {
         }
         let mut v = [0.0; 8];
         let parsed: Result<(), InputError> = idx.iter().enumerate().try_for_each(|(k, &i)| {
-            v[k] = rec[i].trim().parse::<f64>().map_err(|_| InputError::at(path, line, names[k], format!("value `{}` is not a number", &rec[i])))?;
+            v[k] = rec[i].trim().parse::<f64>().map_err(|_| {
+                InputError::at(
+                    path,
+                    line,
+                    names[k],
+                    format!("value `{}` is not a number", &rec[i]),
+                )
+            })?;
             Ok(())
         });
         if let Err(e) = parsed {
             bad_rows.push(e);
             continue;
         }
-        samples.push(StaticSample { t_s: v[0], distance_m: v[1], rtd_init_ticks: v[2], rtd_resp_ticks: v[3], raw_ts_ticks: [v[4], v[5], v[6], v[7]] });
+        samples.push(StaticSample {
+            t_s: v[0],
+            distance_m: v[1],
+            rtd_init_ticks: v[2],
+            rtd_resp_ticks: v[3],
+            raw_ts_ticks: [v[4], v[5], v[6], v[7]],
+        });
     }
-    Ok(StaticFile { anchor_height_m, horizontal_m, true_range_m, samples, summary_rows, blank_rows, bad_rows })
+    Ok(StaticFile {
+        anchor_height_m,
+        horizontal_m,
+        true_range_m,
+        samples,
+        summary_rows,
+        blank_rows,
+        bad_rows,
+    })
 }
 
 /// Height of the tag antenna above the reference trajectory's z, m (dataset README).
@@ -114,11 +165,20 @@ pub struct ImportedRun {
 /// range files (sensor stamp as time), the anchors' positions (constant within a file) and
 /// `trajectory.csv` as the reference with the 1.0 m antenna height added to z. The trajectory
 /// letter comes from the folder name unless `trajectory` is given.
-pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<ImportedRun, crate::RecordingError> {
-    use aoifusion_core::{Anchor, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates, TruthSample, Units, Vec3};
+pub fn import_dynamic_run(
+    dir: &Path,
+    trajectory: Option<&str>,
+) -> Result<ImportedRun, crate::RecordingError> {
+    use aoifusion_core::{
+        Anchor, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates, TruthSample,
+        Units, Vec3,
+    };
     let fail = |p: InputError| crate::RecordingError { problems: vec![p] };
     if !dir.is_dir() {
-        return Err(fail(InputError::file(dir, "run folder does not exist or is not a folder")));
+        return Err(fail(InputError::file(
+            dir,
+            "run folder does not exist or is not a folder",
+        )));
     }
     let letter = match trajectory {
         Some(t) => t.to_string(),
@@ -129,22 +189,37 @@ pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<Import
             .ok_or_else(|| fail(InputError::file(dir, "cannot tell the trajectory from the path (no `Trajectory_A` or `Trajectory_B` folder above it); pass --trajectory A|B")))?,
     };
     if letter != "A" && letter != "B" {
-        return Err(fail(InputError::file(dir, format!("trajectory `{letter}` is not A or B"))));
+        return Err(fail(InputError::file(
+            dir,
+            format!("trajectory `{letter}` is not A or B"),
+        )));
     }
     let mut range_files: Vec<std::path::PathBuf> = std::fs::read_dir(dir)
         .map_err(|e| fail(InputError::file(dir, format!("cannot list: {e}"))))?
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with('A') && n.ends_with(".csv") && n[1..n.len() - 4].parse::<u32>().is_ok()))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| {
+                n.starts_with('A')
+                    && n.ends_with(".csv")
+                    && n[1..n.len() - 4].parse::<u32>().is_ok()
+            })
+        })
         .collect();
     range_files.sort();
     let traj_path = dir.join("trajectory.csv");
     let mut problems = Vec::new();
     if range_files.is_empty() {
-        problems.push(InputError::file(dir, "no range files `A<id>.csv`: this is not a Hanyang dynamic run folder"));
+        problems.push(InputError::file(
+            dir,
+            "no range files `A<id>.csv`: this is not a Hanyang dynamic run folder",
+        ));
     }
     if !traj_path.is_file() {
-        problems.push(InputError::file(&traj_path, "file is missing: this is not a Hanyang dynamic run folder"));
+        problems.push(InputError::file(
+            &traj_path,
+            "file is missing: this is not a Hanyang dynamic run folder",
+        ));
     }
     if !problems.is_empty() {
         return Err(crate::RecordingError { problems });
@@ -154,25 +229,54 @@ pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<Import
     let mut uwb = Vec::new();
     let mut ranges_per_anchor = Vec::new();
     let mut out_of_order = 0;
-    let cols = ["field.stamp", "field.id", "field.x", "field.y", "field.z", "field.distanceFromTag"];
+    let cols = [
+        "field.stamp",
+        "field.id",
+        "field.x",
+        "field.y",
+        "field.z",
+        "field.distanceFromTag",
+    ];
     for path in &range_files {
-        let Some(table) = crate::table::read_numeric_table(path, &cols, &[], &mut problems) else { continue };
-        let Some(first) = table.rows.first() else { continue };
+        let Some(table) = crate::table::read_numeric_table(path, &cols, &[], &mut problems) else {
+            continue;
+        };
+        let Some(first) = table.rows.first() else {
+            continue;
+        };
         let id = first.values[1] as u32;
         let pos = [first.values[2], first.values[3], first.values[4]];
         let mut last_t = f64::NEG_INFINITY;
         for row in &table.rows {
             let v = &row.values;
             if v[1] as u32 != id {
-                problems.push(InputError::at(path, row.line, "field.id", format!("anchor id {} differs from the file's first row ({id})", v[1])));
+                problems.push(InputError::at(
+                    path,
+                    row.line,
+                    "field.id",
+                    format!(
+                        "anchor id {} differs from the file's first row ({id})",
+                        v[1]
+                    ),
+                ));
                 continue;
             }
             if [v[2], v[3], v[4]] != pos {
-                problems.push(InputError::at(path, row.line, "field.x", "anchor position changes within the file"));
+                problems.push(InputError::at(
+                    path,
+                    row.line,
+                    "field.x",
+                    "anchor position changes within the file",
+                ));
                 continue;
             }
             if v[5] < 0.0 {
-                problems.push(InputError::at(path, row.line, "field.distanceFromTag", format!("negative range {}", v[5])));
+                problems.push(InputError::at(
+                    path,
+                    row.line,
+                    "field.distanceFromTag",
+                    format!("negative range {}", v[5]),
+                ));
                 continue;
             }
             let t = v[0] * 1e-9;
@@ -180,18 +284,44 @@ pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<Import
                 out_of_order += 1;
             }
             last_t = t;
-            uwb.push(RangeSample { t_s: t, anchor_id: id, range_m: v[5], raw: None });
+            uwb.push(RangeSample {
+                t_s: t,
+                anchor_id: id,
+                range_m: v[5],
+                raw: None,
+            });
         }
         if anchors.iter().any(|a: &Anchor| a.id == id) {
-            problems.push(InputError::file(path, format!("anchor id {id} also appears in another range file")));
+            problems.push(InputError::file(
+                path,
+                format!("anchor id {id} also appears in another range file"),
+            ));
         }
-        anchors.push(Anchor { id, pos_m: Vec3::from(pos) });
+        anchors.push(Anchor {
+            id,
+            pos_m: Vec3::from(pos),
+        });
         ranges_per_anchor.push((id, table.rows.len()));
     }
-    let truth: Vec<TruthSample> = match crate::table::read_numeric_table(&traj_path, &["timestamp", "x", "y", "z"], &[], &mut problems) {
+    let truth: Vec<TruthSample> = match crate::table::read_numeric_table(
+        &traj_path,
+        &["timestamp", "x", "y", "z"],
+        &[],
+        &mut problems,
+    ) {
         Some(t) => {
             crate::table::check_time_order(&traj_path, "timestamp", &t.rows, true, &mut problems);
-            t.rows.iter().map(|r| TruthSample { t_s: r.values[0] * 1e-9, pos_m: Vec3::new(r.values[1], r.values[2], r.values[3] + TAG_HEIGHT_ABOVE_REFERENCE_M) }).collect()
+            t.rows
+                .iter()
+                .map(|r| TruthSample {
+                    t_s: r.values[0] * 1e-9,
+                    pos_m: Vec3::new(
+                        r.values[1],
+                        r.values[2],
+                        r.values[3] + TAG_HEIGHT_ABOVE_REFERENCE_M,
+                    ),
+                })
+                .collect()
         }
         None => Vec::new(),
     };
@@ -199,7 +329,16 @@ pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<Import
         return Err(crate::RecordingError { problems });
     }
     uwb.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
-    let name = dir.iter().rev().take(3).collect::<Vec<_>>().into_iter().rev().map(|s| s.to_string_lossy()).collect::<Vec<_>>().join("/");
+    let name = dir
+        .iter()
+        .rev()
+        .take(3)
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .map(|s| s.to_string_lossy())
+        .collect::<Vec<_>>()
+        .join("/");
     let meta = RecordingMeta {
         name: format!("hanyang {name}"),
         frame: "local".into(),
@@ -211,5 +350,16 @@ pub fn import_dynamic_run(dir: &Path, trajectory: Option<&str>) -> Result<Import
         source: format!("aoifusion import hanyang --run {} (Hanyang outdoor UWB dataset, Apache-2.0; the IMU of the original is not available here; reference z includes the 1.0 m antenna height)", dir.display()),
         scoring: Some(ScoringHint { protocol: "hanyang".into(), variant: letter.clone() }),
     };
-    Ok(ImportedRun { recording: Recording { meta, anchors, uwb, imu: Vec::new(), truth }, trajectory: letter, ranges_per_anchor, out_of_order })
+    Ok(ImportedRun {
+        recording: Recording {
+            meta,
+            anchors,
+            uwb,
+            imu: Vec::new(),
+            truth,
+        },
+        trajectory: letter,
+        ranges_per_anchor,
+        out_of_order,
+    })
 }

@@ -3,7 +3,9 @@
 use std::collections::HashMap;
 use std::path::Path;
 
-use aoifusion_core::{Anchor, ImuSample, RangeSample, Recording, RecordingMeta, TruthSample, TwrRaw, Units, Vec3};
+use aoifusion_core::{
+    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, TruthSample, TwrRaw, Units, Vec3,
+};
 
 use crate::error::{InputError, RecordingError, Warning};
 use crate::table::{check_time_order, read_numeric_table, NumTable};
@@ -33,7 +35,10 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
     let mut problems = Vec::new();
     let mut warnings = Vec::new();
     if !dir.is_dir() {
-        problems.push(InputError::file(dir, "recording folder does not exist or is not a folder"));
+        problems.push(InputError::file(
+            dir,
+            "recording folder does not exist or is not a folder",
+        ));
         return Err(RecordingError { problems });
     }
     let meta = read_meta(&dir.join(META_FILE), &mut problems);
@@ -45,13 +50,22 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         read_imu(&imu_path, &mut problems)
     } else {
         if imu_path.exists() {
-            warnings.push(Warning { file: imu_path, message: "has_imu = false in recording.toml, so this file is ignored".into() });
+            warnings.push(Warning {
+                file: imu_path,
+                message: "has_imu = false in recording.toml, so this file is ignored".into(),
+            });
         }
         Vec::new()
     };
     let truth = read_truth(&dir.join(TRUTH_FILE), &mut problems);
-    if truth.is_empty() && dir.join(TRUTH_FILE).is_file() && problems.iter().all(|p| !p.file.ends_with(TRUTH_FILE)) {
-        warnings.push(Warning { file: dir.join(TRUTH_FILE), message: "no reference samples: estimates can be written but not scored".into() });
+    if truth.is_empty()
+        && dir.join(TRUTH_FILE).is_file()
+        && problems.iter().all(|p| !p.file.ends_with(TRUTH_FILE))
+    {
+        warnings.push(Warning {
+            file: dir.join(TRUTH_FILE),
+            message: "no reference samples: estimates can be written but not scored".into(),
+        });
     }
     if let Some(w) = check_raw_consistency(&dir.join(UWB_FILE), &uwb) {
         warnings.push(w);
@@ -60,7 +74,16 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         return Err(RecordingError { problems });
     }
     let meta = meta.expect("meta is Some when there are no problems");
-    Ok(ReadOutcome { recording: Recording { meta, anchors, uwb, imu, truth }, warnings })
+    Ok(ReadOutcome {
+        recording: Recording {
+            meta,
+            anchors,
+            uwb,
+            imu,
+            truth,
+        },
+        warnings,
+    })
 }
 
 /// Parses and checks `recording.toml`.
@@ -75,8 +98,15 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
     let meta: RecordingMeta = match toml::from_str(&text) {
         Ok(m) => m,
         Err(e) => {
-            let line = e.span().map(|s| text[..s.start].lines().count().max(1) as u64);
-            problems.push(InputError { file: path.into(), line, column: None, message: e.message().to_string() });
+            let line = e
+                .span()
+                .map(|s| text[..s.start].lines().count().max(1) as u64);
+            problems.push(InputError {
+                file: path.into(),
+                line,
+                column: None,
+                message: e.message().to_string(),
+            });
             return None;
         }
     };
@@ -85,16 +115,35 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
         problems.push(InputError { file: path.into(), line: None, column: Some("frame".into()), message: format!("frame `{}` is not supported; use \"local-enu\" or \"local\" (any right-handed Cartesian frame with z up)", meta.frame) });
     }
     let want = Units::default();
-    let checks = [("units.time", &meta.units.time, &want.time), ("units.length", &meta.units.length, &want.length), ("units.accel", &meta.units.accel, &want.accel), ("units.gyro", &meta.units.gyro, &want.gyro)];
+    let checks = [
+        ("units.time", &meta.units.time, &want.time),
+        ("units.length", &meta.units.length, &want.length),
+        ("units.accel", &meta.units.accel, &want.accel),
+        ("units.gyro", &meta.units.gyro, &want.gyro),
+    ];
     for (field, got, want) in checks {
         if got != want {
-            problems.push(InputError { file: path.into(), line: None, column: Some(field.into()), message: format!("unit `{got}` is not supported; convert the data to `{want}`") });
+            problems.push(InputError {
+                file: path.into(),
+                line: None,
+                column: Some(field.into()),
+                message: format!("unit `{got}` is not supported; convert the data to `{want}`"),
+            });
         }
     }
-    let rates = [("rates.uwb_hz", meta.rates.uwb_hz), ("rates.imu_hz", meta.rates.imu_hz), ("rates.truth_hz", meta.rates.truth_hz)];
+    let rates = [
+        ("rates.uwb_hz", meta.rates.uwb_hz),
+        ("rates.imu_hz", meta.rates.imu_hz),
+        ("rates.truth_hz", meta.rates.truth_hz),
+    ];
     for (field, v) in rates {
         if !(v.is_finite() && v >= 0.0) {
-            problems.push(InputError { file: path.into(), line: None, column: Some(field.into()), message: format!("rate {v} must be a finite number >= 0") });
+            problems.push(InputError {
+                file: path.into(),
+                line: None,
+                column: Some(field.into()),
+                message: format!("rate {v} must be a finite number >= 0"),
+            });
         }
     }
     (problems.len() == before).then_some(meta)
@@ -102,46 +151,93 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
 
 /// Reads `anchors.csv`: id, x, y, z; ids unique non-negative integers.
 fn read_anchors(path: &Path, problems: &mut Vec<InputError>) -> Vec<Anchor> {
-    let Some(table) = read_numeric_table(path, &["id", "x", "y", "z"], &[], problems) else { return Vec::new() };
+    let Some(table) = read_numeric_table(path, &["id", "x", "y", "z"], &[], problems) else {
+        return Vec::new();
+    };
     let mut first_line: HashMap<u32, u64> = HashMap::new();
     let mut anchors = Vec::new();
     for row in &table.rows {
         let Some(id) = as_id(row.values[0]) else {
-            problems.push(InputError::at(path, row.line, "id", format!("anchor id {} is not a non-negative integer", row.values[0])));
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "id",
+                format!("anchor id {} is not a non-negative integer", row.values[0]),
+            ));
             continue;
         };
         if let Some(first) = first_line.get(&id) {
-            problems.push(InputError::at(path, row.line, "id", format!("duplicate anchor id {id} (first at line {first})")));
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "id",
+                format!("duplicate anchor id {id} (first at line {first})"),
+            ));
             continue;
         }
         first_line.insert(id, row.line);
-        anchors.push(Anchor { id, pos_m: Vec3::new(row.values[1], row.values[2], row.values[3]) });
+        anchors.push(Anchor {
+            id,
+            pos_m: Vec3::new(row.values[1], row.values[2], row.values[3]),
+        });
     }
     anchors
 }
 
 /// Reads `uwb.csv`: t, anchor_id, range_m and optional raw AltDS-TWR durations.
 fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> Vec<RangeSample> {
-    let Some(table) = read_numeric_table(path, &["t", "anchor_id", "range_m"], &["ra_s", "rb_s", "da_s", "db_s"], problems) else { return Vec::new() };
+    let Some(table) = read_numeric_table(
+        path,
+        &["t", "anchor_id", "range_m"],
+        &["ra_s", "rb_s", "da_s", "db_s"],
+        problems,
+    ) else {
+        return Vec::new();
+    };
     check_time_order(path, "t", &table.rows, false, problems);
     let has_raw = table.present.iter().all(|&p| p);
     let mut out = Vec::with_capacity(table.rows.len());
     for row in &table.rows {
         let v = &row.values;
         let Some(anchor_id) = as_id(v[1]) else {
-            problems.push(InputError::at(path, row.line, "anchor_id", format!("anchor id {} is not a non-negative integer", v[1])));
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "anchor_id",
+                format!("anchor id {} is not a non-negative integer", v[1]),
+            ));
             continue;
         };
         if !anchors.is_empty() && !anchors.iter().any(|a| a.id == anchor_id) {
-            problems.push(InputError::at(path, row.line, "anchor_id", format!("unknown anchor {anchor_id} (not in anchors.csv)")));
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "anchor_id",
+                format!("unknown anchor {anchor_id} (not in anchors.csv)"),
+            ));
             continue;
         }
         if v[2] < 0.0 {
-            problems.push(InputError::at(path, row.line, "range_m", format!("negative range {}", v[2])));
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "range_m",
+                format!("negative range {}", v[2]),
+            ));
             continue;
         }
-        let raw = (has_raw && v[3..7].iter().all(|x| x.is_finite())).then(|| TwrRaw { ra_s: v[3], rb_s: v[4], da_s: v[5], db_s: v[6] });
-        out.push(RangeSample { t_s: v[0], anchor_id, range_m: v[2], raw });
+        let raw = (has_raw && v[3..7].iter().all(|x| x.is_finite())).then(|| TwrRaw {
+            ra_s: v[3],
+            rb_s: v[4],
+            da_s: v[5],
+            db_s: v[6],
+        });
+        out.push(RangeSample {
+            t_s: v[0],
+            anchor_id,
+            range_m: v[2],
+            raw,
+        });
     }
     out
 }
@@ -150,7 +246,9 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
 /// the units.
 fn read_imu(path: &Path, problems: &mut Vec<InputError>) -> Vec<ImuSample> {
     let cols = ["t", "ax", "ay", "az", "gx", "gy", "gz"];
-    let Some(table) = read_numeric_table(path, &cols, &[], problems) else { return Vec::new() };
+    let Some(table) = read_numeric_table(path, &cols, &[], problems) else {
+        return Vec::new();
+    };
     check_time_order(path, "t", &table.rows, true, problems);
     check_imu_units(path, &table, problems);
     table
@@ -158,7 +256,11 @@ fn read_imu(path: &Path, problems: &mut Vec<InputError>) -> Vec<ImuSample> {
         .iter()
         .map(|r| {
             let v = &r.values;
-            ImuSample { t_s: v[0], accel_b_mps2: Vec3::new(v[1], v[2], v[3]), gyro_b_radps: Vec3::new(v[4], v[5], v[6]) }
+            ImuSample {
+                t_s: v[0],
+                accel_b_mps2: Vec3::new(v[1], v[2], v[3]),
+                gyro_b_radps: Vec3::new(v[4], v[5], v[6]),
+            }
         })
         .collect()
 }
@@ -169,21 +271,47 @@ fn check_imu_units(path: &Path, table: &NumTable, problems: &mut Vec<InputError>
         return;
     }
     let n = table.rows.len() as f64;
-    let mean_norm = table.rows.iter().map(|r| Vec3::new(r.values[1], r.values[2], r.values[3]).norm()).sum::<f64>() / n;
+    let mean_norm = table
+        .rows
+        .iter()
+        .map(|r| Vec3::new(r.values[1], r.values[2], r.values[3]).norm())
+        .sum::<f64>()
+        / n;
     if !(3.0..=30.0).contains(&mean_norm) {
         problems.push(InputError { file: path.into(), line: None, column: Some("ax/ay/az".into()), message: format!("mean |acceleration| is {mean_norm:.3}, not about 9.81: the values are not specific force in m/s^2 (in g? then multiply by 9.80665)") });
     }
-    let max_rate = table.rows.iter().map(|r| Vec3::new(r.values[4], r.values[5], r.values[6]).norm()).fold(0.0, f64::max);
+    let max_rate = table
+        .rows
+        .iter()
+        .map(|r| Vec3::new(r.values[4], r.values[5], r.values[6]).norm())
+        .fold(0.0, f64::max);
     if max_rate > 35.0 {
-        problems.push(InputError { file: path.into(), line: None, column: Some("gx/gy/gz".into()), message: format!("angular rate reaches {max_rate:.1}: looks like deg/s, expected rad/s") });
+        problems.push(InputError {
+            file: path.into(),
+            line: None,
+            column: Some("gx/gy/gz".into()),
+            message: format!(
+                "angular rate reaches {max_rate:.1}: looks like deg/s, expected rad/s"
+            ),
+        });
     }
 }
 
 /// Reads `truth.csv`: t, x, y, z (a header without rows is a recording without reference).
 fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
-    let Some(table) = crate::table::read_table(path, &["t", "x", "y", "z"], &[], problems, true) else { return Vec::new() };
+    let Some(table) = crate::table::read_table(path, &["t", "x", "y", "z"], &[], problems, true)
+    else {
+        return Vec::new();
+    };
     check_time_order(path, "t", &table.rows, true, problems);
-    table.rows.iter().map(|r| TruthSample { t_s: r.values[0], pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]) }).collect()
+    table
+        .rows
+        .iter()
+        .map(|r| TruthSample {
+            t_s: r.values[0],
+            pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]),
+        })
+        .collect()
 }
 
 /// Largest accepted difference between `range_m` and the range recomputed from the raw
@@ -192,8 +320,22 @@ pub const RAW_RANGE_TOLERANCE_M: f64 = 0.05;
 
 /// Warns (with a count) when `range_m` disagrees with c * T_f from the raw durations.
 fn check_raw_consistency(path: &Path, uwb: &[RangeSample]) -> Option<Warning> {
-    let with_raw: Vec<(&RangeSample, f64)> = uwb.iter().filter_map(|s| s.raw.map(|r| (s, aoifusion_core::units::SPEED_OF_LIGHT_MPS * aoifusion_core::twr::alt_ds_tof_s(&r)))).collect();
-    let off = with_raw.iter().filter(|(s, d)| (s.range_m - d).abs() > RAW_RANGE_TOLERANCE_M).count();
+    let with_raw: Vec<(&RangeSample, f64)> = uwb
+        .iter()
+        .filter_map(|s| {
+            s.raw.map(|r| {
+                (
+                    s,
+                    aoifusion_core::units::SPEED_OF_LIGHT_MPS
+                        * aoifusion_core::twr::alt_ds_tof_s(&r),
+                )
+            })
+        })
+        .collect();
+    let off = with_raw
+        .iter()
+        .filter(|(s, d)| (s.range_m - d).abs() > RAW_RANGE_TOLERANCE_M)
+        .count();
     (off > 0).then(|| Warning {
         file: path.into(),
         message: format!("{off} of {} ranges differ from c * T_f of their raw AltDS-TWR durations by more than {RAW_RANGE_TOLERANCE_M} m; range_m is used as given", with_raw.len()),

@@ -50,36 +50,79 @@ pub struct RecordingSummary {
 
 /// Summarizes a recording; epochs are 1 / `meta.rates.uwb_hz` long (20 Hz if the rate is 0).
 pub fn summarize(rec: &Recording) -> RecordingSummary {
-    let span = |ts: &[f64]| if ts.len() > 1 { ts[ts.len() - 1] - ts[0] } else { 0.0 };
-    let rate = |n: usize, dur: f64| if dur > 0.0 { (n.saturating_sub(1)) as f64 / dur } else { 0.0 };
+    let span = |ts: &[f64]| {
+        if ts.len() > 1 {
+            ts[ts.len() - 1] - ts[0]
+        } else {
+            0.0
+        }
+    };
+    let rate = |n: usize, dur: f64| {
+        if dur > 0.0 {
+            (n.saturating_sub(1)) as f64 / dur
+        } else {
+            0.0
+        }
+    };
     let uwb_t: Vec<f64> = rec.uwb.iter().map(|s| s.t_s).collect();
     let imu_t: Vec<f64> = rec.imu.iter().map(|s| s.t_s).collect();
     let truth_t: Vec<f64> = rec.truth.iter().map(|s| s.t_s).collect();
-    let all: Vec<f64> = uwb_t.iter().chain(&imu_t).chain(&truth_t).copied().collect();
+    let all: Vec<f64> = uwb_t
+        .iter()
+        .chain(&imu_t)
+        .chain(&truth_t)
+        .copied()
+        .collect();
     let lo = all.iter().copied().fold(f64::INFINITY, f64::min);
     let hi = all.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let duration_s = if hi > lo { hi - lo } else { 0.0 };
 
     let seen: BTreeSet<AnchorId> = rec.uwb.iter().map(|s| s.anchor_id).collect();
     let uwb_rate = rate(rec.uwb.len(), span(&uwb_t)) / seen.len().max(1) as f64;
-    let anchors = rec.anchors.iter().map(|a| (a.id, [a.pos_m.x, a.pos_m.y, a.pos_m.z], rec.uwb.iter().filter(|s| s.anchor_id == a.id).count())).collect();
+    let anchors = rec
+        .anchors
+        .iter()
+        .map(|a| {
+            (
+                a.id,
+                [a.pos_m.x, a.pos_m.y, a.pos_m.z],
+                rec.uwb.iter().filter(|s| s.anchor_id == a.id).count(),
+            )
+        })
+        .collect();
 
-    let uwb_hz = if rec.meta.rates.uwb_hz > 0.0 { rec.meta.rates.uwb_hz } else { 20.0 };
+    let uwb_hz = if rec.meta.rates.uwb_hz > 0.0 {
+        rec.meta.rates.uwb_hz
+    } else {
+        20.0
+    };
     let epoch_s = 1.0 / uwb_hz;
     let visible_share = visible_share(rec, lo, hi, epoch_s);
     let gap_threshold_s = 1.0;
     let mut gaps = Vec::new();
     for w in uwb_t.windows(2) {
         if w[1] - w[0] > gap_threshold_s {
-            gaps.push(Gap { from_s: w[0], to_s: w[1] });
+            gaps.push(Gap {
+                from_s: w[0],
+                to_s: w[1],
+            });
         }
     }
     RecordingSummary {
         name: rec.meta.name.clone(),
         duration_s,
-        uwb: StreamStats { count: rec.uwb.len(), rate_hz: uwb_rate },
-        imu: StreamStats { count: rec.imu.len(), rate_hz: rate(imu_t.len(), span(&imu_t)) },
-        truth: StreamStats { count: rec.truth.len(), rate_hz: rate(truth_t.len(), span(&truth_t)) },
+        uwb: StreamStats {
+            count: rec.uwb.len(),
+            rate_hz: uwb_rate,
+        },
+        imu: StreamStats {
+            count: rec.imu.len(),
+            rate_hz: rate(imu_t.len(), span(&imu_t)),
+        },
+        truth: StreamStats {
+            count: rec.truth.len(),
+            rate_hz: rate(truth_t.len(), span(&truth_t)),
+        },
         anchors,
         epoch_s,
         visible_share,
@@ -111,27 +154,62 @@ impl fmt::Display for RecordingSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(f, "recording `{}`: valid", self.name)?;
         writeln!(f, "  duration        {:.2} s", self.duration_s)?;
-        writeln!(f, "  uwb             {} ranges, {:.2} Hz per anchor", self.uwb.count, self.uwb.rate_hz)?;
+        writeln!(
+            f,
+            "  uwb             {} ranges, {:.2} Hz per anchor",
+            self.uwb.count, self.uwb.rate_hz
+        )?;
         if self.imu.count == 0 {
             writeln!(f, "  imu             none")?;
         } else {
-            writeln!(f, "  imu             {} samples, {:.2} Hz", self.imu.count, self.imu.rate_hz)?;
+            writeln!(
+                f,
+                "  imu             {} samples, {:.2} Hz",
+                self.imu.count, self.imu.rate_hz
+            )?;
         }
-        writeln!(f, "  reference       {} samples, {:.2} Hz", self.truth.count, self.truth.rate_hz)?;
+        writeln!(
+            f,
+            "  reference       {} samples, {:.2} Hz",
+            self.truth.count, self.truth.rate_hz
+        )?;
         writeln!(f, "  anchors         {}", self.anchors.len())?;
         for (id, p, n) in &self.anchors {
-            writeln!(f, "    {id:>4}  ({:9.3}, {:9.3}, {:8.3}) m  {n} ranges", p[0], p[1], p[2])?;
+            writeln!(
+                f,
+                "    {id:>4}  ({:9.3}, {:9.3}, {:8.3}) m  {n} ranges",
+                p[0], p[1], p[2]
+            )?;
         }
-        writeln!(f, "  anchors ranged per {:.3} s epoch (share of epochs):", self.epoch_s)?;
+        writeln!(
+            f,
+            "  anchors ranged per {:.3} s epoch (share of epochs):",
+            self.epoch_s
+        )?;
         for (k, share) in self.visible_share.iter().enumerate() {
             writeln!(f, "    {k}: {:5.1} %", share * 100.0)?;
         }
         if self.gaps.is_empty() {
-            writeln!(f, "  gaps            none longer than {:.1} s", self.gap_threshold_s)?;
+            writeln!(
+                f,
+                "  gaps            none longer than {:.1} s",
+                self.gap_threshold_s
+            )?;
         } else {
-            writeln!(f, "  gaps            {} longer than {:.1} s (no range from any anchor):", self.gaps.len(), self.gap_threshold_s)?;
+            writeln!(
+                f,
+                "  gaps            {} longer than {:.1} s (no range from any anchor):",
+                self.gaps.len(),
+                self.gap_threshold_s
+            )?;
             for g in &self.gaps {
-                writeln!(f, "    {:.2} s .. {:.2} s ({:.2} s)", g.from_s, g.to_s, g.to_s - g.from_s)?;
+                writeln!(
+                    f,
+                    "    {:.2} s .. {:.2} s ({:.2} s)",
+                    g.from_s,
+                    g.to_s,
+                    g.to_s - g.from_s
+                )?;
             }
         }
         Ok(())

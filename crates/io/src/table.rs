@@ -42,7 +42,11 @@ pub(crate) fn read_table(
         problems.push(InputError::file(path, "file is missing"));
         return None;
     }
-    let mut reader = match csv::ReaderBuilder::new().trim(csv::Trim::All).flexible(true).from_path(path) {
+    let mut reader = match csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .flexible(true)
+        .from_path(path)
+    {
         Ok(r) => r,
         Err(e) => {
             problems.push(InputError::file(path, format!("cannot open: {e}")));
@@ -64,7 +68,12 @@ pub(crate) fn read_table(
     let mut missing = false;
     for col in required {
         if !index.contains_key(col) {
-            problems.push(InputError { file: path.into(), line: Some(1), column: Some((*col).into()), message: "required column is missing from the header".into() });
+            problems.push(InputError {
+                file: path.into(),
+                line: Some(1),
+                column: Some((*col).into()),
+                message: "required column is missing from the header".into(),
+            });
             missing = true;
         }
     }
@@ -85,7 +94,12 @@ pub(crate) fn read_table(
             Ok(r) => r,
             Err(e) => {
                 let line = e.position().map(|p| p.line()).unwrap_or(0);
-                problems.push(InputError { file: path.into(), line: Some(line), column: None, message: format!("unreadable row: {e}") });
+                problems.push(InputError {
+                    file: path.into(),
+                    line: Some(line),
+                    column: None,
+                    message: format!("unreadable row: {e}"),
+                });
                 bad_rows += 1;
                 continue;
             }
@@ -141,13 +155,27 @@ fn parse_finite(cell: &str) -> Result<f64, String> {
 
 /// Checks that times (column `col`, first value of each row) increase: strictly when
 /// `strict`, else non-decreasing. Reports each violation.
-pub(crate) fn check_time_order(path: &Path, col: &str, rows: &[Row], strict: bool, problems: &mut Vec<InputError>) {
+pub(crate) fn check_time_order(
+    path: &Path,
+    col: &str,
+    rows: &[Row],
+    strict: bool,
+    problems: &mut Vec<InputError>,
+) {
     for pair in rows.windows(2) {
         let (a, b) = (pair[0].values[0], pair[1].values[0]);
         let bad = if strict { b <= a } else { b < a };
         if bad {
             let want = if strict { "after" } else { "at or after" };
-            problems.push(InputError::at(path, pair[1].line, col, format!("time {b} is not {want} the previous time {a} (line {}): times must increase", pair[0].line)));
+            problems.push(InputError::at(
+                path,
+                pair[1].line,
+                col,
+                format!(
+                    "time {b} is not {want} the previous time {a} (line {}): times must increase",
+                    pair[0].line
+                ),
+            ));
         }
     }
 }

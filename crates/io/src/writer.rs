@@ -13,7 +13,10 @@ use crate::reader::{ANCHORS_FILE, IMU_FILE, META_FILE, TRUTH_FILE, UWB_FILE};
 pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
     fs::create_dir_all(dir)?;
     let meta = toml::to_string_pretty(&rec.meta).map_err(std::io::Error::other)?;
-    fs::write(dir.join(META_FILE), format!("# aoifusion recording, see docs/recording-format.md\n{meta}"))?;
+    fs::write(
+        dir.join(META_FILE),
+        format!("# aoifusion recording, see docs/recording-format.md\n{meta}"),
+    )?;
 
     let mut w = buffered(&dir.join(ANCHORS_FILE))?;
     writeln!(w, "id,x,y,z")?;
@@ -46,7 +49,11 @@ pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
         writeln!(w, "t,ax,ay,az,gx,gy,gz")?;
         for s in &rec.imu {
             let (a, g) = (s.accel_b_mps2, s.gyro_b_radps);
-            writeln!(w, "{},{},{},{},{},{},{}", s.t_s, a.x, a.y, a.z, g.x, g.y, g.z)?;
+            writeln!(
+                w,
+                "{},{},{},{},{},{},{}",
+                s.t_s, a.x, a.y, a.z, g.x, g.y, g.z
+            )?;
         }
         w.flush()?;
     }

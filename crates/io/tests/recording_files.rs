@@ -4,23 +4,81 @@
 use std::fs;
 use std::path::Path;
 
-use aoifusion_core::{Anchor, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, TwrRaw, Units, Vec3};
+use aoifusion_core::{
+    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, TwrRaw,
+    Units, Vec3,
+};
 use aoifusion_io::{read_recording, summarize, write_recording, RecordingError};
 
 fn sample_recording() -> Recording {
-    let anchors = vec![Anchor { id: 1, pos_m: Vec3::new(0.0, 0.0, 1.5) }, Anchor { id: 4, pos_m: Vec3::new(10.0, 0.1, 2.25) }];
+    let anchors = vec![
+        Anchor {
+            id: 1,
+            pos_m: Vec3::new(0.0, 0.0, 1.5),
+        },
+        Anchor {
+            id: 4,
+            pos_m: Vec3::new(10.0, 0.1, 2.25),
+        },
+    ];
     let mut uwb = Vec::new();
     for k in 0..40 {
         let t = k as f64 * 0.05;
-        uwb.push(RangeSample { t_s: t, anchor_id: 1, range_m: 3.0 + 0.01 * k as f64, raw: Some(TwrRaw { ra_s: 3.1e-4, rb_s: 3.05e-4, da_s: 3.0e-4, db_s: 2.9e-4 + k as f64 * 1e-12 }) });
+        uwb.push(RangeSample {
+            t_s: t,
+            anchor_id: 1,
+            range_m: 3.0 + 0.01 * k as f64,
+            raw: Some(TwrRaw {
+                ra_s: 3.1e-4,
+                rb_s: 3.05e-4,
+                da_s: 3.0e-4,
+                db_s: 2.9e-4 + k as f64 * 1e-12,
+            }),
+        });
         if k % 3 != 0 {
-            uwb.push(RangeSample { t_s: t + 0.002, anchor_id: 4, range_m: 7.5 - 0.1 / 3.0 * k as f64, raw: None });
+            uwb.push(RangeSample {
+                t_s: t + 0.002,
+                anchor_id: 4,
+                range_m: 7.5 - 0.1 / 3.0 * k as f64,
+                raw: None,
+            });
         }
     }
-    let imu = (0..800).map(|k| ImuSample { t_s: k as f64 / 400.0, accel_b_mps2: Vec3::new(0.01, -0.02, 9.81 + 1e-3 * (k % 7) as f64), gyro_b_radps: Vec3::new(1e-3, 0.0, -2e-3 / 3.0) }).collect();
-    let truth = (0..21).map(|k| TruthSample { t_s: k as f64 * 0.1, pos_m: Vec3::new(0.1 * k as f64, 1.0 / 3.0, 0.0) }).collect();
-    let meta = RecordingMeta { name: "unit".into(), frame: "local-enu".into(), origin_lla: Some([47.3, 11.38, 1900.0]), rates: SensorRates { uwb_hz: 20.0, imu_hz: 400.0, truth_hz: 10.0 }, units: Units::default(), has_imu: true, imu_yaw0_rad: Some(0.25), source: "test".into(), scoring: None };
-    Recording { meta, anchors, uwb, imu, truth }
+    let imu = (0..800)
+        .map(|k| ImuSample {
+            t_s: k as f64 / 400.0,
+            accel_b_mps2: Vec3::new(0.01, -0.02, 9.81 + 1e-3 * (k % 7) as f64),
+            gyro_b_radps: Vec3::new(1e-3, 0.0, -2e-3 / 3.0),
+        })
+        .collect();
+    let truth = (0..21)
+        .map(|k| TruthSample {
+            t_s: k as f64 * 0.1,
+            pos_m: Vec3::new(0.1 * k as f64, 1.0 / 3.0, 0.0),
+        })
+        .collect();
+    let meta = RecordingMeta {
+        name: "unit".into(),
+        frame: "local-enu".into(),
+        origin_lla: Some([47.3, 11.38, 1900.0]),
+        rates: SensorRates {
+            uwb_hz: 20.0,
+            imu_hz: 400.0,
+            truth_hz: 10.0,
+        },
+        units: Units::default(),
+        has_imu: true,
+        imu_yaw0_rad: Some(0.25),
+        source: "test".into(),
+        scoring: None,
+    };
+    Recording {
+        meta,
+        anchors,
+        uwb,
+        imu,
+        truth,
+    }
 }
 
 fn written() -> tempfile::TempDir {
@@ -42,9 +100,23 @@ fn errors(dir: &Path) -> RecordingError {
 }
 
 /// Asserts one problem names file, line and column and says `what`.
-fn assert_problem(err: &RecordingError, file: &str, line: Option<u64>, column: Option<&str>, what: &str) {
-    let found = err.problems.iter().any(|p| p.file.ends_with(file) && p.line == line && p.column.as_deref() == column && p.message.contains(what));
-    assert!(found, "no problem {file}:{line:?} {column:?} `{what}` in:\n{err}");
+fn assert_problem(
+    err: &RecordingError,
+    file: &str,
+    line: Option<u64>,
+    column: Option<&str>,
+    what: &str,
+) {
+    let found = err.problems.iter().any(|p| {
+        p.file.ends_with(file)
+            && p.line == line
+            && p.column.as_deref() == column
+            && p.message.contains(what)
+    });
+    assert!(
+        found,
+        "no problem {file}:{line:?} {column:?} `{what}` in:\n{err}"
+    );
 }
 
 #[test]
@@ -60,7 +132,13 @@ fn ranges_that_disagree_with_their_raw_durations_are_counted_in_a_warning() {
     let back = read_recording(dir.path()).unwrap();
     // the sample's raw fields do not match its ranges: every raw row is counted
     assert_eq!(back.warnings.len(), 1, "{:?}", back.warnings);
-    assert!(back.warnings[0].message.starts_with("40 of 40 ranges differ"), "{}", back.warnings[0]);
+    assert!(
+        back.warnings[0]
+            .message
+            .starts_with("40 of 40 ranges differ"),
+        "{}",
+        back.warnings[0]
+    );
 }
 
 #[test]
@@ -73,7 +151,13 @@ fn recording_without_imu_round_trips_and_ignores_a_stray_imu_file_with_a_warning
     assert_eq!(read_recording(dir.path()).unwrap().recording, rec);
     fs::write(dir.path().join("imu.csv"), "t,ax\n").unwrap();
     let out = read_recording(dir.path()).unwrap();
-    assert!(out.warnings.iter().any(|w| w.message.contains("has_imu = false")), "{:?}", out.warnings);
+    assert!(
+        out.warnings
+            .iter()
+            .any(|w| w.message.contains("has_imu = false")),
+        "{:?}",
+        out.warnings
+    );
 }
 
 #[test]
@@ -105,49 +189,91 @@ fn missing_folder() {
 fn missing_column() {
     let dir = written();
     set_line(&dir.path().join("anchors.csv"), 1, "id,x,y");
-    assert_problem(&errors(dir.path()), "anchors.csv", Some(1), Some("z"), "missing");
+    assert_problem(
+        &errors(dir.path()),
+        "anchors.csv",
+        Some(1),
+        Some("z"),
+        "missing",
+    );
 }
 
 #[test]
 fn non_numeric_value() {
     let dir = written();
     set_line(&dir.path().join("imu.csv"), 5, "0.0075,0.01,abc,9.81,0,0,0");
-    assert_problem(&errors(dir.path()), "imu.csv", Some(5), Some("ay"), "not a number");
+    assert_problem(
+        &errors(dir.path()),
+        "imu.csv",
+        Some(5),
+        Some("ay"),
+        "not a number",
+    );
 }
 
 #[test]
 fn nan_value() {
     let dir = written();
     set_line(&dir.path().join("truth.csv"), 3, "0.1,NaN,0,0");
-    assert_problem(&errors(dir.path()), "truth.csv", Some(3), Some("x"), "not a finite number");
+    assert_problem(
+        &errors(dir.path()),
+        "truth.csv",
+        Some(3),
+        Some("x"),
+        "not a finite number",
+    );
 }
 
 #[test]
 fn non_monotonic_time() {
     let dir = written();
     set_line(&dir.path().join("truth.csv"), 4, "0.05,0,0,0");
-    assert_problem(&errors(dir.path()), "truth.csv", Some(4), Some("t"), "times must increase");
+    assert_problem(
+        &errors(dir.path()),
+        "truth.csv",
+        Some(4),
+        Some("t"),
+        "times must increase",
+    );
 }
 
 #[test]
 fn unknown_anchor() {
     let dir = written();
     set_line(&dir.path().join("uwb.csv"), 2, "0,9,3.0,,,,");
-    assert_problem(&errors(dir.path()), "uwb.csv", Some(2), Some("anchor_id"), "unknown anchor 9");
+    assert_problem(
+        &errors(dir.path()),
+        "uwb.csv",
+        Some(2),
+        Some("anchor_id"),
+        "unknown anchor 9",
+    );
 }
 
 #[test]
 fn negative_range() {
     let dir = written();
     set_line(&dir.path().join("uwb.csv"), 2, "0,1,-3.0,,,,");
-    assert_problem(&errors(dir.path()), "uwb.csv", Some(2), Some("range_m"), "negative range");
+    assert_problem(
+        &errors(dir.path()),
+        "uwb.csv",
+        Some(2),
+        Some("range_m"),
+        "negative range",
+    );
 }
 
 #[test]
 fn duplicate_anchor_id() {
     let dir = written();
     set_line(&dir.path().join("anchors.csv"), 3, "1,10,0,2");
-    assert_problem(&errors(dir.path()), "anchors.csv", Some(3), Some("id"), "duplicate anchor id 1 (first at line 2)");
+    assert_problem(
+        &errors(dir.path()),
+        "anchors.csv",
+        Some(3),
+        Some("id"),
+        "duplicate anchor id 1 (first at line 2)",
+    );
 }
 
 #[test]
@@ -160,7 +286,10 @@ fn empty_files() {
     assert_problem(&err, "uwb.csv", None, None, "empty");
     assert_problem(&err, "anchors.csv", None, None, "no data rows");
     // a reference with a header and no rows is a recording without reference: a warning
-    assert!(!err.problems.iter().any(|p| p.file.ends_with("truth.csv")), "{err}");
+    assert!(
+        !err.problems.iter().any(|p| p.file.ends_with("truth.csv")),
+        "{err}"
+    );
 }
 
 #[test]
@@ -169,29 +298,68 @@ fn a_recording_without_reference_is_read_with_a_warning() {
     fs::write(dir.path().join("truth.csv"), "t,x,y,z\n").unwrap();
     let out = read_recording(dir.path()).unwrap();
     assert!(out.recording.truth.is_empty());
-    assert!(out.warnings.iter().any(|w| w.message.contains("no reference")), "{:?}", out.warnings);
+    assert!(
+        out.warnings
+            .iter()
+            .any(|w| w.message.contains("no reference")),
+        "{:?}",
+        out.warnings
+    );
 }
 
 #[test]
 fn wrong_units_declared_or_detected() {
     let dir = written();
-    let meta = fs::read_to_string(dir.path().join("recording.toml")).unwrap().replace("accel = \"m/s^2\"", "accel = \"g\"");
+    let meta = fs::read_to_string(dir.path().join("recording.toml"))
+        .unwrap()
+        .replace("accel = \"m/s^2\"", "accel = \"g\"");
     fs::write(dir.path().join("recording.toml"), meta).unwrap();
-    assert_problem(&errors(dir.path()), "recording.toml", None, Some("units.accel"), "not supported");
+    assert_problem(
+        &errors(dir.path()),
+        "recording.toml",
+        None,
+        Some("units.accel"),
+        "not supported",
+    );
 
     let dir = written();
     let imu = fs::read_to_string(dir.path().join("imu.csv")).unwrap();
-    let in_g: Vec<String> = imu.lines().enumerate().map(|(i, l)| if i == 0 { l.to_string() } else { l.replace("9.81", "1.0") }).collect();
+    let in_g: Vec<String> = imu
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            if i == 0 {
+                l.to_string()
+            } else {
+                l.replace("9.81", "1.0")
+            }
+        })
+        .collect();
     fs::write(dir.path().join("imu.csv"), in_g.join("\n")).unwrap();
-    assert_problem(&errors(dir.path()), "imu.csv", None, Some("ax/ay/az"), "in g?");
+    assert_problem(
+        &errors(dir.path()),
+        "imu.csv",
+        None,
+        Some("ax/ay/az"),
+        "in g?",
+    );
 }
 
 #[test]
 fn bad_toml_names_the_line() {
     let dir = written();
-    fs::write(dir.path().join("recording.toml"), "name = \"x\"\nframe = 3\n").unwrap();
+    fs::write(
+        dir.path().join("recording.toml"),
+        "name = \"x\"\nframe = 3\n",
+    )
+    .unwrap();
     let err = errors(dir.path());
-    assert!(err.problems.iter().any(|p| p.file.ends_with("recording.toml") && p.line == Some(2)), "{err}");
+    assert!(
+        err.problems
+            .iter()
+            .any(|p| p.file.ends_with("recording.toml") && p.line == Some(2)),
+        "{err}"
+    );
 }
 
 #[test]

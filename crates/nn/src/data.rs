@@ -54,36 +54,64 @@ impl Normalization {
         let mut std = vec![1.0; na];
         let mut avail = vec![0.0; na];
         for a in 0..na {
-            let vals: Vec<f64> = train.clone().filter(|&k| grid.held_available(k, a)).map(|k| grid.held_range_m[k][a]).collect();
-            avail[a] = train.clone().filter(|&k| grid.mask[k][a]).count() as f64 / train.len().max(1) as f64;
+            let vals: Vec<f64> = train
+                .clone()
+                .filter(|&k| grid.held_available(k, a))
+                .map(|k| grid.held_range_m[k][a])
+                .collect();
+            avail[a] = train.clone().filter(|&k| grid.mask[k][a]).count() as f64
+                / train.len().max(1) as f64;
             if vals.len() > 1 {
                 let m = vals.iter().sum::<f64>() / vals.len() as f64;
-                let s = (vals.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (vals.len() - 1) as f64).sqrt();
+                let s = (vals.iter().map(|v| (v - m).powi(2)).sum::<f64>()
+                    / (vals.len() - 1) as f64)
+                    .sqrt();
                 mean[a] = m;
                 std[a] = s.max(1e-3);
             }
         }
         let mut scale = [1.0; 3];
         for (i, s) in scale.iter_mut().enumerate() {
-            let v: Vec<f64> = train.clone().filter_map(|k| Some((grid.truth_m.get(k + 1)?.as_ref()? - grid.truth_m[k].as_ref()?)[i].abs())).collect();
+            let v: Vec<f64> = train
+                .clone()
+                .filter_map(|k| {
+                    Some((grid.truth_m.get(k + 1)?.as_ref()? - grid.truth_m[k].as_ref()?)[i].abs())
+                })
+                .collect();
             let p = percentile(v, 99.0);
             if p.is_finite() && p > 0.0 {
                 *s = 1.5 * p;
             }
         }
-        Ok(Self { anchor_ids: grid.anchor_ids.clone(), range_mean_m: mean, range_std_m: std, step_scale_m: scale, q_prior: avail.iter().sum::<f64>() / na.max(1) as f64, aoi_cap_steps: 1000.0, dt_s: grid.dt_s })
+        Ok(Self {
+            anchor_ids: grid.anchor_ids.clone(),
+            range_mean_m: mean,
+            range_std_m: std,
+            step_scale_m: scale,
+            q_prior: avail.iter().sum::<f64>() / na.max(1) as f64,
+            aoi_cap_steps: 1000.0,
+            dt_s: grid.dt_s,
+        })
     }
 
     /// Checks that a grid has the same anchors and step as the model was trained with.
     pub fn check(&self, grid: &TimeGrid) -> Result<(), NnError> {
         if grid.anchor_ids != self.anchor_ids {
-            return Err(NnError::Input(format!("the model was trained with anchors {:?}, the recording has {:?}", self.anchor_ids, grid.anchor_ids)));
+            return Err(NnError::Input(format!(
+                "the model was trained with anchors {:?}, the recording has {:?}",
+                self.anchor_ids, grid.anchor_ids
+            )));
         }
         if (grid.dt_s - self.dt_s).abs() > 1e-9 {
-            return Err(NnError::Input(format!("the model was trained on a {} s grid, this one is {} s (use the same --grid-hz)", self.dt_s, grid.dt_s)));
+            return Err(NnError::Input(format!(
+                "the model was trained on a {} s grid, this one is {} s (use the same --grid-hz)",
+                self.dt_s, grid.dt_s
+            )));
         }
         if grid.imu.is_none() {
-            return Err(NnError::Input("aoi-fusionnet needs an IMU, which this recording does not have".into()));
+            return Err(NnError::Input(
+                "aoi-fusionnet needs an IMU, which this recording does not have".into(),
+            ));
         }
         Ok(())
     }
@@ -107,7 +135,12 @@ pub struct Batch {
 }
 
 /// Window starts t0 in `segment` with all T + 1 reference points known, every `stride`.
-pub fn window_starts(grid: &TimeGrid, segment: Range<usize>, t: usize, stride: usize) -> Vec<usize> {
+pub fn window_starts(
+    grid: &TimeGrid,
+    segment: Range<usize>,
+    t: usize,
+    stride: usize,
+) -> Vec<usize> {
     let mut out = Vec::new();
     let mut t0 = segment.start;
     while t0 + t < segment.end {
@@ -121,12 +154,25 @@ pub fn window_starts(grid: &TimeGrid, segment: Range<usize>, t: usize, stride: u
 
 /// Builds a batch of windows of length `t` starting at `starts` (inputs from steps t0+1..).
 /// Steps past the grid's end are padded with the last step (only for inference).
-pub fn make_batch(grid: &TimeGrid, norm: &Normalization, starts: &[usize], t: usize, device: &Device) -> Batch {
+pub fn make_batch(
+    grid: &TimeGrid,
+    norm: &Normalization,
+    starts: &[usize],
+    t: usize,
+    device: &Device,
+) -> Batch {
     let na = grid.anchor_ids.len();
     let b = starts.len();
     let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
     let n = grid.len();
-    let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (Vec::with_capacity(b * t * 3), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * na), Vec::with_capacity(b * t * 3));
+    let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (
+        Vec::with_capacity(b * t * 3),
+        Vec::with_capacity(b * t * na),
+        Vec::with_capacity(b * t * na),
+        Vec::with_capacity(b * t * na),
+        Vec::with_capacity(b * t * na),
+        Vec::with_capacity(b * t * 3),
+    );
     for &t0 in starts {
         for k in 0..t {
             let s = (t0 + k + 1).min(n - 1);
@@ -134,13 +180,24 @@ pub fn make_batch(grid: &TimeGrid, norm: &Normalization, starts: &[usize], t: us
             imu.extend([a.x as f32, a.y as f32, a.z as f32]);
             for j in 0..na {
                 let held = grid.held_available(s, j);
-                range.push(if held { ((grid.held_range_m[s][j] - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32 } else { 0.0 });
+                range.push(if held {
+                    ((grid.held_range_m[s][j] - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32
+                } else {
+                    0.0
+                });
                 let age = grid.aoi_steps[s][j];
-                aoi.push(if age == AOI_NEVER { norm.aoi_cap_steps as f32 } else { (age as f64).min(norm.aoi_cap_steps) as f32 });
+                aoi.push(if age == AOI_NEVER {
+                    norm.aoi_cap_steps as f32
+                } else {
+                    (age as f64).min(norm.aoi_cap_steps) as f32
+                });
                 mask.push(if grid.mask[s][j] { 1.0 } else { 0.0 });
                 avail.push(if held { 1.0 } else { 0.0 });
             }
-            let dp = match (grid.truth_m.get(t0 + k + 1).copied().flatten(), grid.truth_m.get(t0 + k).copied().flatten()) {
+            let dp = match (
+                grid.truth_m.get(t0 + k + 1).copied().flatten(),
+                grid.truth_m.get(t0 + k).copied().flatten(),
+            ) {
                 (Some(p1), Some(p0)) if t0 + k + 1 < n => p1 - p0,
                 _ => aoifusion_core::Vec3::zeros(),
             };
@@ -148,5 +205,12 @@ pub fn make_batch(grid: &TimeGrid, norm: &Normalization, starts: &[usize], t: us
         }
     }
     let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, t, c]), device);
-    Batch { imu: t3(imu, 3), range: t3(range, na), aoi: t3(aoi, na), mask: t3(mask, na), avail: t3(avail, na), target: t3(target, 3) }
+    Batch {
+        imu: t3(imu, 3),
+        range: t3(range, na),
+        aoi: t3(aoi, na),
+        mask: t3(mask, na),
+        avail: t3(avail, na),
+        target: t3(target, 3),
+    }
 }

@@ -24,23 +24,52 @@ pub struct Prediction {
 /// Predicts over `segment`: windows of `window` steps tiled from its start (the LSTM state is
 /// reset per window, as in training), positions chained from the reference at the segment's
 /// first step (or the origin when it has none).
-pub fn predict(model: &AoiFusionNet, norm: &Normalization, grid: &TimeGrid, segment: Range<usize>, window: usize, method: &str) -> Result<Prediction, NnError> {
+pub fn predict(
+    model: &AoiFusionNet,
+    norm: &Normalization,
+    grid: &TimeGrid,
+    segment: Range<usize>,
+    window: usize,
+    method: &str,
+) -> Result<Prediction, NnError> {
     norm.check(grid)?;
     if model.anchors() != grid.anchor_ids.len() {
-        return Err(NnError::Input(format!("the model has {} anchors, the recording {}", model.anchors(), grid.anchor_ids.len())));
+        return Err(NnError::Input(format!(
+            "the model has {} anchors, the recording {}",
+            model.anchors(),
+            grid.anchor_ids.len()
+        )));
     }
     let n = grid.len();
     let mut pos = vec![None; n];
     let mut alpha = vec![None; n];
     if segment.is_empty() {
-        return Ok(Prediction { estimate: Estimate { method: method.into(), pos_m: pos, covered: vec![false; n], info: Vec::new() }, alpha });
+        return Ok(Prediction {
+            estimate: Estimate {
+                method: method.into(),
+                pos_m: pos,
+                covered: vec![false; n],
+                info: Vec::new(),
+            },
+            alpha,
+        });
     }
     let device = Device::default();
-    let starts: Vec<usize> = (segment.start..segment.end).step_by(window.max(1)).collect();
+    let starts: Vec<usize> = (segment.start..segment.end)
+        .step_by(window.max(1))
+        .collect();
     let batch = make_batch(grid, norm, &starts, window, &device);
     let out = model.forward(batch.imu, batch.range, batch.aoi, batch.mask, batch.avail);
-    let dp: Vec<f32> = out.dp.into_data().try_to_vec::<f32>().map_err(|e| NnError::Input(format!("{e:?}")))?;
-    let al: Vec<f32> = out.alpha.into_data().try_to_vec::<f32>().map_err(|e| NnError::Input(format!("{e:?}")))?;
+    let dp: Vec<f32> = out
+        .dp
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| NnError::Input(format!("{e:?}")))?;
+    let al: Vec<f32> = out
+        .alpha
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| NnError::Input(format!("{e:?}")))?;
     let mut p = grid.truth_m[segment.start].unwrap_or_else(Vec3::zeros);
     pos[segment.start] = Some(p);
     for (w, &t0) in starts.iter().enumerate() {
@@ -56,5 +85,13 @@ pub fn predict(model: &AoiFusionNet, norm: &Normalization, grid: &TimeGrid, segm
         }
     }
     let covered = pos.iter().map(Option::is_some).collect();
-    Ok(Prediction { estimate: Estimate { method: method.into(), pos_m: pos, covered, info: Vec::new() }, alpha })
+    Ok(Prediction {
+        estimate: Estimate {
+            method: method.into(),
+            pos_m: pos,
+            covered,
+            info: Vec::new(),
+        },
+        alpha,
+    })
 }

@@ -44,21 +44,41 @@ pub struct ModelConfig {
 impl ModelConfig {
     /// Defaults for `anchors` anchors, with the data-derived `step_scale_m` and `q_prior`.
     pub fn new(anchors: usize, step_scale_m: [f64; 3], q_prior: f64) -> Self {
-        Self { anchors, hidden: 128, embed: 3, use_gate: true, use_aoi_decay: true, aoi_weighting: AoiWeighting::Held, alpha_min: 0.8, step_scale_m, q_prior }
+        Self {
+            anchors,
+            hidden: 128,
+            embed: 3,
+            use_gate: true,
+            use_aoi_decay: true,
+            aoi_weighting: AoiWeighting::Held,
+            alpha_min: 0.8,
+            step_scale_m,
+            q_prior,
+        }
     }
 
     /// Builds the network on `device`.
     pub fn init(&self, device: &Device) -> AoiFusionNet {
         let h = self.hidden;
-        let mlp = |i: usize, o: usize| Mlp { a: LinearConfig::new(i, h).init(device), b: LinearConfig::new(h, o).init(device) };
+        let mlp = |i: usize, o: usize| Mlp {
+            a: LinearConfig::new(i, h).init(device),
+            b: LinearConfig::new(h, o).init(device),
+        };
         AoiFusionNet {
             imu_encoder: mlp(3, h),
             anchor_encoder: mlp(2 + self.embed, h),
-            embedding: Param::from_tensor(Tensor::random([self.anchors, self.embed], Distribution::Normal(0.0, 0.5), device)),
+            embedding: Param::from_tensor(Tensor::random(
+                [self.anchors, self.embed],
+                Distribution::Normal(0.0, 0.5),
+                device,
+            )),
             // lambda = softplus(raw) + 1 step; raw = 3 gives lambda of about 4 steps at start
             lambda_raw: Param::from_tensor(Tensor::ones([self.anchors], device) * 3.0),
             lstm: LstmConfig::new(2 * h + 2, h, true).init(device),
-            gate: Mlp { a: LinearConfig::new(2 * h + 1, h / 2).init(device), b: LinearConfig::new(h / 2, 1).init(device) },
+            gate: Mlp {
+                a: LinearConfig::new(2 * h + 1, h / 2).init(device),
+                b: LinearConfig::new(h / 2, 1).init(device),
+            },
             head: mlp(2 * h, 3),
             anchors: self.anchors,
             hidden: h,
@@ -122,18 +142,46 @@ impl AoiFusionNet {
     }
 
     /// Forward pass over windows: imu `[B,T,3]`, range/aoi/mask/avail `[B,T,A]`.
-    pub fn forward(&self, imu: Tensor<3>, range: Tensor<3>, aoi: Tensor<3>, mask: Tensor<3>, avail: Tensor<3>) -> Output {
+    pub fn forward(
+        &self,
+        imu: Tensor<3>,
+        range: Tensor<3>,
+        aoi: Tensor<3>,
+        mask: Tensor<3>,
+        avail: Tensor<3>,
+    ) -> Output {
         let [b, t, a] = range.dims();
         let device = range.device();
         let h_imu = self.imu_encoder.forward(imu); // [B, T, H]
-        // exp(-tau / lambda_a): [B, T, A]
-        let decay = if self.use_aoi_decay { (aoi.neg() / self.lambda().reshape([1, 1, a])).exp() } else { Tensor::ones([b, t, a], &device) };
-        let emb = self.embedding.val().reshape([1, 1, a, self.embed_dim()]).expand([b, t, a, self.embed_dim()]);
-        let x = Tensor::cat(vec![range.unsqueeze_dim::<4>(3), decay.clone().unsqueeze_dim::<4>(3), emb], 3); // [B, T, A, 2 + E]
+                                                   // exp(-tau / lambda_a): [B, T, A]
+        let decay = if self.use_aoi_decay {
+            (aoi.neg() / self.lambda().reshape([1, 1, a])).exp()
+        } else {
+            Tensor::ones([b, t, a], &device)
+        };
+        let emb = self
+            .embedding
+            .val()
+            .reshape([1, 1, a, self.embed_dim()])
+            .expand([b, t, a, self.embed_dim()]);
+        let x = Tensor::cat(
+            vec![
+                range.unsqueeze_dim::<4>(3),
+                decay.clone().unsqueeze_dim::<4>(3),
+                emb,
+            ],
+            3,
+        ); // [B, T, A, 2 + E]
         let h_anchor = self.anchor_encoder.forward(x); // [B, T, A, H]
-        // aggregation weight m~: [B, T, A]
-        let weight = if self.literal_weighting { mask.clone() * decay } else { avail * decay };
-        let num = (h_anchor * weight.clone().unsqueeze_dim::<4>(3)).sum_dim(2).reshape([b, t, self.hidden]);
+                                                       // aggregation weight m~: [B, T, A]
+        let weight = if self.literal_weighting {
+            mask.clone() * decay
+        } else {
+            avail * decay
+        };
+        let num = (h_anchor * weight.clone().unsqueeze_dim::<4>(3))
+            .sum_dim(2)
+            .reshape([b, t, self.hidden]);
         let den = weight.clone().sum_dim(2) + 1e-6; // [B, T, 1]
         let h_uwb = num / den; // [B, T, H]
         let q_raw = mask.mean_dim(2); // [B, T, 1]
@@ -144,15 +192,25 @@ impl AoiFusionNet {
         let alpha = if self.use_gate {
             let g = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q], 2);
             let alpha = sigmoid(self.gate.forward(g)); // [B, T, 1]
-            // alpha >= alpha_min when no anchor is ranged in the step
+                                                       // alpha >= alpha_min when no anchor is ranged in the step
             let no_uwb = q_raw.lower_elem(1e-6);
-            alpha.clone().mask_where(no_uwb, alpha.clamp_min(self.alpha_min))
+            alpha
+                .clone()
+                .mask_where(no_uwb, alpha.clamp_min(self.alpha_min))
         } else {
             Tensor::ones([b, t, 1], &device) * 0.5
         };
         let h_att = h_imu * alpha.clone() + h_uwb * (alpha.clone().neg() + 1.0);
         let f = self.head.forward(Tensor::cat(vec![h_rnn, h_att], 2)); // [B, T, 3]
-        let s = Tensor::<1>::from_floats([self.step_scale[0] as f32, self.step_scale[1] as f32, self.step_scale[2] as f32], &device).reshape([1, 1, 3]);
+        let s = Tensor::<1>::from_floats(
+            [
+                self.step_scale[0] as f32,
+                self.step_scale[1] as f32,
+                self.step_scale[2] as f32,
+            ],
+            &device,
+        )
+        .reshape([1, 1, 3]);
         // dp = s tanh(f / s)
         let dp = tanh(f / s.clone()) * s;
         Output { dp, alpha }

@@ -48,7 +48,19 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { window: 200, stride: 10, batch: 64, max_epochs: 200, patience: 20, lr: 3e-4, weight_decay: 1e-4, warmup_epochs: 5, huber_delta_m: [0.05, 1.0, 1.0], loss_weights: [0.1, 0.1], seed: 0 }
+        Self {
+            window: 200,
+            stride: 10,
+            batch: 64,
+            max_epochs: 200,
+            patience: 20,
+            lr: 3e-4,
+            weight_decay: 1e-4,
+            warmup_epochs: 5,
+            huber_delta_m: [0.05, 1.0, 1.0],
+            loss_weights: [0.1, 0.1],
+            seed: 0,
+        }
     }
 }
 
@@ -120,13 +132,21 @@ pub fn learning_rate(cfg: &TrainConfig, epoch: usize) -> f64 {
 }
 
 /// Validation loss and mean endpoint error over `starts`.
-fn validate(model: &AoiFusionNet, grid: &TimeGrid, norm: &Normalization, starts: &[usize], cfg: &TrainConfig, device: &Device) -> (f64, f64) {
+fn validate(
+    model: &AoiFusionNet,
+    grid: &TimeGrid,
+    norm: &Normalization,
+    starts: &[usize],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> (f64, f64) {
     let (mut loss, mut end, mut n) = (0.0, 0.0, 0.0);
     for chunk in starts.chunks(cfg.batch) {
         let batch = make_batch(grid, norm, chunk, cfg.window, device);
         let (dp, target) = forward_batch(model, batch);
         let [b, _, _] = dp.dims();
-        loss += composite_loss(dp.clone(), target.clone(), cfg).into_scalar::<f32>() as f64 * b as f64;
+        loss +=
+            composite_loss(dp.clone(), target.clone(), cfg).into_scalar::<f32>() as f64 * b as f64;
         let e = (dp.sum_dim(1) - target.sum_dim(1)).reshape([b, 3]);
         let norms = (e.clone() * e).sum_dim(1).sqrt();
         end += norms.sum().into_scalar::<f32>() as f64;
@@ -136,34 +156,67 @@ fn validate(model: &AoiFusionNet, grid: &TimeGrid, norm: &Normalization, starts:
 }
 
 /// Trains on the training part of `grid` and selects on its validation part.
-pub fn train(grid: &TimeGrid, split: &SequenceSplit, model_config: Option<ModelConfig>, cfg: &TrainConfig, progress: bool) -> Result<Trained, NnError> {
+pub fn train(
+    grid: &TimeGrid,
+    split: &SequenceSplit,
+    model_config: Option<ModelConfig>,
+    cfg: &TrainConfig,
+    progress: bool,
+) -> Result<Trained, NnError> {
     let norm = Normalization::fit(grid, split.train.clone())?;
     let train_starts = window_starts(grid, split.train.clone(), cfg.window, cfg.stride);
-    let mut val_starts = window_starts(grid, split.val.clone(), cfg.window, (cfg.window / 4).max(1));
+    let mut val_starts =
+        window_starts(grid, split.val.clone(), cfg.window, (cfg.window / 4).max(1));
     if train_starts.is_empty() {
-        return Err(NnError::Input(format!("the training part ({} steps) holds no window of {} steps with a reference", split.train.len(), cfg.window)));
+        return Err(NnError::Input(format!(
+            "the training part ({} steps) holds no window of {} steps with a reference",
+            split.train.len(),
+            cfg.window
+        )));
     }
     if val_starts.is_empty() {
         // a validation part shorter than a window: validate on its end-aligned window
-        if split.val.end > cfg.window && (split.val.end - cfg.window - 1..split.val.end).all(|k| grid.truth_m[k].is_some()) {
+        if split.val.end > cfg.window
+            && (split.val.end - cfg.window - 1..split.val.end).all(|k| grid.truth_m[k].is_some())
+        {
             val_starts.push(split.val.end - cfg.window - 1);
         } else {
-            return Err(NnError::Input("the validation part holds no window with a reference".into()));
+            return Err(NnError::Input(
+                "the validation part holds no window with a reference".into(),
+            ));
         }
     }
-    let mcfg = model_config.unwrap_or_else(|| ModelConfig::new(grid.anchor_ids.len(), norm.step_scale_m, norm.q_prior));
-    let mcfg = ModelConfig { anchors: grid.anchor_ids.len(), step_scale_m: norm.step_scale_m, q_prior: norm.q_prior, ..mcfg };
+    let mcfg = model_config.unwrap_or_else(|| {
+        ModelConfig::new(grid.anchor_ids.len(), norm.step_scale_m, norm.q_prior)
+    });
+    let mcfg = ModelConfig {
+        anchors: grid.anchor_ids.len(),
+        step_scale_m: norm.step_scale_m,
+        q_prior: norm.q_prior,
+        ..mcfg
+    };
     let device = Device::default().autodiff();
     device.seed(cfg.seed);
     let inner = device.clone().inner();
     let mut model = mcfg.init(&device);
-    let mut optim = AdamWConfig::new().with_weight_decay(cfg.weight_decay).init();
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(cfg.weight_decay)
+        .init();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut log = Vec::new();
     let mut best: Option<(f64, AoiFusionNet, usize)> = None;
     let start = Instant::now();
-    let bar = if progress { indicatif::ProgressBar::new(cfg.max_epochs as u64) } else { indicatif::ProgressBar::hidden() };
-    bar.set_style(indicatif::ProgressStyle::with_template("training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})").expect("valid template"));
+    let bar = if progress {
+        indicatif::ProgressBar::new(cfg.max_epochs as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})",
+        )
+        .expect("valid template"),
+    );
     for epoch in 0..cfg.max_epochs {
         let lr = learning_rate(cfg, epoch);
         let mut order = train_starts.clone();
@@ -180,8 +233,20 @@ pub fn train(grid: &TimeGrid, split: &SequenceSplit, model_config: Option<ModelC
         }
         let valid = model.valid();
         let (val_loss, val_end) = validate(&valid, grid, &norm, &val_starts, cfg, &inner);
-        log.push(EpochLog { epoch: epoch + 1, train_loss: sum / n.max(1.0), val_loss, val_endpoint_m: val_end, lr, elapsed_s: start.elapsed().as_secs_f64() });
-        bar.set_message(format!("train {:.4} val {:.4} endpoint {:.3} m", sum / n.max(1.0), val_loss, val_end));
+        log.push(EpochLog {
+            epoch: epoch + 1,
+            train_loss: sum / n.max(1.0),
+            val_loss,
+            val_endpoint_m: val_end,
+            lr,
+            elapsed_s: start.elapsed().as_secs_f64(),
+        });
+        bar.set_message(format!(
+            "train {:.4} val {:.4} endpoint {:.3} m",
+            sum / n.max(1.0),
+            val_loss,
+            val_end
+        ));
         bar.inc(1);
         let improved = best.as_ref().is_none_or(|(b, _, _)| val_end < *b);
         if improved {
@@ -192,34 +257,74 @@ pub fn train(grid: &TimeGrid, split: &SequenceSplit, model_config: Option<ModelC
     }
     bar.finish_and_clear();
     let (_, model, best_epoch) = best.expect("at least one epoch");
-    Ok(Trained { model, model_config: mcfg, normalization: norm, train_config: *cfg, log, best_epoch })
+    Ok(Trained {
+        model,
+        model_config: mcfg,
+        normalization: norm,
+        train_config: *cfg,
+        log,
+        best_epoch,
+    })
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> NnError {
-    NnError::Io { path: path.display().to_string(), message: e.to_string() }
+    NnError::Io {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    }
 }
 
 /// Writes `dir/model.bpk` (weights), `config.json`, `normalization.json`, `training_log.csv`.
 pub fn save(trained: &Trained, dir: &Path) -> Result<(), NnError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     let cfg = serde_json::json!({ "model": trained.model_config, "training": trained.train_config, "best_epoch": trained.best_epoch });
-    std::fs::write(dir.join("config.json"), serde_json::to_string_pretty(&cfg).expect("serializable") + "\n").map_err(|e| io_err(dir, e))?;
-    std::fs::write(dir.join("normalization.json"), serde_json::to_string_pretty(&trained.normalization).expect("serializable") + "\n").map_err(|e| io_err(dir, e))?;
+    std::fs::write(
+        dir.join("config.json"),
+        serde_json::to_string_pretty(&cfg).expect("serializable") + "\n",
+    )
+    .map_err(|e| io_err(dir, e))?;
+    std::fs::write(
+        dir.join("normalization.json"),
+        serde_json::to_string_pretty(&trained.normalization).expect("serializable") + "\n",
+    )
+    .map_err(|e| io_err(dir, e))?;
     let mut w = std::fs::File::create(dir.join("training_log.csv")).map_err(|e| io_err(dir, e))?;
-    writeln!(w, "epoch,train_loss,val_loss,val_endpoint_m,lr,elapsed_s").map_err(|e| io_err(dir, e))?;
+    writeln!(w, "epoch,train_loss,val_loss,val_endpoint_m,lr,elapsed_s")
+        .map_err(|e| io_err(dir, e))?;
     for l in &trained.log {
-        writeln!(w, "{},{},{},{},{},{}", l.epoch, l.train_loss, l.val_loss, l.val_endpoint_m, l.lr, l.elapsed_s).map_err(|e| io_err(dir, e))?;
+        writeln!(
+            w,
+            "{},{},{},{},{},{}",
+            l.epoch, l.train_loss, l.val_loss, l.val_endpoint_m, l.lr, l.elapsed_s
+        )
+        .map_err(|e| io_err(dir, e))?;
     }
-    trained.model.clone().into_record().save(dir.join("model.bpk")).map_err(|e| io_err(&dir.join("model.bpk"), e))
+    trained
+        .model
+        .clone()
+        .into_record()
+        .save(dir.join("model.bpk"))
+        .map_err(|e| io_err(&dir.join("model.bpk"), e))
 }
 
 /// Loads a model folder written by [`save`] onto the CPU device.
 pub fn load(dir: &Path) -> Result<(AoiFusionNet, Normalization, ModelConfig), NnError> {
-    let read = |name: &str| std::fs::read_to_string(dir.join(name)).map_err(|e| io_err(&dir.join(name), format!("{e} (is this a model folder written by `aoifusion train`?)")));
-    let cfg: serde_json::Value = serde_json::from_str(&read("config.json")?).map_err(|e| io_err(&dir.join("config.json"), e))?;
-    let mcfg: ModelConfig = serde_json::from_value(cfg["model"].clone()).map_err(|e| io_err(&dir.join("config.json"), e))?;
-    let norm: Normalization = serde_json::from_str(&read("normalization.json")?).map_err(|e| io_err(&dir.join("normalization.json"), e))?;
-    let record = ModuleRecord::load(dir.join("model.bpk")).map_err(|e| io_err(&dir.join("model.bpk"), e))?;
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).map_err(|e| {
+            io_err(
+                &dir.join(name),
+                format!("{e} (is this a model folder written by `aoifusion train`?)"),
+            )
+        })
+    };
+    let cfg: serde_json::Value = serde_json::from_str(&read("config.json")?)
+        .map_err(|e| io_err(&dir.join("config.json"), e))?;
+    let mcfg: ModelConfig = serde_json::from_value(cfg["model"].clone())
+        .map_err(|e| io_err(&dir.join("config.json"), e))?;
+    let norm: Normalization = serde_json::from_str(&read("normalization.json")?)
+        .map_err(|e| io_err(&dir.join("normalization.json"), e))?;
+    let record =
+        ModuleRecord::load(dir.join("model.bpk")).map_err(|e| io_err(&dir.join("model.bpk"), e))?;
     let model = mcfg.init(&Device::default()).load_record(record);
     Ok((model, norm, mcfg))
 }

@@ -9,7 +9,10 @@ use burn::prelude::*;
 use burn::tensor::{Distribution, TensorData};
 
 fn small(anchors: usize) -> ModelConfig {
-    ModelConfig { hidden: 16, ..ModelConfig::new(anchors, [0.5, 0.5, 0.5], 0.5) }
+    ModelConfig {
+        hidden: 16,
+        ..ModelConfig::new(anchors, [0.5, 0.5, 0.5], 0.5)
+    }
 }
 
 fn inputs(b: usize, t: usize, a: usize, device: &Device) -> [Tensor<3>; 5] {
@@ -52,12 +55,26 @@ fn a_fully_masked_anchor_changes_nothing() {
     }
     let mask = Tensor::<3>::from_data(TensorData::new(m, [1, 9, 4]), &device);
     let avail = Tensor::<3>::from_data(TensorData::new(av, [1, 9, 4]), &device);
-    let a = model.forward(imu.clone(), range.clone(), aoi.clone(), mask.clone(), avail.clone());
+    let a = model.forward(
+        imu.clone(),
+        range.clone(),
+        aoi.clone(),
+        mask.clone(),
+        avail.clone(),
+    );
     // change anchor 2's range and age arbitrarily
     let noise = Tensor::<3>::random([1, 9, 4], Distribution::Normal(0.0, 5.0), &device);
-    let sel: Vec<f32> = (0..36).map(|i| if i % 4 == 2 { 1.0 } else { 0.0 }).collect();
+    let sel: Vec<f32> = (0..36)
+        .map(|i| if i % 4 == 2 { 1.0 } else { 0.0 })
+        .collect();
     let sel = Tensor::<3>::from_data(TensorData::new(sel, [1, 9, 4]), &device);
-    let b = model.forward(imu, range + noise.clone() * sel.clone(), aoi + noise.abs() * sel, mask, avail);
+    let b = model.forward(
+        imu,
+        range + noise.clone() * sel.clone(),
+        aoi + noise.abs() * sel,
+        mask,
+        avail,
+    );
     for (x, y) in to_vec(a.dp).iter().zip(to_vec(b.dp)) {
         assert!((x - y).abs() < 1e-5, "{x} vs {y}");
     }
@@ -75,7 +92,9 @@ fn aoi_decay_falls_with_age_and_alpha_min_holds_without_ranges() {
     let [imu, range, aoi, _, avail] = inputs(2, 5, 3, &device);
     let mask = Tensor::zeros([2, 5, 3], &device);
     let out = model.forward(imu, range, aoi, mask, avail);
-    assert!(to_vec(out.alpha).iter().all(|&a| a as f64 >= cfg.alpha_min - 1e-6));
+    assert!(to_vec(out.alpha)
+        .iter()
+        .all(|&a| a as f64 >= cfg.alpha_min - 1e-6));
 }
 
 #[test]
@@ -83,18 +102,51 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 3).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
-    let cfg = TrainConfig { window: 40, stride: 40, batch: 16, max_epochs: 6, patience: 10, warmup_epochs: 1, lr: 3e-3, ..Default::default() };
-    let trained = train(&prep.grid, &prep.split, Some(small(rec.anchors.len())), &cfg, false).unwrap();
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 40,
+        batch: 16,
+        max_epochs: 6,
+        patience: 10,
+        warmup_epochs: 1,
+        lr: 3e-3,
+        ..Default::default()
+    };
+    let trained = train(
+        &prep.grid,
+        &prep.split,
+        Some(small(rec.anchors.len())),
+        &cfg,
+        false,
+    )
+    .unwrap();
     let first = trained.log.first().unwrap().val_loss;
-    let best = trained.log.iter().map(|l| l.val_loss).fold(f64::INFINITY, f64::min);
+    let best = trained
+        .log
+        .iter()
+        .map(|l| l.val_loss)
+        .fold(f64::INFINITY, f64::min);
     assert!(best < first, "validation loss {first} -> best {best}");
     let dir = tempfile::tempdir().unwrap();
     save(&trained, dir.path()).unwrap();
-    for f in ["model.bpk", "config.json", "normalization.json", "training_log.csv"] {
+    for f in [
+        "model.bpk",
+        "config.json",
+        "normalization.json",
+        "training_log.csv",
+    ] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
     let (loaded, norm, _) = load(dir.path()).unwrap();
-    let a = predict(&trained.model, &trained.normalization, &prep.grid, prep.split.test.clone(), 40, "m").unwrap();
+    let a = predict(
+        &trained.model,
+        &trained.normalization,
+        &prep.grid,
+        prep.split.test.clone(),
+        40,
+        "m",
+    )
+    .unwrap();
     let b = predict(&loaded, &norm, &prep.grid, prep.split.test.clone(), 40, "m").unwrap();
     assert_eq!(a.estimate.pos_m, b.estimate.pos_m);
     // a grid with other anchors is refused

@@ -39,7 +39,12 @@ fn euler_final(t_s: &[f64], acc: impl Fn(usize) -> Vec3, v0: Vec3, x0: Vec3) -> 
 
 /// Fits a0, a1 over samples `t_s`, `acc_n_mps2` (local frame) that start at rest at `x0_m`
 /// (v = 0) and should end at rest at `x_ref_m`: the paper's form.
-pub fn optimize_accel_bias(t_s: &[f64], acc_n_mps2: &[Vec3], x0_m: Vec3, x_ref_m: Vec3) -> Result<AccelBiasFit, PreprocessError> {
+pub fn optimize_accel_bias(
+    t_s: &[f64],
+    acc_n_mps2: &[Vec3],
+    x0_m: Vec3,
+    x_ref_m: Vec3,
+) -> Result<AccelBiasFit, PreprocessError> {
     let last = t_s.len().saturating_sub(1);
     optimize_accel_bias_displacement(t_s, acc_n_mps2, &[0], &[last], x_ref_m - x0_m)
 }
@@ -47,12 +52,22 @@ pub fn optimize_accel_bias(t_s: &[f64], acc_n_mps2: &[Vec3], x0_m: Vec3, x_ref_m
 /// The general form: starts at rest, ends at rest, and the mean position over the samples
 /// `late` minus the mean over `early` must equal `displacement_m` (e.g. from UWB fixes,
 /// which need not fall on the rests). Minimizes |v_final|^2 + |disp - displacement|^2.
-pub fn optimize_accel_bias_displacement(t_s: &[f64], acc_n_mps2: &[Vec3], early: &[usize], late: &[usize], displacement_m: Vec3) -> Result<AccelBiasFit, PreprocessError> {
+pub fn optimize_accel_bias_displacement(
+    t_s: &[f64],
+    acc_n_mps2: &[Vec3],
+    early: &[usize],
+    late: &[usize],
+    displacement_m: Vec3,
+) -> Result<AccelBiasFit, PreprocessError> {
     if t_s.len() < 3 || t_s.len() != acc_n_mps2.len() {
-        return Err(PreprocessError::InvalidParameter("the bias optimization needs at least 3 samples with one acceleration each".into()));
+        return Err(PreprocessError::InvalidParameter(
+            "the bias optimization needs at least 3 samples with one acceleration each".into(),
+        ));
     }
     if early.is_empty() || late.is_empty() || early.iter().chain(late).any(|&i| i >= t_s.len()) {
-        return Err(PreprocessError::InvalidParameter("the bias optimization needs sample indices inside the window".into()));
+        return Err(PreprocessError::InvalidParameter(
+            "the bias optimization needs sample indices inside the window".into(),
+        ));
     }
     let t0 = t_s[0];
     let base = euler_path(t_s, |k| acc_n_mps2[k]);
@@ -68,13 +83,19 @@ pub fn optimize_accel_bias_displacement(t_s: &[f64], acc_n_mps2: &[Vec3], early:
     for i in 0..3 {
         let det = v1[i] * x2[i] - v2[i] * x1[i];
         if det.abs() < 1e-12 {
-            return Err(PreprocessError::Singular("the acceleration bias optimization"));
+            return Err(PreprocessError::Singular(
+                "the acceleration bias optimization",
+            ));
         }
         let (r1, r2) = (-vb[i], displacement_m[i] - xb[i]);
         a0[i] = (r1 * x2[i] - v2[i] * r2) / det;
         a1[i] = (v1[i] * r2 - x1[i] * r1) / det;
     }
-    Ok(AccelBiasFit { a0_mps2: a0, a1_mps3: a1, t0_s: t0 })
+    Ok(AccelBiasFit {
+        a0_mps2: a0,
+        a1_mps3: a1,
+        t0_s: t0,
+    })
 }
 
 /// Positions at every sample (from 0, at rest) and the final velocity of explicit Euler
@@ -105,20 +126,45 @@ mod tests {
         // true motion: raised-cosine velocity bump from rest to rest, 60 m along x in 20 s
         let n = 8001;
         let t: Vec<f64> = (0..n).map(|k| k as f64 * 20.0 / (n - 1) as f64).collect();
-        let acc_true: Vec<Vec3> = t.iter().map(|&t| Vec3::new(3.0 * std::f64::consts::PI / 20.0 * 2.0 * (2.0 * std::f64::consts::PI * t / 20.0).sin() / 2.0, 0.0, 0.0)).collect();
+        let acc_true: Vec<Vec3> = t
+            .iter()
+            .map(|&t| {
+                Vec3::new(
+                    3.0 * std::f64::consts::PI / 20.0
+                        * 2.0
+                        * (2.0 * std::f64::consts::PI * t / 20.0).sin()
+                        / 2.0,
+                    0.0,
+                    0.0,
+                )
+            })
+            .collect();
         let (v_end, x_end) = euler_final(&t, |k| acc_true[k], Vec3::zeros(), Vec3::zeros());
-        let (a0, a1) = (Vec3::new(0.03, -0.02, 0.01), Vec3::new(-0.001, 0.0005, 0.002));
-        let measured: Vec<Vec3> = t.iter().zip(&acc_true).map(|(&t, a)| a - a0 - a1 * t).collect();
+        let (a0, a1) = (
+            Vec3::new(0.03, -0.02, 0.01),
+            Vec3::new(-0.001, 0.0005, 0.002),
+        );
+        let measured: Vec<Vec3> = t
+            .iter()
+            .zip(&acc_true)
+            .map(|(&t, a)| a - a0 - a1 * t)
+            .collect();
         // reference end = where the true (Euler) integration ends
         let fit = optimize_accel_bias(&t, &measured, Vec3::zeros(), x_end).unwrap();
         assert!((fit.a0_mps2 - a0).norm() < 1e-9, "{}", fit.a0_mps2);
         assert!((fit.a1_mps3 - a1).norm() < 1e-10, "{}", fit.a1_mps3);
-        let (v, x) = euler_final(&t, |k| fit.apply(t[k], measured[k]), Vec3::zeros(), Vec3::zeros());
+        let (v, x) = euler_final(
+            &t,
+            |k| fit.apply(t[k], measured[k]),
+            Vec3::zeros(),
+            Vec3::zeros(),
+        );
         assert!((v - v_end).norm() < 1e-9 && (x - x_end).norm() < 1e-8);
         // the displacement form with a mid-window pair of samples recovers it too
         let (_, x_mid) = euler_final(&t[..=6000], |k| acc_true[k], Vec3::zeros(), Vec3::zeros());
         let (_, x_q) = euler_final(&t[..=2000], |k| acc_true[k], Vec3::zeros(), Vec3::zeros());
-        let fit = optimize_accel_bias_displacement(&t, &measured, &[2000], &[6000], x_mid - x_q).unwrap();
+        let fit =
+            optimize_accel_bias_displacement(&t, &measured, &[2000], &[6000], x_mid - x_q).unwrap();
         assert!((fit.a0_mps2 - a0).norm() < 1e-8 && (fit.a1_mps3 - a1).norm() < 1e-9);
     }
 }

@@ -70,12 +70,17 @@ impl TimeGrid {
     /// Builds the grid over the recording's sensor span from its UWB ranges and reference.
     pub fn from_recording(rec: &Recording, cfg: GridConfig) -> Result<Self, PreprocessError> {
         if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0) {
-            return Err(PreprocessError::InvalidParameter(format!("grid rate {} Hz must be > 0", cfg.rate_hz)));
+            return Err(PreprocessError::InvalidParameter(format!(
+                "grid rate {} Hz must be > 0",
+                cfg.rate_hz
+            )));
         }
         if rec.uwb.is_empty() {
             return Err(PreprocessError::Missing("UWB ranges"));
         }
-        let (start, end) = rec.sensor_span_s().ok_or(PreprocessError::Missing("sensor samples"))?;
+        let (start, end) = rec
+            .sensor_span_s()
+            .ok_or(PreprocessError::Missing("sensor samples"))?;
         let dt = 1.0 / cfg.rate_hz;
         // the tolerance keeps an end exactly on a step (up to rounding) from adding a step
         let n = ((end - start) / dt - 1e-9).ceil().max(0.0) as usize + 1;
@@ -84,14 +89,32 @@ impl TimeGrid {
         let mut sum = vec![vec![0.0; na]; n];
         let mut count = vec![vec![0u32; na]; n];
         for r in &rec.uwb {
-            let Some(a) = rec.anchor_index(r.anchor_id) else { continue };
+            let Some(a) = rec.anchor_index(r.anchor_id) else {
+                continue;
+            };
             let k = step_of(r.t_s, start, dt, n);
             sum[k][a] += r.range_m;
             count[k][a] += 1;
         }
-        let merged_ranges = count.iter().flatten().map(|&c| c.saturating_sub(1) as usize).sum();
-        let range_m: Vec<Vec<f64>> = sum.iter().zip(&count).map(|(s, c)| s.iter().zip(c).map(|(&s, &c)| if c > 0 { s / c as f64 } else { f64::NAN }).collect()).collect();
-        let mask: Vec<Vec<bool>> = count.iter().map(|c| c.iter().map(|&c| c > 0).collect()).collect();
+        let merged_ranges = count
+            .iter()
+            .flatten()
+            .map(|&c| c.saturating_sub(1) as usize)
+            .sum();
+        let range_m: Vec<Vec<f64>> = sum
+            .iter()
+            .zip(&count)
+            .map(|(s, c)| {
+                s.iter()
+                    .zip(c)
+                    .map(|(&s, &c)| if c > 0 { s / c as f64 } else { f64::NAN })
+                    .collect()
+            })
+            .collect();
+        let mask: Vec<Vec<bool>> = count
+            .iter()
+            .map(|c| c.iter().map(|&c| c > 0).collect())
+            .collect();
         let (aoi_steps, held_range_m) = causal_fill(&range_m, &mask);
         let truth = rec.truth_trajectory();
         let truth_m = t_s.iter().map(|&t| truth.interpolate(t)).collect();
@@ -122,7 +145,10 @@ impl TimeGrid {
 
     /// Number of anchors ranged in each step.
     pub fn visible_count(&self) -> Vec<usize> {
-        self.mask.iter().map(|m| m.iter().filter(|&&b| b).count()).collect()
+        self.mask
+            .iter()
+            .map(|m| m.iter().filter(|&&b| b).count())
+            .collect()
     }
 
     /// Held value is available (anchor observed at or before the step). `[step][anchor]`.
@@ -147,11 +173,21 @@ impl TimeGrid {
         }
         // a step without IMU samples (a logging gap) holds the previous step's features
         let mut steps = Vec::with_capacity(n);
-        let mut last = ImuStep { acc_n_mps2: Vec3::zeros(), accel_b_mps2: Vec3::zeros(), gyro_b_radps: Vec3::zeros(), samples: 0 };
+        let mut last = ImuStep {
+            acc_n_mps2: Vec3::zeros(),
+            accel_b_mps2: Vec3::zeros(),
+            gyro_b_radps: Vec3::zeros(),
+            samples: 0,
+        };
         for (a, b, g, c) in acc {
             if c > 0 {
                 let c_f = c as f64;
-                last = ImuStep { acc_n_mps2: a / c_f, accel_b_mps2: b / c_f, gyro_b_radps: g / c_f, samples: c };
+                last = ImuStep {
+                    acc_n_mps2: a / c_f,
+                    accel_b_mps2: b / c_f,
+                    gyro_b_radps: g / c_f,
+                    samples: c,
+                };
                 steps.push(last);
             } else {
                 steps.push(ImuStep { samples: 0, ..last });
@@ -198,19 +234,61 @@ mod tests {
 
     fn recording(uwb: Vec<RangeSample>) -> Recording {
         Recording {
-            meta: RecordingMeta { name: "t".into(), frame: "local-enu".into(), origin_lla: None, rates: SensorRates { uwb_hz: 10.0, imu_hz: 0.0, truth_hz: 1.0 }, units: Units::default(), has_imu: false, imu_yaw0_rad: None, source: String::new(), scoring: None },
-            anchors: vec![Anchor { id: 7, pos_m: Vec3::zeros() }, Anchor { id: 9, pos_m: Vec3::x() }],
+            meta: RecordingMeta {
+                name: "t".into(),
+                frame: "local-enu".into(),
+                origin_lla: None,
+                rates: SensorRates {
+                    uwb_hz: 10.0,
+                    imu_hz: 0.0,
+                    truth_hz: 1.0,
+                },
+                units: Units::default(),
+                has_imu: false,
+                imu_yaw0_rad: None,
+                source: String::new(),
+                scoring: None,
+            },
+            anchors: vec![
+                Anchor {
+                    id: 7,
+                    pos_m: Vec3::zeros(),
+                },
+                Anchor {
+                    id: 9,
+                    pos_m: Vec3::x(),
+                },
+            ],
             uwb,
             imu: vec![],
-            truth: vec![TruthSample { t_s: 0.0, pos_m: Vec3::zeros() }, TruthSample { t_s: 1.0, pos_m: Vec3::new(1.0, 0.0, 0.0) }],
+            truth: vec![
+                TruthSample {
+                    t_s: 0.0,
+                    pos_m: Vec3::zeros(),
+                },
+                TruthSample {
+                    t_s: 1.0,
+                    pos_m: Vec3::new(1.0, 0.0, 0.0),
+                },
+            ],
         }
     }
 
     #[test]
     fn aoi_counts_steps_since_last_range_and_fill_is_causal() {
-        let r = |t: f64, a: u32, d: f64| RangeSample { t_s: t, anchor_id: a, range_m: d, raw: None };
+        let r = |t: f64, a: u32, d: f64| RangeSample {
+            t_s: t,
+            anchor_id: a,
+            range_m: d,
+            raw: None,
+        };
         // anchor 7 at steps 0 and 3, anchor 9 first at step 2; 10 Hz grid from t = 0
-        let rec = recording(vec![r(0.0, 7, 1.0), r(0.2, 9, 5.0), r(0.3, 7, 2.0), r(0.6, 9, 6.0)]);
+        let rec = recording(vec![
+            r(0.0, 7, 1.0),
+            r(0.2, 9, 5.0),
+            r(0.3, 7, 2.0),
+            r(0.6, 9, 6.0),
+        ]);
         let g = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 10.0 }).unwrap();
         assert_eq!(g.len(), 7);
         let aoi7: Vec<u32> = g.aoi_steps.iter().map(|a| a[0]).collect();
@@ -226,7 +304,12 @@ mod tests {
 
     #[test]
     fn two_ranges_in_one_step_are_averaged_and_counted() {
-        let r = |t: f64, d: f64| RangeSample { t_s: t, anchor_id: 7, range_m: d, raw: None };
+        let r = |t: f64, d: f64| RangeSample {
+            t_s: t,
+            anchor_id: 7,
+            range_m: d,
+            raw: None,
+        };
         let rec = recording(vec![r(0.0, 1.0), r(0.11, 2.0), r(0.15, 4.0)]);
         let g = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 10.0 }).unwrap();
         assert_eq!(g.range_m[2][0], 3.0);

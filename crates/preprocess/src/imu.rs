@@ -24,7 +24,12 @@ pub struct RestDetector {
 
 impl Default for RestDetector {
     fn default() -> Self {
-        Self { window_s: 0.5, max_accel_shift_mps2: 0.05, max_gyro_shift_radps: 0.01, min_rest_s: 1.0 }
+        Self {
+            window_s: 0.5,
+            max_accel_shift_mps2: 0.05,
+            max_gyro_shift_radps: 0.01,
+            min_rest_s: 1.0,
+        }
     }
 }
 
@@ -37,7 +42,11 @@ impl RestDetector {
 
     /// Number of trailing samples of `imu` that are at rest (0 if shorter than `min_rest_s`).
     pub fn trailing_rest(&self, imu: &[ImuSample]) -> usize {
-        let rev: Vec<ImuSample> = imu.iter().rev().map(|s| ImuSample { t_s: -s.t_s, ..*s }).collect();
+        let rev: Vec<ImuSample> = imu
+            .iter()
+            .rev()
+            .map(|s| ImuSample { t_s: -s.t_s, ..*s })
+            .collect();
         let windows = self.windows(rev.iter());
         self.rest_len(&rev, &windows)
     }
@@ -60,10 +69,14 @@ impl RestDetector {
     }
 
     fn rest_len(&self, imu: &[ImuSample], windows: &[(usize, Vec3, Vec3)]) -> usize {
-        let Some(&(_, a0, g0)) = windows.first() else { return 0 };
+        let Some(&(_, a0, g0)) = windows.first() else {
+            return 0;
+        };
         let mut end = 0;
         for &(idx, a, g) in windows {
-            if (a - a0).norm() > self.max_accel_shift_mps2 || (g - g0).norm() > self.max_gyro_shift_radps {
+            if (a - a0).norm() > self.max_accel_shift_mps2
+                || (g - g0).norm() > self.max_gyro_shift_radps
+            {
                 break;
             }
             end = idx;
@@ -98,13 +111,21 @@ pub struct ImuCalibration {
 /// Calibrates from the leading rest: gyro bias = mean rate; roll and pitch from the mean
 /// specific force; yaw given (`yaw0_rad`, rad from east towards north); the accelerometer
 /// bias along gravity makes |f| = g at rest.
-pub fn calibrate(imu: &[ImuSample], yaw0_rad: f64, rest: &RestDetector) -> Result<ImuCalibration, PreprocessError> {
+pub fn calibrate(
+    imu: &[ImuSample],
+    yaw0_rad: f64,
+    rest: &RestDetector,
+) -> Result<ImuCalibration, PreprocessError> {
     if imu.is_empty() {
         return Err(PreprocessError::Missing("IMU samples"));
     }
     let n = rest.leading_rest(imu);
     if n == 0 {
-        return Err(PreprocessError::NoRest { which: "start", min_s: rest.min_rest_s, purpose: "the static IMU calibration" });
+        return Err(PreprocessError::NoRest {
+            which: "start",
+            min_s: rest.min_rest_s,
+            purpose: "the static IMU calibration",
+        });
     }
     let f_mean = imu[..n].iter().map(|s| s.accel_b_mps2).sum::<Vec3>() / n as f64;
     let w_mean = imu[..n].iter().map(|s| s.gyro_b_radps).sum::<Vec3>() / n as f64;
@@ -112,7 +133,13 @@ pub fn calibrate(imu: &[ImuSample], yaw0_rad: f64, rest: &RestDetector) -> Resul
     let pitch = (-f_mean.x).atan2((f_mean.y * f_mean.y + f_mean.z * f_mean.z).sqrt());
     let rot_nb0 = Rotation3::from_euler_angles(roll, pitch, yaw0_rad).into_inner();
     let accel_bias_b_mps2 = f_mean - f_mean.normalize() * GRAVITY_MPS2;
-    Ok(ImuCalibration { gyro_bias_b_radps: w_mean, accel_bias_b_mps2, rot_nb0, rest_samples: n, rest_end_s: imu[n - 1].t_s })
+    Ok(ImuCalibration {
+        gyro_bias_b_radps: w_mean,
+        accel_bias_b_mps2,
+        rot_nb0,
+        rest_samples: n,
+        rest_end_s: imu[n - 1].t_s,
+    })
 }
 
 /// One strapdown output sample.
@@ -145,7 +172,15 @@ pub fn strapdown(imu: &[ImuSample], cal: &ImuCalibration) -> Vec<NavSample> {
         let f_b = s.accel_b_mps2 - cal.accel_bias_b_mps2;
         let w_b = s.gyro_b_radps - cal.gyro_bias_b_radps;
         let acc_n = rot * f_b - g_n;
-        out.push(NavSample { t_s: s.t_s, acc_n_mps2: acc_n, accel_b_mps2: f_b, gyro_b_radps: w_b, vel_n_mps: v, pos_n_m: p, rot_nb: rot });
+        out.push(NavSample {
+            t_s: s.t_s,
+            acc_n_mps2: acc_n,
+            accel_b_mps2: f_b,
+            gyro_b_radps: w_b,
+            vel_n_mps: v,
+            pos_n_m: p,
+            rot_nb: rot,
+        });
         if let Some(next) = imu.get(k + 1) {
             let dt = next.t_s - s.t_s;
             p += v * dt;
@@ -176,7 +211,13 @@ mod tests {
         // 2 s at rest, body rolled 10 degrees, gyro bias 0.01 rad/s, accel bias on z 0.1
         let rot = Rotation3::from_euler_angles(0.17, -0.05, 0.3).into_inner();
         let f = rot.transpose() * Vec3::new(0.0, 0.0, GRAVITY_MPS2);
-        let imu: Vec<ImuSample> = (0..800).map(|k| ImuSample { t_s: k as f64 / 400.0, accel_b_mps2: f * 1.01, gyro_b_radps: Vec3::new(0.01, 0.0, -0.02) }).collect();
+        let imu: Vec<ImuSample> = (0..800)
+            .map(|k| ImuSample {
+                t_s: k as f64 / 400.0,
+                accel_b_mps2: f * 1.01,
+                gyro_b_radps: Vec3::new(0.01, 0.0, -0.02),
+            })
+            .collect();
         let cal = calibrate(&imu, 0.3, &RestDetector::default()).unwrap();
         assert!((cal.rot_nb0 - rot).norm() < 1e-9, "{}", cal.rot_nb0 - rot);
         let nav = strapdown(&imu, &cal);
@@ -188,7 +229,16 @@ mod tests {
     fn procrustes_recovers_a_rotation() {
         let a = vec![Vec3::new(1.0, 0.0, 0.0), Vec3::new(2.0, 1.0, 0.0)];
         let th: f64 = 0.4;
-        let b: Vec<Vec3> = a.iter().map(|v| Vec3::new(th.cos() * v.x - th.sin() * v.y, th.sin() * v.x + th.cos() * v.y, 0.0)).collect();
+        let b: Vec<Vec3> = a
+            .iter()
+            .map(|v| {
+                Vec3::new(
+                    th.cos() * v.x - th.sin() * v.y,
+                    th.sin() * v.x + th.cos() * v.y,
+                    0.0,
+                )
+            })
+            .collect();
         assert!((yaw_alignment_rad(&a, &b) - th).abs() < 1e-12);
     }
 }

@@ -20,7 +20,11 @@ pub enum PreprocessError {
     Missing(&'static str),
     /// No rest period was found where one is required.
     #[error("no rest period of at least {min_s} s at the {which} of the IMU data (needed for {purpose})")]
-    NoRest { which: &'static str, min_s: f64, purpose: &'static str },
+    NoRest {
+        which: &'static str,
+        min_s: f64,
+        purpose: &'static str,
+    },
     /// A parameter is out of range.
     #[error("{0}")]
     InvalidParameter(String),

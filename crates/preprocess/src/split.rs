@@ -16,7 +16,10 @@ pub struct SplitFractions {
 
 impl Default for SplitFractions {
     fn default() -> Self {
-        Self { train: 0.70, val: 0.15 }
+        Self {
+            train: 0.70,
+            val: 0.15,
+        }
     }
 }
 
@@ -35,11 +38,18 @@ impl SequenceSplit {
     /// Splits `n_steps` contiguous steps by `f`.
     pub fn new(n_steps: usize, f: SplitFractions) -> Result<Self, PreprocessError> {
         if !(f.train > 0.0 && f.val >= 0.0 && f.train + f.val < 1.0) {
-            return Err(PreprocessError::InvalidParameter(format!("split fractions train {} and val {} must be > 0, >= 0 and sum below 1", f.train, f.val)));
+            return Err(PreprocessError::InvalidParameter(format!(
+                "split fractions train {} and val {} must be > 0, >= 0 and sum below 1",
+                f.train, f.val
+            )));
         }
         let a = (n_steps as f64 * f.train).round() as usize;
         let b = (n_steps as f64 * (f.train + f.val)).round() as usize;
-        Ok(Self { train: 0..a, val: a..b, test: b..n_steps })
+        Ok(Self {
+            train: 0..a,
+            val: a..b,
+            test: b..n_steps,
+        })
     }
 }
 
@@ -53,6 +63,13 @@ mod tests {
         assert_eq!(s.train, 0..700);
         assert_eq!(s.val, 700..850);
         assert_eq!(s.test, 850..1000);
-        assert!(SequenceSplit::new(10, SplitFractions { train: 0.9, val: 0.2 }).is_err());
+        assert!(SequenceSplit::new(
+            10,
+            SplitFractions {
+                train: 0.9,
+                val: 0.2
+            }
+        )
+        .is_err());
     }
 }

@@ -34,21 +34,40 @@ mod tests {
     fn alt_ds_is_exact_without_drift_and_robust_with_it() {
         let tof = 100.0 / SPEED_OF_LIGHT_MPS;
         let reply = 3e-4;
-        let raw = TwrRaw { ra_s: 2.0 * tof + reply, rb_s: 2.0 * tof + reply, da_s: reply, db_s: reply };
+        let raw = TwrRaw {
+            ra_s: 2.0 * tof + reply,
+            rb_s: 2.0 * tof + reply,
+            da_s: reply,
+            db_s: reply,
+        };
         assert!((alt_ds_tof_s(&raw) - tof).abs() < 1e-15);
         assert!((alt_ds_tof_paper_s(&raw) - tof).abs() < 1e-15);
         // 20 ppm on one clock: single-sided would be off by reply * 20e-6 / 2 * c = 0.9 m
         let (ea, eb) = (20e-6, -5e-6);
-        let raw = TwrRaw { ra_s: (2.0 * tof + reply) * (1.0 + ea), rb_s: (2.0 * tof + reply) * (1.0 + eb), da_s: reply * (1.0 + ea), db_s: reply * (1.0 + eb) };
+        let raw = TwrRaw {
+            ra_s: (2.0 * tof + reply) * (1.0 + ea),
+            rb_s: (2.0 * tof + reply) * (1.0 + eb),
+            da_s: reply * (1.0 + ea),
+            db_s: reply * (1.0 + eb),
+        };
         let d = alt_ds_tof_s(&raw) * SPEED_OF_LIGHT_MPS;
         assert!((d - 100.0).abs() < 0.01, "{d}");
         let ss = ss_tof_s(raw.ra_s, raw.db_s, 0.0) * SPEED_OF_LIGHT_MPS;
-        assert!((ss - 100.0).abs() > 0.5, "single-sided should suffer from drift: {ss}");
+        assert!(
+            (ss - 100.0).abs() > 0.5,
+            "single-sided should suffer from drift: {ss}"
+        );
     }
 
     #[test]
     fn interval_handles_wrap() {
-        assert_eq!(dw1000_interval_ticks(-1554404436.0, -1482294179.0), 72110257.0);
-        assert_eq!(dw1000_interval_ticks(2_147_483_000.0, -2_147_483_000.0), 1296.0);
+        assert_eq!(
+            dw1000_interval_ticks(-1554404436.0, -1482294179.0),
+            72110257.0
+        );
+        assert_eq!(
+            dw1000_interval_ticks(2_147_483_000.0, -2_147_483_000.0),
+            1296.0
+        );
     }
 }

@@ -8,14 +8,22 @@ use aoifusion_preprocess::twr::ss_twr_distance_m;
 
 /// The shared data folder: `AOIFUSION_DATA`, or `../shared/data` beside the repository.
 fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("AOIFUSION_DATA").map(PathBuf::from).unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    dir.join("hanyang-outdoor/Static_measurements").is_dir().then_some(dir)
+    let dir = std::env::var_os("AOIFUSION_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
+    dir.join("hanyang-outdoor/Static_measurements")
+        .is_dir()
+        .then_some(dir)
 }
 
 fn static_files(root: &std::path::Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     for cond in ["LOS", "NLOS"] {
-        let Ok(heights) = std::fs::read_dir(root.join("hanyang-outdoor/Static_measurements").join(cond)) else { continue };
+        let Ok(heights) =
+            std::fs::read_dir(root.join("hanyang-outdoor/Static_measurements").join(cond))
+        else {
+            continue;
+        };
         for h in heights.flatten() {
             for f in std::fs::read_dir(h.path()).into_iter().flatten().flatten() {
                 if f.path().extension().is_some_and(|e| e == "csv") {
@@ -35,7 +43,11 @@ fn ss_twr_on_real_dw1000_timestamps_matches_the_device_distance() {
         return;
     };
     let files = static_files(&root);
-    assert!(files.len() > 100, "expected the static files, found {}", files.len());
+    assert!(
+        files.len() > 100,
+        "expected the static files, found {}",
+        files.len()
+    );
     let mut diffs = Vec::new();
     let mut empty = 0;
     let mut garbled = 0;

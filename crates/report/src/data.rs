@@ -104,27 +104,43 @@ fn numeric_rows(path: &Path, cols: &[usize]) -> Result<Vec<Vec<f64>>, ReportErro
     let mut out = Vec::new();
     for rec in r.records() {
         let rec = rec.map_err(|e| input_err(path, e))?;
-        out.push(cols.iter().map(|&c| cell(&rec, c).unwrap_or(f64::NAN)).collect());
+        out.push(
+            cols.iter()
+                .map(|&c| cell(&rec, c).unwrap_or(f64::NAN))
+                .collect(),
+        );
     }
     Ok(out)
 }
 
 fn input_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
-    ReportError::Input { path: path.to_path_buf(), message: e.to_string() }
+    ReportError::Input {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
 }
 
 fn cell(rec: &csv::StringRecord, i: usize) -> Option<f64> {
-    rec.get(i).and_then(|s| if s.is_empty() { None } else { s.parse().ok() })
+    rec.get(i)
+        .and_then(|s| if s.is_empty() { None } else { s.parse().ok() })
 }
 
 impl RunData {
     /// Reads metrics.json, errors.csv, run.json, trajectory_*.csv and imu_steps.csv.
     pub fn read(dir: &Path) -> Result<Self, ReportError> {
         let mpath = dir.join("metrics.json");
-        let text = std::fs::read_to_string(&mpath).map_err(|e| input_err(&mpath, format!("{e} (is this a folder written by `aoifusion run`?)")))?;
+        let text = std::fs::read_to_string(&mpath).map_err(|e| {
+            input_err(
+                &mpath,
+                format!("{e} (is this a folder written by `aoifusion run`?)"),
+            )
+        })?;
         let rows: Vec<Row> = serde_json::from_str(&text).map_err(|e| input_err(&mpath, e))?;
         let ppath = dir.join("run.json");
-        let provenance = std::fs::read_to_string(&ppath).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(serde_json::Value::Null);
+        let provenance = std::fs::read_to_string(&ppath)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null);
 
         let epath = dir.join("errors.csv");
         let mut abs_errors: BTreeMap<String, Vec<f64>> = BTreeMap::new();
@@ -132,7 +148,12 @@ impl RunData {
         for rec in r.records() {
             let rec = rec.map_err(|e| input_err(&epath, e))?;
             if &rec[1] == "absolute" {
-                let e = cell(&rec, 7).ok_or_else(|| input_err(&epath, format!("line {}: bad e_m", rec.position().map_or(0, |p| p.line()))))?;
+                let e = cell(&rec, 7).ok_or_else(|| {
+                    input_err(
+                        &epath,
+                        format!("line {}: bad e_m", rec.position().map_or(0, |p| p.line())),
+                    )
+                })?;
                 abs_errors.entry(rec[0].to_string()).or_default().push(e);
             }
         }
@@ -157,7 +178,8 @@ impl RunData {
                 tr.pos.push(v3(2));
                 tr.covered.push(&rec[5] == "1");
                 tr.reference.push(v3(6));
-                tr.anchors.push(rec.get(9).and_then(|s| s.parse().ok()).unwrap_or(0));
+                tr.anchors
+                    .push(rec.get(9).and_then(|s| s.parse().ok()).unwrap_or(0));
             }
             tracks.push((m.clone(), tr));
         }
@@ -181,14 +203,35 @@ impl RunData {
         for m in &methods {
             let tpath = dir.join(format!("training_log_{m}.csv"));
             if tpath.exists() {
-                training.push((m.clone(), numeric_rows(&tpath, &[0, 1, 2])?.into_iter().map(|v| (v[0], v[1], v[2])).collect()));
+                training.push((
+                    m.clone(),
+                    numeric_rows(&tpath, &[0, 1, 2])?
+                        .into_iter()
+                        .map(|v| (v[0], v[1], v[2]))
+                        .collect(),
+                ));
             }
             let gpath = dir.join(format!("gates_{m}.csv"));
             if gpath.exists() {
-                gates.push((m.clone(), numeric_rows(&gpath, &[1, 2, 4])?.into_iter().map(|v| (v[0], v[1], v[2])).collect()));
+                gates.push((
+                    m.clone(),
+                    numeric_rows(&gpath, &[1, 2, 4])?
+                        .into_iter()
+                        .map(|v| (v[0], v[1], v[2]))
+                        .collect(),
+                ));
             }
         }
-        Ok(Self { dir: dir.to_path_buf(), rows, abs_errors, tracks, imu, provenance, training, gates })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            rows,
+            abs_errors,
+            tracks,
+            imu,
+            provenance,
+            training,
+            gates,
+        })
     }
 
     /// Methods in table order.

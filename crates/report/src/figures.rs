@@ -36,11 +36,22 @@ pub struct Series {
 #[derive(Debug, Clone, PartialEq)]
 pub enum Kind {
     /// Lines or dots on x-y axes.
-    Lines { x_label: String, y_label: String, series: Vec<Series> },
+    Lines {
+        x_label: String,
+        y_label: String,
+        series: Vec<Series>,
+    },
     /// Grouped bars: one group of bars per category.
-    Bars { y_label: String, categories: Vec<String>, groups: Vec<(String, Vec<f64>, RGBColor)> },
+    Bars {
+        y_label: String,
+        categories: Vec<String>,
+        groups: Vec<(String, Vec<f64>, RGBColor)>,
+    },
     /// Box plots: (name, [P5, Q1, median, Q3, P95], colour).
-    Boxes { y_label: String, boxes: Vec<(String, [f64; 5], RGBColor)> },
+    Boxes {
+        y_label: String,
+        boxes: Vec<(String, [f64; 5], RGBColor)>,
+    },
 }
 
 /// A figure with its file id, title and one-line caption.
@@ -57,7 +68,20 @@ pub struct Figure {
 }
 
 /// Methods in a fixed order, so each keeps one colour across all figures and runs.
-const METHOD_ORDER: [&str; 12] = ["uwb-only", "uwb-robust", "lc-akf", "lc-bilstm", "aoi-fusionnet", "aoi-fusionnet-dgan", "range-ekf", "range-rts", "tc-eskf", "tc-rts", "uwb-robust+z", "range-rts+z"];
+const METHOD_ORDER: [&str; 12] = [
+    "uwb-only",
+    "uwb-robust",
+    "lc-akf",
+    "lc-bilstm",
+    "aoi-fusionnet",
+    "aoi-fusionnet-dgan",
+    "range-ekf",
+    "range-rts",
+    "tc-eskf",
+    "tc-rts",
+    "uwb-robust+z",
+    "range-rts+z",
+];
 const PALETTE: [RGBColor; 12] = [
     RGBColor(228, 26, 28),
     RGBColor(255, 127, 0),
@@ -75,7 +99,10 @@ const PALETTE: [RGBColor; 12] = [
 
 /// The colour of a method (stable across figures and runs).
 pub fn method_color(method: &str) -> RGBColor {
-    let i = METHOD_ORDER.iter().position(|m| *m == method).unwrap_or_else(|| method.bytes().map(usize::from).sum::<usize>() % PALETTE.len());
+    let i = METHOD_ORDER
+        .iter()
+        .position(|m| *m == method)
+        .unwrap_or_else(|| method.bytes().map(usize::from).sum::<usize>() % PALETTE.len());
     PALETTE[i]
 }
 
@@ -96,25 +123,61 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
     let mut figs = Vec::new();
     let mut skipped = Vec::new();
     let methods = run.methods();
-    let abs_rows: Vec<_> = run.rows.iter().filter(|r| r.protocol == "absolute").collect();
+    let abs_rows: Vec<_> = run
+        .rows
+        .iter()
+        .filter(|r| r.protocol == "absolute")
+        .collect();
 
     // box plot and CDF of the absolute error per method
     let mut boxes = Vec::new();
     let mut cdf = Vec::new();
     for m in &methods {
-        let Some(e) = run.abs_errors.get(m) else { continue };
+        let Some(e) = run.abs_errors.get(m) else {
+            continue;
+        };
         let mut s = e.clone();
         s.sort_by(f64::total_cmp);
         if s.is_empty() {
             continue;
         }
-        boxes.push((m.clone(), [percentile(&s, 5.0), percentile(&s, 25.0), percentile(&s, 50.0), percentile(&s, 75.0), percentile(&s, 95.0)], method_color(m)));
+        boxes.push((
+            m.clone(),
+            [
+                percentile(&s, 5.0),
+                percentile(&s, 25.0),
+                percentile(&s, 50.0),
+                percentile(&s, 75.0),
+                percentile(&s, 95.0),
+            ],
+            method_color(m),
+        ));
         let n = s.len() as f64;
-        cdf.push(Series { name: m.clone(), color: method_color(m), points: s.iter().enumerate().map(|(i, &v)| (v, (i + 1) as f64 / n)).collect(), mark: Mark::Line });
+        cdf.push(Series {
+            name: m.clone(),
+            color: method_color(m),
+            points: s
+                .iter()
+                .enumerate()
+                .map(|(i, &v)| (v, (i + 1) as f64 / n))
+                .collect(),
+            mark: Mark::Line,
+        });
     }
     if !boxes.is_empty() {
         figs.push(Figure { id: "fig_error_box".into(), title: "Absolute 3D error per method".into(), caption: "Box plot of the absolute 3D error on the test segment (protocol absolute): box Q1-Q3, line median, whiskers P5-P95.".into(), kind: Kind::Boxes { y_label: "absolute 3D error (m)".into(), boxes } });
-        figs.push(Figure { id: "fig_error_cdf".into(), title: "CDF of the absolute 3D error".into(), caption: "Empirical CDF of the absolute 3D error on the test segment (protocol absolute).".into(), kind: Kind::Lines { x_label: "absolute 3D error (m)".into(), y_label: "share of steps".into(), series: cdf } });
+        figs.push(Figure {
+            id: "fig_error_cdf".into(),
+            title: "CDF of the absolute 3D error".into(),
+            caption:
+                "Empirical CDF of the absolute 3D error on the test segment (protocol absolute)."
+                    .into(),
+            kind: Kind::Lines {
+                x_label: "absolute 3D error (m)".into(),
+                y_label: "share of steps".into(),
+                series: cdf,
+            },
+        });
     }
     if !abs_rows.is_empty() {
         let cats: Vec<String> = abs_rows.iter().map(|r| r.method.clone()).collect();
@@ -122,7 +185,22 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             id: "fig_rmse_mae".into(),
             title: "RMSE and MAE per method".into(),
             caption: "RMSE and MAE of the 3D error on the test segment (protocol absolute).".into(),
-            kind: Kind::Bars { y_label: "error (m)".into(), categories: cats.clone(), groups: vec![("RMSE".into(), abs_rows.iter().map(|r| r.rmse_m).collect(), RGBColor(55, 126, 184)), ("MAE".into(), abs_rows.iter().map(|r| r.mae_m).collect(), RGBColor(255, 127, 0))] },
+            kind: Kind::Bars {
+                y_label: "error (m)".into(),
+                categories: cats.clone(),
+                groups: vec![
+                    (
+                        "RMSE".into(),
+                        abs_rows.iter().map(|r| r.rmse_m).collect(),
+                        RGBColor(55, 126, 184),
+                    ),
+                    (
+                        "MAE".into(),
+                        abs_rows.iter().map(|r| r.mae_m).collect(),
+                        RGBColor(255, 127, 0),
+                    ),
+                ],
+            },
         });
         figs.push(Figure {
             id: "fig_percentiles".into(),
@@ -132,66 +210,211 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
                 y_label: "error (m)".into(),
                 categories: cats,
                 groups: vec![
-                    ("P50".into(), abs_rows.iter().map(|r| r.p50_m).collect(), RGBColor(77, 175, 74)),
-                    ("P95".into(), abs_rows.iter().map(|r| r.p95_m).collect(), RGBColor(152, 78, 163)),
-                    ("P99".into(), abs_rows.iter().map(|r| r.p99_m).collect(), RGBColor(228, 26, 28)),
+                    (
+                        "P50".into(),
+                        abs_rows.iter().map(|r| r.p50_m).collect(),
+                        RGBColor(77, 175, 74),
+                    ),
+                    (
+                        "P95".into(),
+                        abs_rows.iter().map(|r| r.p95_m).collect(),
+                        RGBColor(152, 78, 163),
+                    ),
+                    (
+                        "P99".into(),
+                        abs_rows.iter().map(|r| r.p99_m).collect(),
+                        RGBColor(228, 26, 28),
+                    ),
                 ],
             },
         });
     }
     // UWB-only vertical error over time
     if let Some((_, tr)) = run.tracks.iter().find(|(m, _)| m == "uwb-only") {
-        let pts: Vec<(f64, f64)> = (0..tr.t_s.len()).filter(|&k| tr.covered[k]).filter_map(|k| Some((tr.t_s[k] - tr.t_s[0], tr.pos[k]?[2] - tr.reference[k]?[2]))).collect();
+        let pts: Vec<(f64, f64)> = (0..tr.t_s.len())
+            .filter(|&k| tr.covered[k])
+            .filter_map(|k| Some((tr.t_s[k] - tr.t_s[0], tr.pos[k]?[2] - tr.reference[k]?[2])))
+            .collect();
         figs.push(Figure { id: "fig_uwb_z_error".into(), title: "UWB-only error along Z".into(), caption: "UWB-only multilateration minus reference along the vertical axis, every fresh fix of the whole run.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "z error (m)".into(), series: vec![Series { name: "uwb-only".into(), color: method_color("uwb-only"), points: pts, mark: Mark::Dots }] } });
     } else {
-        skipped.push(("UWB-only vs reference along Z".into(), "the run has no uwb-only method".into()));
+        skipped.push((
+            "UWB-only vs reference along Z".into(),
+            "the run has no uwb-only method".into(),
+        ));
     }
     // calibrated IMU
     match &run.imu {
         Some(imu) => {
             let t0 = imu.t_s.first().copied().unwrap_or(0.0);
-            let axis = |v: &Vec<[f64; 3]>, i: usize| v.iter().zip(&imu.t_s).map(|(a, t)| (t - t0, a[i])).collect::<Vec<_>>();
-            let colors = [RGBColor(228, 26, 28), RGBColor(77, 175, 74), RGBColor(55, 126, 184)];
-            let mk = |v: &Vec<[f64; 3]>| (0..3).map(|i| Series { name: ["x", "y", "z"][i].into(), color: colors[i], points: axis(v, i), mark: Mark::Line }).collect::<Vec<_>>();
+            let axis = |v: &Vec<[f64; 3]>, i: usize| {
+                v.iter()
+                    .zip(&imu.t_s)
+                    .map(|(a, t)| (t - t0, a[i]))
+                    .collect::<Vec<_>>()
+            };
+            let colors = [
+                RGBColor(228, 26, 28),
+                RGBColor(77, 175, 74),
+                RGBColor(55, 126, 184),
+            ];
+            let mk = |v: &Vec<[f64; 3]>| {
+                (0..3)
+                    .map(|i| Series {
+                        name: ["x", "y", "z"][i].into(),
+                        color: colors[i],
+                        points: axis(v, i),
+                        mark: Mark::Line,
+                    })
+                    .collect::<Vec<_>>()
+            };
             figs.push(Figure { id: "fig_imu_accel".into(), title: "Calibrated accelerometer".into(), caption: "Calibrated specific force in the body frame per grid step (biases from the rest period removed; z reads +g at rest).".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "specific force (m/s^2)".into(), series: mk(&imu.accel_b) } });
-            figs.push(Figure { id: "fig_imu_gyro".into(), title: "Calibrated gyroscope".into(), caption: "Calibrated angular rate in the body frame per grid step.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "angular rate (rad/s)".into(), series: mk(&imu.gyro_b) } });
+            figs.push(Figure {
+                id: "fig_imu_gyro".into(),
+                title: "Calibrated gyroscope".into(),
+                caption: "Calibrated angular rate in the body frame per grid step.".into(),
+                kind: Kind::Lines {
+                    x_label: "time (s)".into(),
+                    y_label: "angular rate (rad/s)".into(),
+                    series: mk(&imu.gyro_b),
+                },
+            });
         }
-        None => skipped.push(("calibrated accelerometer and gyroscope".into(), "the recording has no IMU".into())),
+        None => skipped.push((
+            "calibrated accelerometer and gyroscope".into(),
+            "the recording has no IMU".into(),
+        )),
     }
     if let Some((_, tr)) = run.tracks.first() {
         let t0 = tr.t_s.first().copied().unwrap_or(0.0);
-        figs.push(Figure { id: "fig_anchors_visible".into(), title: "Anchors ranged over time".into(), caption: "Number of anchors ranged in each grid step over the whole run.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "anchors ranged".into(), series: vec![Series { name: "anchors".into(), color: RGBColor(55, 126, 184), points: tr.t_s.iter().zip(&tr.anchors).map(|(t, &a)| (t - t0, a as f64)).collect(), mark: Mark::Line }] } });
+        figs.push(Figure {
+            id: "fig_anchors_visible".into(),
+            title: "Anchors ranged over time".into(),
+            caption: "Number of anchors ranged in each grid step over the whole run.".into(),
+            kind: Kind::Lines {
+                x_label: "time (s)".into(),
+                y_label: "anchors ranged".into(),
+                series: vec![Series {
+                    name: "anchors".into(),
+                    color: RGBColor(55, 126, 184),
+                    points: tr
+                        .t_s
+                        .iter()
+                        .zip(&tr.anchors)
+                        .map(|(t, &a)| (t - t0, a as f64))
+                        .collect(),
+                    mark: Mark::Line,
+                }],
+            },
+        });
         // trajectories: plan and height
-        let reference: Vec<(f64, f64, f64, f64)> = (0..tr.t_s.len()).filter_map(|k| tr.reference[k].map(|p| (tr.t_s[k] - t0, p[0], p[1], p[2]))).collect();
-        let mut plan = vec![Series { name: "reference".into(), color: TRUTH, points: reference.iter().map(|r| (r.1, r.2)).collect(), mark: Mark::Line }];
-        let mut height = vec![Series { name: "reference".into(), color: TRUTH, points: reference.iter().map(|r| (r.0, r.3)).collect(), mark: Mark::Line }];
+        let reference: Vec<(f64, f64, f64, f64)> = (0..tr.t_s.len())
+            .filter_map(|k| tr.reference[k].map(|p| (tr.t_s[k] - t0, p[0], p[1], p[2])))
+            .collect();
+        let mut plan = vec![Series {
+            name: "reference".into(),
+            color: TRUTH,
+            points: reference.iter().map(|r| (r.1, r.2)).collect(),
+            mark: Mark::Line,
+        }];
+        let mut height = vec![Series {
+            name: "reference".into(),
+            color: TRUTH,
+            points: reference.iter().map(|r| (r.0, r.3)).collect(),
+            mark: Mark::Line,
+        }];
         for (m, tr) in &run.tracks {
-            let pts: Vec<(f64, [f64; 3])> = (0..tr.t_s.len()).filter(|&k| tr.covered[k]).filter_map(|k| tr.pos[k].map(|p| (tr.t_s[k] - t0, p))).collect();
-            let mark = if m.starts_with("uwb") { Mark::Dots } else { Mark::Line };
-            plan.push(Series { name: m.clone(), color: method_color(m), points: pts.iter().map(|(_, p)| (p[0], p[1])).collect(), mark });
-            height.push(Series { name: m.clone(), color: method_color(m), points: pts.iter().map(|(t, p)| (*t, p[2])).collect(), mark });
+            let pts: Vec<(f64, [f64; 3])> = (0..tr.t_s.len())
+                .filter(|&k| tr.covered[k])
+                .filter_map(|k| tr.pos[k].map(|p| (tr.t_s[k] - t0, p)))
+                .collect();
+            let mark = if m.starts_with("uwb") {
+                Mark::Dots
+            } else {
+                Mark::Line
+            };
+            plan.push(Series {
+                name: m.clone(),
+                color: method_color(m),
+                points: pts.iter().map(|(_, p)| (p[0], p[1])).collect(),
+                mark,
+            });
+            height.push(Series {
+                name: m.clone(),
+                color: method_color(m),
+                points: pts.iter().map(|(t, p)| (*t, p[2])).collect(),
+                mark,
+            });
         }
         figs.push(Figure { id: "fig_trajectory_plan".into(), title: "Trajectories, plan view".into(), caption: "Reference and every method's estimate (scored steps), x against y over the whole run.".into(), kind: Kind::Lines { x_label: "x (m)".into(), y_label: "y (m)".into(), series: plan } });
-        figs.push(Figure { id: "fig_trajectory_height".into(), title: "Trajectories, height".into(), caption: "Reference and every method's height (scored steps) over time.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "z (m)".into(), series: height } });
+        figs.push(Figure {
+            id: "fig_trajectory_height".into(),
+            title: "Trajectories, height".into(),
+            caption: "Reference and every method's height (scored steps) over time.".into(),
+            kind: Kind::Lines {
+                x_label: "time (s)".into(),
+                y_label: "z (m)".into(),
+                series: height,
+            },
+        });
     }
     for (m, log) in &run.training {
         let series = vec![
-            Series { name: "training".into(), color: RGBColor(55, 126, 184), points: log.iter().map(|l| (l.0, l.1)).collect(), mark: Mark::Line },
-            Series { name: "validation".into(), color: RGBColor(228, 26, 28), points: log.iter().map(|l| (l.0, l.2)).collect(), mark: Mark::Line },
+            Series {
+                name: "training".into(),
+                color: RGBColor(55, 126, 184),
+                points: log.iter().map(|l| (l.0, l.1)).collect(),
+                mark: Mark::Line,
+            },
+            Series {
+                name: "validation".into(),
+                color: RGBColor(228, 26, 28),
+                points: log.iter().map(|l| (l.0, l.2)).collect(),
+                mark: Mark::Line,
+            },
         ];
-        figs.push(Figure { id: format!("fig_loss_{m}"), title: format!("{m}: training and validation loss"), caption: format!("Composite Huber loss of {m} per epoch on the training and validation parts."), kind: Kind::Lines { x_label: "epoch".into(), y_label: "loss".into(), series } });
+        figs.push(Figure {
+            id: format!("fig_loss_{m}"),
+            title: format!("{m}: training and validation loss"),
+            caption: format!(
+                "Composite Huber loss of {m} per epoch on the training and validation parts."
+            ),
+            kind: Kind::Lines {
+                x_label: "epoch".into(),
+                y_label: "loss".into(),
+                series,
+            },
+        });
     }
     for (m, g) in &run.gates {
         let t0 = g.first().map_or(0.0, |x| x.0);
         let series = vec![
-            Series { name: "w_IMU".into(), color: RGBColor(55, 126, 184), points: g.iter().map(|x| (x.0 - t0, x.1)).collect(), mark: Mark::Line },
-            Series { name: "w_UWB".into(), color: RGBColor(255, 127, 0), points: g.iter().map(|x| (x.0 - t0, 1.0 - x.1)).collect(), mark: Mark::Line },
-            Series { name: "anchors ranged / 4".into(), color: RGBColor(100, 100, 100), points: g.iter().map(|x| (x.0 - t0, x.2 / 4.0)).collect(), mark: Mark::Line },
+            Series {
+                name: "w_IMU".into(),
+                color: RGBColor(55, 126, 184),
+                points: g.iter().map(|x| (x.0 - t0, x.1)).collect(),
+                mark: Mark::Line,
+            },
+            Series {
+                name: "w_UWB".into(),
+                color: RGBColor(255, 127, 0),
+                points: g.iter().map(|x| (x.0 - t0, 1.0 - x.1)).collect(),
+                mark: Mark::Line,
+            },
+            Series {
+                name: "anchors ranged / 4".into(),
+                color: RGBColor(100, 100, 100),
+                points: g.iter().map(|x| (x.0 - t0, x.2 / 4.0)).collect(),
+                mark: Mark::Line,
+            },
         ];
         figs.push(Figure { id: format!("fig_gate_time_{m}"), title: format!("{m}: gate weights over the test segment"), caption: format!("IMU and UWB weights of the {m} gate and the anchors ranged (divided by 4) over the test segment."), kind: Kind::Lines { x_label: "time since test start (s)".into(), y_label: "weight".into(), series } });
         let mean = |f: &dyn Fn(f64) -> bool| {
             let v: Vec<f64> = g.iter().filter(|x| f(x.2)).map(|x| x.1).collect();
-            if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
         };
         figs.push(Figure {
             id: format!("fig_gate_regime_{m}"),
@@ -201,13 +424,27 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
         });
     }
     if run.gates.is_empty() {
-        skipped.push(("mean IMU gate weight by anchor regime; gate weights over time".into(), "need aoi-fusionnet (not in this run)".into()));
+        skipped.push((
+            "mean IMU gate weight by anchor regime; gate weights over time".into(),
+            "need aoi-fusionnet (not in this run)".into(),
+        ));
     }
     if run.training.is_empty() {
-        skipped.push(("training and validation loss per epoch".into(), "need a learned method (not in this run)".into()));
+        skipped.push((
+            "training and validation loss per epoch".into(),
+            "need a learned method (not in this run)".into(),
+        ));
     }
-    skipped.push(("residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations".into(), "need the DGAN work (not implemented yet)".into()));
-    skipped.push(("ablation table (ATT x AoI)".into(), "written by `aoifusion ablation` into its own folder (ablation.md), not part of a run".into()));
+    skipped.push((
+        "residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations"
+            .into(),
+        "need the DGAN work (not implemented yet)".into(),
+    ));
+    skipped.push((
+        "ablation table (ATT x AoI)".into(),
+        "written by `aoifusion ablation` into its own folder (ablation.md), not part of a run"
+            .into(),
+    ));
     (figs, skipped)
 }
 
@@ -216,7 +453,11 @@ static FONT: Once = Once::new();
 fn register_font() {
     FONT.call_once(|| {
         // an embedded font: no system font library is needed to draw text
-        let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+        let _ = plotters::style::register_font(
+            "sans-serif",
+            FontStyle::Normal,
+            dejavu::sans::regular(),
+        );
     });
 }
 
@@ -240,59 +481,170 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     match &f.kind {
-        Kind::Lines { x_label, y_label, series } => {
+        Kind::Lines {
+            x_label,
+            y_label,
+            series,
+        } => {
             let (x0, x1) = span(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
             let (y0, y1) = span(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)));
-            let mut chart = ChartBuilder::on(root).caption(&f.title, ("sans-serif", 22)).margin(14).x_label_area_size(48).y_label_area_size(70).build_cartesian_2d(x0..x1, y0..y1).map_err(e)?;
-            chart.configure_mesh().x_desc(x_label.as_str()).y_desc(y_label.as_str()).label_style(("sans-serif", 14)).axis_desc_style(("sans-serif", 16)).draw().map_err(e)?;
+            let mut chart = ChartBuilder::on(root)
+                .caption(&f.title, ("sans-serif", 22))
+                .margin(14)
+                .x_label_area_size(48)
+                .y_label_area_size(70)
+                .build_cartesian_2d(x0..x1, y0..y1)
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .x_desc(x_label.as_str())
+                .y_desc(y_label.as_str())
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw()
+                .map_err(e)?;
             for s in series {
                 let c = s.color;
                 let anno = match s.mark {
-                    Mark::Line => chart.draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2))).map_err(e)?,
-                    Mark::Dots => chart.draw_series(s.points.iter().map(|&p| Circle::new(p, 2, c.filled()))).map_err(e)?,
+                    Mark::Line => chart
+                        .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                        .map_err(e)?,
+                    Mark::Dots => chart
+                        .draw_series(s.points.iter().map(|&p| Circle::new(p, 2, c.filled())))
+                        .map_err(e)?,
                 };
-                anno.label(s.name.as_str()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+                anno.label(s.name.as_str()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+                });
             }
             if series.len() > 1 {
-                chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 14)).position(SeriesLabelPosition::UpperLeft).draw().map_err(e)?;
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .label_font(("sans-serif", 14))
+                    .position(SeriesLabelPosition::UpperLeft)
+                    .draw()
+                    .map_err(e)?;
             }
         }
-        Kind::Bars { y_label, categories, groups } => {
+        Kind::Bars {
+            y_label,
+            categories,
+            groups,
+        } => {
             let n = categories.len().max(1);
-            let ymax = groups.iter().flat_map(|g| g.1.iter().copied()).filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-3) * 1.15;
-            let mut chart = ChartBuilder::on(root).caption(&f.title, ("sans-serif", 22)).margin(14).x_label_area_size(48).y_label_area_size(70).build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax).map_err(e)?;
+            let ymax = groups
+                .iter()
+                .flat_map(|g| g.1.iter().copied())
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max)
+                .max(1e-3)
+                * 1.15;
+            let mut chart = ChartBuilder::on(root)
+                .caption(&f.title, ("sans-serif", 22))
+                .margin(14)
+                .x_label_area_size(48)
+                .y_label_area_size(70)
+                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax)
+                .map_err(e)?;
             let cats = categories.clone();
             let fmt = move |x: &f64| {
                 let i = x.round();
-                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < cats.len() { cats[i as usize].clone() } else { String::new() }
+                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < cats.len() {
+                    cats[i as usize].clone()
+                } else {
+                    String::new()
+                }
             };
-            chart.configure_mesh().disable_x_mesh().x_labels(n * 4 + 1).x_label_formatter(&fmt).y_desc(y_label.as_str()).label_style(("sans-serif", 14)).axis_desc_style(("sans-serif", 16)).draw().map_err(e)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(n * 4 + 1)
+                .x_label_formatter(&fmt)
+                .y_desc(y_label.as_str())
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw()
+                .map_err(e)?;
             let w = 0.8 / groups.len().max(1) as f64;
             for (j, (name, values, color)) in groups.iter().enumerate() {
                 let c = *color;
-                let rects = values.iter().enumerate().filter(|(_, v)| v.is_finite()).map(move |(i, &v)| {
-                    let x = i as f64 - 0.4 + j as f64 * w;
-                    Rectangle::new([(x, 0.0), (x + w * 0.92, v)], c.filled())
-                });
-                chart.draw_series(rects).map_err(e)?.label(name.as_str()).legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled()));
+                let rects = values
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, v)| v.is_finite())
+                    .map(move |(i, &v)| {
+                        let x = i as f64 - 0.4 + j as f64 * w;
+                        Rectangle::new([(x, 0.0), (x + w * 0.92, v)], c.filled())
+                    });
+                chart
+                    .draw_series(rects)
+                    .map_err(e)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        Rectangle::new([(x, y - 5), (x + 14, y + 5)], c.filled())
+                    });
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).label_font(("sans-serif", 14)).position(SeriesLabelPosition::UpperRight).draw().map_err(e)?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 14))
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(e)?;
         }
         Kind::Boxes { y_label, boxes } => {
             let n = boxes.len().max(1);
-            let ymax = boxes.iter().map(|b| b.1[4]).filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-3) * 1.1;
-            let mut chart = ChartBuilder::on(root).caption(&f.title, ("sans-serif", 22)).margin(14).x_label_area_size(48).y_label_area_size(70).build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax).map_err(e)?;
+            let ymax = boxes
+                .iter()
+                .map(|b| b.1[4])
+                .filter(|v| v.is_finite())
+                .fold(0.0, f64::max)
+                .max(1e-3)
+                * 1.1;
+            let mut chart = ChartBuilder::on(root)
+                .caption(&f.title, ("sans-serif", 22))
+                .margin(14)
+                .x_label_area_size(48)
+                .y_label_area_size(70)
+                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax)
+                .map_err(e)?;
             let names: Vec<String> = boxes.iter().map(|b| b.0.clone()).collect();
             let fmt = move |x: &f64| {
                 let i = x.round();
-                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < names.len() { names[i as usize].clone() } else { String::new() }
+                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < names.len() {
+                    names[i as usize].clone()
+                } else {
+                    String::new()
+                }
             };
-            chart.configure_mesh().disable_x_mesh().x_labels(n * 4 + 1).x_label_formatter(&fmt).y_desc(y_label.as_str()).label_style(("sans-serif", 14)).axis_desc_style(("sans-serif", 16)).draw().map_err(e)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(n * 4 + 1)
+                .x_label_formatter(&fmt)
+                .y_desc(y_label.as_str())
+                .label_style(("sans-serif", 14))
+                .axis_desc_style(("sans-serif", 16))
+                .draw()
+                .map_err(e)?;
             for (i, (_, q, color)) in boxes.iter().enumerate() {
                 let x = i as f64;
                 let c = *color;
-                chart.draw_series(std::iter::once(Rectangle::new([(x - 0.3, q[1]), (x + 0.3, q[3])], c.mix(0.35).filled()))).map_err(e)?;
-                chart.draw_series(std::iter::once(Rectangle::new([(x - 0.3, q[1]), (x + 0.3, q[3])], c.stroke_width(2)))).map_err(e)?;
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x - 0.3, q[1]), (x + 0.3, q[3])],
+                        c.mix(0.35).filled(),
+                    )))
+                    .map_err(e)?;
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x - 0.3, q[1]), (x + 0.3, q[3])],
+                        c.stroke_width(2),
+                    )))
+                    .map_err(e)?;
                 let lines = vec![
                     vec![(x - 0.3, q[2]), (x + 0.3, q[2])],
                     vec![(x, q[0]), (x, q[1])],
@@ -300,7 +652,13 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                     vec![(x - 0.12, q[0]), (x + 0.12, q[0])],
                     vec![(x - 0.12, q[4]), (x + 0.12, q[4])],
                 ];
-                chart.draw_series(lines.into_iter().map(|l| PathElement::new(l, c.stroke_width(2)))).map_err(e)?;
+                chart
+                    .draw_series(
+                        lines
+                            .into_iter()
+                            .map(|l| PathElement::new(l, c.stroke_width(2))),
+                    )
+                    .map_err(e)?;
             }
         }
     }
@@ -323,7 +681,10 @@ pub fn render(f: &Figure, dir: &Path) -> Result<Rendered, ReportError> {
     let size = (960, 560);
     let png = dir.join(format!("{}.png", f.id));
     let svg = dir.join(format!("{}.svg", f.id));
-    let out = |p: &Path, m: String| ReportError::Output { path: p.to_path_buf(), message: m };
+    let out = |p: &Path, m: String| ReportError::Output {
+        path: p.to_path_buf(),
+        message: m,
+    };
     {
         let root = BitMapBackend::new(&png, size).into_drawing_area();
         draw(&root, f).map_err(|m| out(&png, m))?;

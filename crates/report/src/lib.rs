@@ -36,7 +36,10 @@ pub struct ReportFiles {
 pub fn write_report(run_dir: &Path) -> Result<ReportFiles, ReportError> {
     let run = data::RunData::read(run_dir)?;
     let out = run_dir.join("report");
-    std::fs::create_dir_all(&out).map_err(|e| ReportError::Output { path: out.clone(), message: e.to_string() })?;
+    std::fs::create_dir_all(&out).map_err(|e| ReportError::Output {
+        path: out.clone(),
+        message: e.to_string(),
+    })?;
     let (figs, skipped) = figures::build(&run);
     let mut written = Vec::new();
     let mut svgs = Vec::new();
@@ -47,6 +50,13 @@ pub fn write_report(run_dir: &Path) -> Result<ReportFiles, ReportError> {
     }
     let index = out.join("index.html");
     let page = html::page(&run, &figs, &svgs, &skipped);
-    std::fs::write(&index, page).map_err(|e| ReportError::Output { path: index.clone(), message: e.to_string() })?;
-    Ok(ReportFiles { index, figures: written, skipped })
+    std::fs::write(&index, page).map_err(|e| ReportError::Output {
+        path: index.clone(),
+        message: e.to_string(),
+    })?;
+    Ok(ReportFiles {
+        index,
+        figures: written,
+        skipped,
+    })
 }

@@ -50,7 +50,13 @@ impl CableCarPath {
         let dir_h = Vec3::new(heading_rad.cos(), heading_rad.sin(), 0.0);
         let lateral_h = Vec3::new(-heading_rad.sin(), heading_rad.cos(), 0.0);
         let cruise_s = cfg.horizontal_length_m / cfg.cruise_speed_mps - cfg.ramp_s;
-        Self { cfg: cfg.clone(), dir_h, lateral_h, heading_rad, cruise_s }
+        Self {
+            cfg: cfg.clone(),
+            dir_h,
+            lateral_h,
+            heading_rad,
+            cruise_s,
+        }
     }
 
     /// Duration of the motion between the rests, s.
@@ -109,22 +115,34 @@ impl CableCarPath {
     pub fn attitude(&self, t_s: f64) -> Mat3 {
         let c = &self.cfg;
         let env = self.progress(t_s).1;
-        let roll = c.roll_amplitude_deg.to_radians() * env * (2.0 * PI * t_s / c.sway_period_s).sin();
-        let pitch = c.pitch_amplitude_deg.to_radians() * env * (2.0 * PI * t_s / c.pitch_period_s).sin();
+        let roll =
+            c.roll_amplitude_deg.to_radians() * env * (2.0 * PI * t_s / c.sway_period_s).sin();
+        let pitch =
+            c.pitch_amplitude_deg.to_radians() * env * (2.0 * PI * t_s / c.pitch_period_s).sin();
         Rotation3::from_euler_angles(roll, pitch, self.heading_rad).into_inner()
     }
 
     /// The full truth state at time t (derivatives by central differences).
     pub fn state(&self, t_s: f64) -> TruthState {
         let h = DIFF_STEP_S;
-        let (p_m, p0, p_p) = (self.position(t_s - h), self.position(t_s), self.position(t_s + h));
+        let (p_m, p0, p_p) = (
+            self.position(t_s - h),
+            self.position(t_s),
+            self.position(t_s + h),
+        );
         let vel_mps = (p_p - p_m) / (2.0 * h);
         let acc_mps2 = (p_p - 2.0 * p0 + p_m) / (h * h);
         let rot_nb = self.attitude(t_s);
         // omega_b = log(R(t-h)^T R(t+h)) / 2h
         let delta = self.attitude(t_s - h).transpose() * self.attitude(t_s + h);
         let omega_b_radps = aoifusion_core::rotation::log_so3(&delta) / (2.0 * h);
-        TruthState { pos_m: p0, vel_mps, acc_mps2, rot_nb, omega_b_radps }
+        TruthState {
+            pos_m: p0,
+            vel_mps,
+            acc_mps2,
+            rot_nb,
+            omega_b_radps,
+        }
     }
 }
 
@@ -143,14 +161,19 @@ mod tests {
         let horizontal = (d.x * d.x + d.y * d.y).sqrt();
         assert!((horizontal - 620.0).abs() < 1e-6);
         assert!((d.z - 343.0).abs() < 1e-6);
-        assert!((700.0..=720.0).contains(&d.norm()), "displacement {}", d.norm());
+        assert!(
+            (700.0..=720.0).contains(&d.norm()),
+            "displacement {}",
+            d.norm()
+        );
         // mean 3D speed over the motion, km/h
         let mut len = 0.0;
         let t0 = s.path.rest_start_s;
         let n = 20000;
         let dt = path.motion_duration_s() / n as f64;
         for k in 0..n {
-            len += (path.position(t0 + (k + 1) as f64 * dt) - path.position(t0 + k as f64 * dt)).norm();
+            len += (path.position(t0 + (k + 1) as f64 * dt) - path.position(t0 + k as f64 * dt))
+                .norm();
         }
         let kmh = len / path.motion_duration_s() * 3.6;
         assert!((20.0..=24.0).contains(&kmh), "mean speed {kmh} km/h");

@@ -6,7 +6,10 @@
 
 use aoifusion_core::twr::alt_ds_tof_s;
 use aoifusion_core::units::{DW1000_TICK_S, SPEED_OF_LIGHT_MPS};
-use aoifusion_core::{Anchor, ImuSample, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, TwrRaw, Units, Vec3};
+use aoifusion_core::{
+    Anchor, ImuSample, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample,
+    TwrRaw, Units, Vec3,
+};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal, Normal};
@@ -23,7 +26,14 @@ const STREAM_REFERENCE: u64 = 3;
 pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioError> {
     scenario.validate(&scenario.name)?;
     let path = CableCarPath::new(&scenario.path);
-    let anchors: Vec<Anchor> = scenario.anchors.iter().map(|a| Anchor { id: a.id, pos_m: Vec3::from(a.pos_m) }).collect();
+    let anchors: Vec<Anchor> = scenario
+        .anchors
+        .iter()
+        .map(|a| Anchor {
+            id: a.id,
+            pos_m: Vec3::from(a.pos_m),
+        })
+        .collect();
     let uwb = run_uwb(scenario, &path, &anchors, &mut stream(seed, STREAM_UWB));
     let imu = run_imu(&scenario.imu, &path, &mut stream(seed, STREAM_IMU));
     let truth = run_reference(scenario, &path, &mut stream(seed, STREAM_REFERENCE));
@@ -31,14 +41,27 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         name: format!("{}-seed{seed}", scenario.name),
         frame: "local-enu".into(),
         origin_lla: None,
-        rates: SensorRates { uwb_hz: scenario.ranging.rate_hz, imu_hz: scenario.imu.rate_hz, truth_hz: scenario.reference.rate_hz },
+        rates: SensorRates {
+            uwb_hz: scenario.ranging.rate_hz,
+            imu_hz: scenario.imu.rate_hz,
+            truth_hz: scenario.reference.rate_hz,
+        },
         units: Units::default(),
         has_imu: true,
         imu_yaw0_rad: Some(path.heading_rad()),
-        source: format!("aoifusion simulate --scenario {} --seed {seed}", scenario.name),
+        source: format!(
+            "aoifusion simulate --scenario {} --seed {seed}",
+            scenario.name
+        ),
         scoring: None,
     };
-    Ok(Recording { meta, anchors, uwb, imu, truth })
+    Ok(Recording {
+        meta,
+        anchors,
+        uwb,
+        imu,
+        truth,
+    })
 }
 
 fn stream(seed: u64, id: u64) -> ChaCha8Rng {
@@ -65,7 +88,12 @@ impl TwoState {
 
 /// Ranging: per epoch, the anchors in range, not occluded and not in a dropout burst are
 /// candidates; the nearest `max_visible` are ranged in slots.
-fn run_uwb(s: &Scenario, path: &CableCarPath, anchors: &[Anchor], rng: &mut ChaCha8Rng) -> Vec<RangeSample> {
+fn run_uwb(
+    s: &Scenario,
+    path: &CableCarPath,
+    anchors: &[Anchor],
+    rng: &mut ChaCha8Rng,
+) -> Vec<RangeSample> {
     let vis = &s.visibility;
     let r = &s.ranging;
     let n_epochs = (path.duration_s() * r.rate_hz).floor() as usize + 1;
@@ -84,7 +112,10 @@ fn run_uwb(s: &Scenario, path: &CableCarPath, anchors: &[Anchor], rng: &mut ChaC
             let in_burst = dropout[i].step(rng, vis.p_good_to_bad, vis.p_bad_to_good);
             nlos[i].step(rng, r.p_los_to_nlos, r.p_nlos_to_los);
             let dist = (pos - a.pos_m).norm();
-            let occluded = vis.occlusions.iter().any(|o| o.anchor == a.id && frac >= o.from && frac <= o.to);
+            let occluded = vis
+                .occlusions
+                .iter()
+                .any(|o| o.anchor == a.id && frac >= o.from && frac <= o.to);
             if dist <= vis.range_limit_m && !occluded && !in_burst {
                 candidates.push((i, dist));
             }
@@ -97,14 +128,21 @@ fn run_uwb(s: &Scenario, path: &CableCarPath, anchors: &[Anchor], rng: &mut ChaC
             // its ranges are at most a few slots older than that step's time
             let t_s = t_epoch + 1.0 / r.rate_hz - (candidates.len() - slot - 1) as f64 * r.slot_s;
             let true_m = (path.position(t_s) - anchors[i].pos_m).norm();
-            let measured_m = (true_m + s.anchors[i].range_bias_m + range_error(r, true_m, nlos[i].bad, rng)).max(0.0);
+            let measured_m =
+                (true_m + s.anchors[i].range_bias_m + range_error(r, true_m, nlos[i].bad, rng))
+                    .max(0.0);
             let (range_m, raw) = if r.raw_twr {
                 let raw = altds_exchange(measured_m, r.reply_delay_s, node_drift, anchor_drift[i]);
                 (SPEED_OF_LIGHT_MPS * alt_ds_tof_s(&raw), Some(raw))
             } else {
                 (measured_m, None)
             };
-            out.push(RangeSample { t_s, anchor_id: anchors[i].id, range_m: range_m.max(0.0), raw });
+            out.push(RangeSample {
+                t_s,
+                anchor_id: anchors[i].id,
+                range_m: range_m.max(0.0),
+                raw,
+            });
         }
     }
     out
@@ -115,7 +153,9 @@ fn range_error(r: &RangingConfig, dist_m: f64, is_nlos: bool, rng: &mut ChaCha8R
     let sigma = r.sigma_los_m + r.sigma_los_per_100m * dist_m / 100.0;
     let mut e = r.los_bias_m + sigma * rng.sample::<f64, _>(rand_distr::StandardNormal);
     if is_nlos && r.nlos_median_m > 0.0 {
-        e += LogNormal::new(r.nlos_median_m.ln(), r.nlos_log_sigma).expect("valid log-normal").sample(rng);
+        e += LogNormal::new(r.nlos_median_m.ln(), r.nlos_log_sigma)
+            .expect("valid log-normal")
+            .sample(rng);
     }
     if rng.random::<f64>() < r.outlier_prob {
         e += rng.random_range(r.outlier_min_m..=r.outlier_max_m);
@@ -145,12 +185,34 @@ struct TriadModel {
 }
 
 impl TriadModel {
-    fn new(rng: &mut ChaCha8Rng, bias_sigma: f64, walk: f64, density: f64, scale_sigma: f64, mis_sigma: f64, dt: f64) -> Self {
+    fn new(
+        rng: &mut ChaCha8Rng,
+        bias_sigma: f64,
+        walk: f64,
+        density: f64,
+        scale_sigma: f64,
+        mis_sigma: f64,
+        dt: f64,
+    ) -> Self {
         let mut n = |s: f64| s * rng.sample::<f64, _>(rand_distr::StandardNormal);
         let bias = Vec3::new(n(bias_sigma), n(bias_sigma), n(bias_sigma));
-        let scale = Mat3::from_diagonal(&Vec3::new(1.0 + n(scale_sigma), 1.0 + n(scale_sigma), 1.0 + n(scale_sigma)));
-        let mis = nalgebra::Rotation3::from_scaled_axis(Vec3::new(n(mis_sigma), n(mis_sigma), n(mis_sigma))).into_inner();
-        Self { bias, walk_per_step: walk * dt.sqrt(), sigma_white: density / dt.sqrt(), gain: scale * mis }
+        let scale = Mat3::from_diagonal(&Vec3::new(
+            1.0 + n(scale_sigma),
+            1.0 + n(scale_sigma),
+            1.0 + n(scale_sigma),
+        ));
+        let mis = nalgebra::Rotation3::from_scaled_axis(Vec3::new(
+            n(mis_sigma),
+            n(mis_sigma),
+            n(mis_sigma),
+        ))
+        .into_inner();
+        Self {
+            bias,
+            walk_per_step: walk * dt.sqrt(),
+            sigma_white: density / dt.sqrt(),
+            gain: scale * mis,
+        }
     }
 
     fn measure(&mut self, truth: Vec3, rng: &mut ChaCha8Rng) -> Vec3 {
@@ -164,14 +226,34 @@ impl TriadModel {
 /// The IMU runner.
 fn run_imu(c: &ImuConfig, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec<ImuSample> {
     let dt = 1.0 / c.rate_hz;
-    let mut accel = TriadModel::new(rng, c.accel_bias_sigma_mps2, c.accel_bias_walk, c.accel_noise_density, c.accel_scale_sigma, c.misalignment_sigma_rad, dt);
-    let mut gyro = TriadModel::new(rng, c.gyro_bias_sigma_radps, c.gyro_bias_walk, c.gyro_noise_density, c.gyro_scale_sigma, c.misalignment_sigma_rad, dt);
+    let mut accel = TriadModel::new(
+        rng,
+        c.accel_bias_sigma_mps2,
+        c.accel_bias_walk,
+        c.accel_noise_density,
+        c.accel_scale_sigma,
+        c.misalignment_sigma_rad,
+        dt,
+    );
+    let mut gyro = TriadModel::new(
+        rng,
+        c.gyro_bias_sigma_radps,
+        c.gyro_bias_walk,
+        c.gyro_noise_density,
+        c.gyro_scale_sigma,
+        c.misalignment_sigma_rad,
+        dt,
+    );
     let n = (path.duration_s() * c.rate_hz).floor() as usize + 1;
     (0..n)
         .map(|k| {
             let t_s = k as f64 * dt;
             let st = path.state(t_s);
-            ImuSample { t_s, accel_b_mps2: accel.measure(st.specific_force_b(), rng), gyro_b_radps: gyro.measure(st.omega_b_radps, rng) }
+            ImuSample {
+                t_s,
+                accel_b_mps2: accel.measure(st.specific_force_b(), rng),
+                gyro_b_radps: gyro.measure(st.omega_b_radps, rng),
+            }
         })
         .collect()
 }
@@ -184,8 +266,15 @@ fn run_reference(s: &Scenario, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec
         .map(|k| {
             let t_s = k as f64 / c.rate_hz;
             let mut g = |sd: f64| sd * rng.sample::<f64, _>(rand_distr::StandardNormal);
-            let noise = Vec3::new(g(c.sigma_horizontal_m), g(c.sigma_horizontal_m), g(c.sigma_vertical_m));
-            TruthSample { t_s, pos_m: path.position(t_s) + noise }
+            let noise = Vec3::new(
+                g(c.sigma_horizontal_m),
+                g(c.sigma_horizontal_m),
+                g(c.sigma_vertical_m),
+            );
+            TruthSample {
+                t_s,
+                pos_m: path.position(t_s) + noise,
+            }
         })
         .collect()
 }
@@ -211,7 +300,9 @@ mod tests {
         let mut per_epoch = std::collections::HashMap::new();
         for r in &rec.uwb {
             // a round ends on the next epoch boundary: (k/rate, (k+1)/rate]
-            *per_epoch.entry((r.t_s * s.ranging.rate_hz - 1e-6).floor() as i64).or_insert(0) += 1;
+            *per_epoch
+                .entry((r.t_s * s.ranging.rate_hz - 1e-6).floor() as i64)
+                .or_insert(0) += 1;
         }
         assert!(per_epoch.values().all(|&n| n <= s.visibility.max_visible));
         assert!(per_epoch.values().any(|&n| n == s.visibility.max_visible));

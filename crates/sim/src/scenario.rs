@@ -12,13 +12,20 @@ pub const NORDKETTE_TOML: &str = include_str!("../scenarios/nordkette.toml");
 pub enum ScenarioError {
     /// The file could not be read.
     #[error("cannot read scenario file {path}: {source}")]
-    Read { path: String, source: std::io::Error },
+    Read {
+        path: String,
+        source: std::io::Error,
+    },
     /// The TOML did not parse or a field has the wrong type.
     #[error("scenario {origin}: {message}")]
     Parse { origin: String, message: String },
     /// A value is out of its range.
     #[error("scenario {origin}: field `{field}`: {message}")]
-    Invalid { origin: String, field: String, message: String },
+    Invalid {
+        origin: String,
+        field: String,
+        message: String,
+    },
     /// No built-in scenario of that name.
     #[error("unknown scenario `{0}` (built-in: nordkette)")]
     Unknown(String),
@@ -215,7 +222,10 @@ impl Scenario {
 
     /// Reads and validates a scenario file.
     pub fn from_path(path: &Path) -> Result<Self, ScenarioError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.display().to_string(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
@@ -224,7 +234,10 @@ impl Scenario {
         let scenario: Scenario = toml::from_str(text).map_err(|e| {
             let line = e.span().map(|s| text[..s.start].lines().count().max(1));
             let at = line.map(|l| format!("line {l}: ")).unwrap_or_default();
-            ScenarioError::Parse { origin: origin.to_string(), message: format!("{at}{}", e.message()) }
+            ScenarioError::Parse {
+                origin: origin.to_string(),
+                message: format!("{at}{}", e.message()),
+            }
         })?;
         scenario.validate(origin)?;
         Ok(scenario)
@@ -232,7 +245,13 @@ impl Scenario {
 
     /// Checks ranges of values.
     pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
-        let bad = |field: &str, message: &str| Err(ScenarioError::Invalid { origin: origin.into(), field: field.into(), message: message.into() });
+        let bad = |field: &str, message: &str| {
+            Err(ScenarioError::Invalid {
+                origin: origin.into(),
+                field: field.into(),
+                message: message.into(),
+            })
+        };
         let p = &self.path;
         let positive = [
             ("path.horizontal_length_m", p.horizontal_length_m),
@@ -251,7 +270,10 @@ impl Scenario {
             }
         }
         if p.cruise_speed_mps * p.ramp_s > p.horizontal_length_m {
-            return bad("path.ramp_s", "the two speed ramps are longer than the path; lower ramp_s or cruise_speed_mps");
+            return bad(
+                "path.ramp_s",
+                "the two speed ramps are longer than the path; lower ramp_s or cruise_speed_mps",
+            );
         }
         if p.rest_start_s < 0.0 || p.rest_end_s < 0.0 {
             return bad("path.rest_start_s", "rests must be >= 0");
@@ -270,13 +292,25 @@ impl Scenario {
         }
         let sigmas = [
             ("ranging.sigma_los_m", self.ranging.sigma_los_m),
-            ("ranging.sigma_los_per_100m", self.ranging.sigma_los_per_100m),
+            (
+                "ranging.sigma_los_per_100m",
+                self.ranging.sigma_los_per_100m,
+            ),
             ("ranging.nlos_log_sigma", self.ranging.nlos_log_sigma),
-            ("ranging.clock_drift_ppm_sigma", self.ranging.clock_drift_ppm_sigma),
+            (
+                "ranging.clock_drift_ppm_sigma",
+                self.ranging.clock_drift_ppm_sigma,
+            ),
             ("imu.accel_noise_density", self.imu.accel_noise_density),
             ("imu.gyro_noise_density", self.imu.gyro_noise_density),
-            ("reference.sigma_horizontal_m", self.reference.sigma_horizontal_m),
-            ("reference.sigma_vertical_m", self.reference.sigma_vertical_m),
+            (
+                "reference.sigma_horizontal_m",
+                self.reference.sigma_horizontal_m,
+            ),
+            (
+                "reference.sigma_vertical_m",
+                self.reference.sigma_vertical_m,
+            ),
         ];
         for (field, v) in sigmas {
             if !(v.is_finite() && v >= 0.0) {
@@ -294,12 +328,18 @@ impl Scenario {
                 return bad("anchors.id", &format!("duplicate anchor id {}", a.id));
             }
             if a.pos_m.iter().any(|v| !v.is_finite()) {
-                return bad("anchors.pos_m", &format!("anchor {} has a non-finite coordinate", a.id));
+                return bad(
+                    "anchors.pos_m",
+                    &format!("anchor {} has a non-finite coordinate", a.id),
+                );
             }
         }
         for o in &self.visibility.occlusions {
             if !self.anchors.iter().any(|a| a.id == o.anchor) {
-                return bad("visibility.occlusions.anchor", &format!("unknown anchor {}", o.anchor));
+                return bad(
+                    "visibility.occlusions.anchor",
+                    &format!("unknown anchor {}", o.anchor),
+                );
             }
             if o.from.is_nan() || o.to.is_nan() || o.from > o.to {
                 return bad("visibility.occlusions", "from must be <= to");
@@ -332,11 +372,18 @@ mod tests {
     #[test]
     fn bad_values_are_named() {
         let text = NORDKETTE_TOML.replace("range_limit_m = 380.0", "range_limit_m = -1.0");
-        let err = Scenario::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("visibility.range_limit_m"), "{err}");
         let text = NORDKETTE_TOML.replace("sag_m = 15.0", "sag_m = \"a\"");
-        let err = Scenario::from_toml_str(&text, "x.toml").unwrap_err().to_string();
+        let err = Scenario::from_toml_str(&text, "x.toml")
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("line"), "{err}");
-        assert!(matches!(Scenario::builtin("nope"), Err(ScenarioError::Unknown(_))));
+        assert!(matches!(
+            Scenario::builtin("nope"),
+            Err(ScenarioError::Unknown(_))
+        ));
     }
 }
