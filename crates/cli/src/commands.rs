@@ -15,7 +15,9 @@ use aoifusion_preprocess::GridConfig;
 use aoifusion_sim::Scenario;
 use serde::Serialize;
 
-use crate::{Cli, Command, EvalArgs, ImportDataset, ScenarioAction, ScenarioArgs, SourceArgs};
+use crate::{
+    BenchTarget, Cli, Command, EvalArgs, ImportDataset, ScenarioAction, ScenarioArgs, SourceArgs,
+};
 
 /// Runs the parsed command.
 pub fn dispatch(cli: Cli) -> Result<()> {
@@ -83,12 +85,31 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             Ok(())
         }
         Command::Bench {
+            target: BenchTarget::Estimators,
             source,
             seed,
             methods,
             repeat,
             eval,
+            ..
         } => bench(&source, seed, &methods, repeat, &eval),
+        Command::Bench {
+            target,
+            anchors,
+            hidden,
+            repeat,
+            eval,
+            ..
+        } => bench_network(
+            target,
+            &aoifusion_nn::bench::BenchShape {
+                batch: eval.batch,
+                window: eval.window,
+                anchors,
+                hidden,
+            },
+            repeat,
+        ),
         Command::Train { job } => train_command(&job.source, job.seed, &job.eval, &job.out),
         Command::Predict {
             model,
@@ -662,6 +683,42 @@ fn source_recording(source: &SourceArgs, seed: u64, announce: impl Fn(&str)) -> 
             })
         }
     }
+}
+
+/// Times an AoI-FusionNet training step or inference pass (median of `repeat`, after two
+/// untimed warm-up passes).
+fn bench_network(
+    target: BenchTarget,
+    shape: &aoifusion_nn::bench::BenchShape,
+    repeat: usize,
+) -> Result<()> {
+    use aoifusion_nn::bench::{infer_seconds, median, train_step_seconds};
+    if repeat == 0
+        || shape.batch == 0
+        || shape.window == 0
+        || shape.anchors == 0
+        || shape.hidden == 0
+    {
+        bail!("--repeat, --batch, --window, --anchors and --hidden must be at least 1");
+    }
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (what, times) = match target {
+        BenchTarget::TrainStep => ("train-step", train_step_seconds(shape, 2, repeat)),
+        _ => ("infer", infer_seconds(shape, 2, repeat)),
+    };
+    let m = median(&times);
+    let (lo, hi) = times
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
+    println!(
+        "{what}: batch {} window {} anchors {} hidden {}, {threads} threads (RAYON_NUM_THREADS), {} runs",
+        shape.batch, shape.window, shape.anchors, shape.hidden, times.len()
+    );
+    println!("median {m:.4} s (min {lo:.4}, max {hi:.4})");
+    if target == BenchTarget::Infer {
+        println!("{:.1} windows/s", shape.batch as f64 / m);
+    }
+    Ok(())
 }
 
 fn bench(

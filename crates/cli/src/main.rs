@@ -55,8 +55,18 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
-    /// Measure estimator throughput (IMU samples, ranges and grid epochs per second).
+    /// Measure throughput: the estimators (default), or an AoI-FusionNet training step or
+    /// inference on synthetic inputs of the model's shapes.
     Bench {
+        /// What to time: `estimators`, `train-step` or `infer`.
+        #[arg(value_enum, default_value_t = BenchTarget::Estimators)]
+        target: BenchTarget,
+        /// train-step / infer: anchors (batch and window come from --batch and --window).
+        #[arg(long, default_value_t = 6)]
+        anchors: usize,
+        /// train-step / infer: LSTM hidden size.
+        #[arg(long, default_value_t = 128)]
+        hidden: usize,
         #[command(flatten)]
         source: SourceArgs,
         /// Seed of the simulation (ignored with --recording).
@@ -171,6 +181,17 @@ enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+}
+
+/// What `bench` times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchTarget {
+    /// The classical estimators on a recording.
+    Estimators,
+    /// One AoI-FusionNet training step (forward, loss, backward, AdamW).
+    TrainStep,
+    /// AoI-FusionNet inference on one batch.
+    Infer,
 }
 
 #[derive(Subcommand, Debug)]

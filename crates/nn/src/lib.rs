@@ -4,7 +4,9 @@
 //! schedule, early stopping on the validation endpoint error, checkpoints) and
 //! [`inference`] (increments chained into a trajectory, gate weights per step).
 
+pub mod bench;
 pub mod data;
+pub mod fused_lstm;
 pub mod inference;
 pub mod model;
 pub mod training;

@@ -3,11 +3,13 @@
 //! Shapes: B batch, T steps, A anchors, H hidden (128), E anchor embedding (3).
 
 use burn::module::Param;
-use burn::nn::{Linear, LinearConfig, Lstm, LstmConfig};
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::Distribution;
 use serde::{Deserialize, Serialize};
+
+use crate::fused_lstm::lstm_recurrence;
 
 /// Which availability the AoI decay multiplies in the aggregation weight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -74,7 +76,7 @@ impl ModelConfig {
             )),
             // lambda = softplus(raw) + 1 step; raw = 3 gives lambda of about 4 steps at start
             lambda_raw: Param::from_tensor(Tensor::ones([self.anchors], device) * 3.0),
-            lstm: LstmConfig::new(2 * h + 2, h, true).init(device),
+            lstm: FusedLstm::new(2 * h + 2, h, device),
             gate: Mlp {
                 a: LinearConfig::new(2 * h + 1, h / 2).init(device),
                 b: LinearConfig::new(h / 2, 1).init(device),
@@ -100,9 +102,85 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// The weighted mean over axis 2 of the encoded inputs, sum_a w_a f(x_a) / (sum_a w_a + eps):
+    /// `x` `[B, T, A, in]`, `w` `[B, T, A]` -> `[B, T, out]`.
+    ///
+    /// The second layer is linear, so it is applied once to the weighted mean of the hidden
+    /// activations instead of once per anchor (the same function, A times fewer GEMM rows):
+    /// sum_a w_a (W r_a + c) = W (sum_a w_a r_a) + c sum_a w_a.
+    pub fn weighted_mean(&self, x: Tensor<4>, w: Tensor<3>) -> Tensor<3> {
+        let [b, t, _, _] = x.dims();
+        let r = linear_2d(x, |x| relu(self.a.forward(x))); // [B, T, A, H]
+        let hidden = r.dims()[3];
+        let pooled = (r * w.clone().unsqueeze_dim::<4>(3))
+            .sum_dim(2)
+            .reshape([b, t, hidden]);
+        let w_sum = w.sum_dim(2); // [B, T, 1]
+        let weight = self.b.weight.val(); // [in, out]
+        let out = weight.dims()[1];
+        let mut y = pooled
+            .reshape([b * t, hidden])
+            .matmul(weight)
+            .reshape([b, t, out]);
+        if let Some(bias) = &self.b.bias {
+            y = y + bias.val().reshape([1, 1, out]) * w_sum.clone();
+        }
+        y / (w_sum + 1e-6)
+    }
+
     /// `[..., in] -> [..., out]`.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        self.b.forward(relu(self.a.forward(x)))
+        linear_2d(x, |x| self.b.forward(relu(self.a.forward(x))))
+    }
+}
+
+/// Applies `f` to `x` flattened to `[rows, features]` and restores the leading dimensions.
+///
+/// burn's `Linear` on a rank-D input broadcasts its weight over the leading dimensions, and
+/// the weight gradient then materializes one `[in, out]` matrix per leading index before
+/// summing them (about 1 s per step for the anchor encoder); a single 2-D GEMM avoids it.
+fn linear_2d<const D: usize>(x: Tensor<D>, f: impl FnOnce(Tensor<2>) -> Tensor<2>) -> Tensor<D> {
+    let dims = x.dims();
+    let rows: usize = dims[..D - 1].iter().product();
+    let y = f(x.reshape([rows, dims[D - 1]]));
+    let mut out = dims;
+    out[D - 1] = y.dims()[1];
+    y.reshape(out)
+}
+
+/// A single-layer LSTM (zero initial state): one GEMM projects the inputs of all steps, the
+/// recurrence and its backward pass are the fused kernels of [`crate::fused_lstm`].
+#[derive(Module, Debug)]
+pub struct FusedLstm {
+    /// Input projection to the four gates [i, f, g, o], with the bias.
+    input: Linear,
+    /// Recurrent weights `[H, 4H]`.
+    w_hh: Param<Tensor<2>>,
+}
+
+impl FusedLstm {
+    /// An LSTM from `inputs` features to `hidden` units; weights uniform in +-1/sqrt(H) as in
+    /// PyTorch, forget-gate bias 1 so that early training keeps its memory.
+    pub fn new(inputs: usize, hidden: usize, device: &Device) -> Self {
+        let k = 1.0 / (hidden as f64).sqrt();
+        let uniform = Distribution::Uniform(-k, k);
+        let mut input = LinearConfig::new(inputs, 4 * hidden).init(device);
+        input.weight = Param::from_tensor(Tensor::random([inputs, 4 * hidden], uniform, device));
+        let mut bias = vec![0.0f32; 4 * hidden];
+        bias[hidden..2 * hidden].fill(1.0);
+        input.bias = Some(Param::from_tensor(Tensor::<1>::from_floats(
+            bias.as_slice(),
+            device,
+        )));
+        Self {
+            input,
+            w_hh: Param::from_tensor(Tensor::random([hidden, 4 * hidden], uniform, device)),
+        }
+    }
+
+    /// `[B, T, inputs] -> [B, T, H]`.
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        lstm_recurrence(linear_2d(x, |x| self.input.forward(x)), self.w_hh.val())
     }
 }
 
@@ -113,7 +191,7 @@ pub struct AoiFusionNet {
     anchor_encoder: Mlp,
     embedding: Param<Tensor<2>>,
     lambda_raw: Param<Tensor<1>>,
-    lstm: Lstm,
+    lstm: FusedLstm,
     gate: Mlp,
     head: Mlp,
     anchors: usize,
@@ -172,23 +250,18 @@ impl AoiFusionNet {
             ],
             3,
         ); // [B, T, A, 2 + E]
-        let h_anchor = self.anchor_encoder.forward(x); // [B, T, A, H]
-                                                       // aggregation weight m~: [B, T, A]
+           // aggregation weight m~: [B, T, A]
         let weight = if self.literal_weighting {
             mask.clone() * decay
         } else {
             avail * decay
         };
-        let num = (h_anchor * weight.clone().unsqueeze_dim::<4>(3))
-            .sum_dim(2)
-            .reshape([b, t, self.hidden]);
-        let den = weight.clone().sum_dim(2) + 1e-6; // [B, T, 1]
-        let h_uwb = num / den; // [B, T, H]
+        let h_uwb = self.anchor_encoder.weighted_mean(x, weight.clone()); // [B, T, H]
         let q_raw = mask.mean_dim(2); // [B, T, 1]
         let q = (q_raw.clone() + weight.mean_dim(2)) * 0.5;
         let q_prior = Tensor::<3>::ones([b, t, 1], &device) * self.q_prior;
         let z = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q.clone(), q_prior], 2); // [B, T, 2H + 2]
-        let (h_rnn, _) = self.lstm.forward(z, None); // [B, T, H]
+        let h_rnn = self.lstm.forward(z); // [B, T, H]
         let alpha = if self.use_gate {
             let g = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q], 2);
             let alpha = sigmoid(self.gate.forward(g)); // [B, T, 1]

@@ -1,0 +1,429 @@
+//! A fused single-layer LSTM for burn's `flex` CPU backend, with a hand-written backward pass.
+//!
+//! The way fast frameworks run an LSTM: the input projection of all T steps is one GEMM
+//! (`x W_ih + b`, done by the caller with an ordinary `Linear`), the recurrence runs one
+//! `[B, H] x [H, 4H]` GEMM per step with the four gates fused, and the backward pass is
+//! back-propagation through time written out by hand (one GEMM per step for the hidden
+//! gradient and one GEMM over all steps for the recurrent weight gradient) instead of an
+//! autodiff graph of some fifteen small operations per step.
+//!
+//! Gate order in the 4H axis: input i, forget f, cell candidate g, output o (PyTorch's order).
+//! The state starts at zero for every sequence.
+
+use std::sync::Arc;
+
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::FlexTensor;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{backend_extension, Autodiff, Dispatch, Flex, TensorMetadata};
+use burn::prelude::*;
+use burn::tensor::TensorData;
+
+/// Backend operation: the LSTM recurrence over gate pre-activations.
+#[backend_extension(Flex, Autodiff)]
+pub trait LstmBackend: burn::backend::Backend {
+    /// Hidden states `[B, T, H]` from input pre-activations `xw` `[B, T, 4H]` (input
+    /// projection plus bias) and recurrent weights `w_hh` `[H, 4H]`.
+    fn lstm_recurrence(xw: FloatTensor<Self>, w_hh: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// Hidden states `[B, T, H]` of the recurrence (differentiable on an autodiff device).
+pub fn lstm_recurrence(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
+    Tensor::from_dispatch(Dispatch::lstm_recurrence(
+        xw.into_dispatch(),
+        w_hh.into_dispatch(),
+    ))
+}
+
+fn to_vec(t: FlexTensor) -> Vec<f32> {
+    t.into_data()
+        .try_into_vec::<f32>()
+        .expect("the fused LSTM runs in float32")
+}
+
+fn from_vec(v: Vec<f32>, shape: [usize; 3]) -> FlexTensor {
+    FlexTensor::from_data(TensorData::new(v, shape))
+}
+
+/// Sizes of one call.
+#[derive(Debug, Clone, Copy)]
+struct Dims {
+    b: usize,
+    t: usize,
+    h: usize,
+}
+
+impl Dims {
+    fn of(xw: &FlexTensor, w_hh: &FlexTensor) -> Self {
+        let s = xw.shape();
+        let w = w_hh.shape();
+        assert!(
+            s.num_dims() == 3 && w.num_dims() == 2 && w[1] == 4 * w[0] && s[2] == w[1],
+            "lstm_recurrence: xw [B, T, 4H] and w_hh [H, 4H] expected, got {s:?} and {w:?}"
+        );
+        Self {
+            b: s[0],
+            t: s[1],
+            h: w[0],
+        }
+    }
+}
+
+/// `dst (m x n) = [dst +] lhs (m x k) rhs (k x n)`, all given by row and column strides.
+#[allow(clippy::too_many_arguments)]
+fn gemm_f32(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    (dst_rs, dst_cs): (usize, usize),
+    accumulate: bool,
+    lhs: &[f32],
+    (lhs_rs, lhs_cs): (usize, usize),
+    rhs: &[f32],
+    (rhs_rs, rhs_cs): (usize, usize),
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    // bounds: the last element each operand touches lies inside its slice
+    assert!((m - 1) * dst_rs + (n - 1) * dst_cs < dst.len());
+    assert!(k == 0 || (m - 1) * lhs_rs + (k - 1) * lhs_cs < lhs.len());
+    assert!(k == 0 || (k - 1) * rhs_rs + (n - 1) * rhs_cs < rhs.len());
+    let parallelism = if m * n * k >= 1 << 21 {
+        gemm::Parallelism::Rayon(0)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: the asserts above keep every access inside the three slices, and `dst` is
+    // borrowed mutably, so it aliases neither input.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            dst_cs as isize,
+            dst_rs as isize,
+            accumulate,
+            lhs.as_ptr(),
+            lhs_cs as isize,
+            lhs_rs as isize,
+            rhs.as_ptr(),
+            rhs_cs as isize,
+            rhs_rs as isize,
+            1.0f32,
+            1.0f32,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+    }
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// What the backward pass needs from the forward pass (time-major).
+#[derive(Debug)]
+struct Saved {
+    dims: Dims,
+    /// Gate activations [i, f, g, o] per step: `[T, B, 4H]`.
+    acts: Vec<f32>,
+    /// Cell states: `[T, B, H]`.
+    cells: Vec<f32>,
+    /// Hidden states: `[T, B, H]`.
+    hidden: Vec<f32>,
+    /// Recurrent weights `[H, 4H]`.
+    w_hh: Vec<f32>,
+}
+
+/// The forward recurrence; returns the batch-major hidden states and, when asked, the saved
+/// activations.
+fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Saved>) {
+    let Dims { b, t, h } = d;
+    let g4 = 4 * h;
+    let mut out = vec![0.0f32; b * t * h];
+    let mut h_prev = vec![0.0f32; b * h];
+    let mut c_prev = vec![0.0f32; b * h];
+    let mut gates = vec![0.0f32; b * g4];
+    let (mut acts, mut cells, mut hidden) = if save {
+        (
+            Vec::with_capacity(t * b * g4),
+            Vec::with_capacity(t * b * h),
+            Vec::with_capacity(t * b * h),
+        )
+    } else {
+        (Vec::new(), Vec::new(), Vec::new())
+    };
+    for step in 0..t {
+        for bi in 0..b {
+            let src = (bi * t + step) * g4;
+            gates[bi * g4..(bi + 1) * g4].copy_from_slice(&xw[src..src + g4]);
+        }
+        gemm_f32(
+            b,
+            g4,
+            h,
+            &mut gates,
+            (g4, 1),
+            true,
+            &h_prev,
+            (h, 1),
+            w,
+            (g4, 1),
+        );
+        for bi in 0..b {
+            let g = &mut gates[bi * g4..(bi + 1) * g4];
+            for j in 0..h {
+                let i = sigmoid(g[j]);
+                let f = sigmoid(g[h + j]);
+                let c_hat = g[2 * h + j].tanh();
+                let o = sigmoid(g[3 * h + j]);
+                let c = f * c_prev[bi * h + j] + i * c_hat;
+                let hv = o * c.tanh();
+                c_prev[bi * h + j] = c;
+                h_prev[bi * h + j] = hv;
+                out[(bi * t + step) * h + j] = hv;
+                g[j] = i;
+                g[h + j] = f;
+                g[2 * h + j] = c_hat;
+                g[3 * h + j] = o;
+            }
+        }
+        if save {
+            acts.extend_from_slice(&gates);
+            cells.extend_from_slice(&c_prev);
+            hidden.extend_from_slice(&h_prev);
+        }
+    }
+    let saved = save.then(|| Saved {
+        dims: d,
+        acts,
+        cells,
+        hidden,
+        w_hh: w.to_vec(),
+    });
+    (out, saved)
+}
+
+/// Back-propagation through time: gradients of the pre-activations `[B, T, 4H]` and of the
+/// recurrent weights `[H, 4H]` from the gradient of the hidden states `[B, T, H]`.
+fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    let Dims { b, t, h } = s.dims;
+    let g4 = 4 * h;
+    let mut dgates = vec![0.0f32; t * b * g4]; // time-major
+    let mut dh_next = vec![0.0f32; b * h];
+    let mut dc_next = vec![0.0f32; b * h];
+    for step in (0..t).rev() {
+        let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
+        let cells = &s.cells[step * b * h..(step + 1) * b * h];
+        let dg = &mut dgates[step * b * g4..(step + 1) * b * g4];
+        for bi in 0..b {
+            for j in 0..h {
+                let a = &acts[bi * g4..];
+                let (i, f, c_hat, o) = (a[j], a[h + j], a[2 * h + j], a[3 * h + j]);
+                let c = cells[bi * h + j];
+                let c_prev = if step > 0 {
+                    s.cells[(step - 1) * b * h + bi * h + j]
+                } else {
+                    0.0
+                };
+                let dh = dh_out[(bi * t + step) * h + j] + dh_next[bi * h + j];
+                let tc = c.tanh();
+                let d_o = dh * tc;
+                let dc = dc_next[bi * h + j] + dh * o * (1.0 - tc * tc);
+                dc_next[bi * h + j] = dc * f;
+                let row = &mut dg[bi * g4..];
+                row[j] = dc * c_hat * i * (1.0 - i);
+                row[h + j] = dc * c_prev * f * (1.0 - f);
+                row[2 * h + j] = dc * i * (1.0 - c_hat * c_hat);
+                row[3 * h + j] = d_o * o * (1.0 - o);
+            }
+        }
+        // dh_{t-1} = dG_t W_hh^T: [B, 4H] x [4H, H]
+        gemm_f32(
+            b,
+            h,
+            g4,
+            &mut dh_next,
+            (h, 1),
+            false,
+            dg,
+            (g4, 1),
+            &s.w_hh,
+            (1, g4),
+        );
+    }
+    // dW_hh = sum_t h_{t-1}^T dG_t: [H, (T-1) B] x [(T-1) B, 4H] (h_{-1} = 0 adds nothing)
+    let mut dw = vec![0.0f32; h * g4];
+    if t > 1 {
+        let rows = (t - 1) * b;
+        gemm_f32(
+            h,
+            g4,
+            rows,
+            &mut dw,
+            (g4, 1),
+            false,
+            &s.hidden[..rows * h],
+            (1, h),
+            &dgates[b * g4..],
+            (g4, 1),
+        );
+    }
+    // batch-major pre-activation gradients
+    let mut dxw = vec![0.0f32; b * t * g4];
+    for step in 0..t {
+        for bi in 0..b {
+            let src = (step * b + bi) * g4;
+            let dst = (bi * t + step) * g4;
+            dxw[dst..dst + g4].copy_from_slice(&dgates[src..src + g4]);
+        }
+    }
+    (dxw, dw)
+}
+
+impl LstmBackend for Flex {
+    fn lstm_recurrence(xw: FloatTensor<Self>, w_hh: FloatTensor<Self>) -> FloatTensor<Self> {
+        let d = Dims::of(&xw, &w_hh);
+        let (out, _) = forward(&to_vec(xw), &to_vec(w_hh), d, false);
+        from_vec(out, [d.b, d.t, d.h])
+    }
+}
+
+/// The backward step registered in the autodiff graph.
+#[derive(Debug)]
+struct LstmRecurrenceBackward;
+
+impl Backward<Flex, 2> for LstmRecurrenceBackward {
+    type State = Arc<Saved>;
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_xw, node_w] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let saved = ops.state;
+        let (dxw, dw) = backward(&saved, &to_vec(grad));
+        let d = saved.dims;
+        if let Some(node) = node_xw {
+            grads.register::<Flex>(node.id, from_vec(dxw, [d.b, d.t, 4 * d.h]));
+        }
+        if let Some(node) = node_w {
+            let dw = FlexTensor::from_data(TensorData::new(dw, [d.h, 4 * d.h]));
+            grads.register::<Flex>(node.id, dw);
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
+    fn lstm_recurrence(xw: FloatTensor<Self>, w_hh: FloatTensor<Self>) -> FloatTensor<Self> {
+        let (xw_p, xw_node) = xw.into_parts();
+        let (w_p, w_node) = w_hh.into_parts();
+        let d = Dims::of(&xw_p, &w_p);
+        match LstmRecurrenceBackward
+            .prepare::<C>([xw_node, w_node])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let (out, saved) = forward(&to_vec(xw_p), &to_vec(w_p), d, true);
+                let saved = Arc::new(saved.expect("saved when asked"));
+                prep.finish(saved, from_vec(out, [d.b, d.t, d.h]))
+            }
+            OpsKind::UnTracked(prep) => {
+                let (out, _) = forward(&to_vec(xw_p), &to_vec(w_p), d, false);
+                prep.finish(from_vec(out, [d.b, d.t, d.h]))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The reference: the same LSTM from ordinary burn operations, step by step.
+    fn reference(xw: Tensor<3>, w: Tensor<2>) -> Tensor<3> {
+        let [b, t, g4] = xw.dims();
+        let h = g4 / 4;
+        let device = xw.device();
+        let mut hs = Tensor::<2>::zeros([b, h], &device);
+        let mut cs = Tensor::<2>::zeros([b, h], &device);
+        let mut out = Vec::new();
+        for k in 0..t {
+            let g = xw.clone().narrow(1, k, 1).reshape([b, g4]) + hs.matmul(w.clone());
+            let i = burn::tensor::activation::sigmoid(g.clone().narrow(1, 0, h));
+            let f = burn::tensor::activation::sigmoid(g.clone().narrow(1, h, h));
+            let c_hat = g.clone().narrow(1, 2 * h, h).tanh();
+            let o = burn::tensor::activation::sigmoid(g.narrow(1, 3 * h, h));
+            cs = f * cs + i * c_hat;
+            hs = o * cs.clone().tanh();
+            out.push(hs.clone().unsqueeze_dim::<3>(1));
+        }
+        Tensor::cat(out, 1)
+    }
+
+    fn inputs(device: &Device) -> (Tensor<3>, Tensor<2>) {
+        let (b, t, h) = (3, 7, 5);
+        let xw = Tensor::<1>::from_floats(
+            (0..b * t * 4 * h)
+                .map(|k| ((k as f32) * 0.37).sin())
+                .collect::<Vec<_>>()
+                .as_slice(),
+            device,
+        )
+        .reshape([b, t, 4 * h]);
+        let w = Tensor::<1>::from_floats(
+            (0..h * 4 * h)
+                .map(|k| ((k as f32) * 0.11).cos() * 0.5)
+                .collect::<Vec<_>>()
+                .as_slice(),
+            device,
+        )
+        .reshape([h, 4 * h]);
+        (xw, w)
+    }
+
+    fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
+        (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn forward_equals_the_step_by_step_reference() {
+        let device = Device::default();
+        let (xw, w) = inputs(&device);
+        let diff = max_diff(lstm_recurrence(xw.clone(), w.clone()), reference(xw, w));
+        assert!(diff < 1e-5, "forward differs by {diff}");
+    }
+
+    #[test]
+    fn gradients_equal_autodiff_of_the_reference() {
+        let device = Device::default().autodiff();
+        let (xw, w) = inputs(&device);
+        let weights = |o: Tensor<3>| {
+            let [b, t, h] = o.dims();
+            let c = Tensor::<1>::from_floats(
+                (0..b * t * h)
+                    .map(|k| ((k as f32) * 0.7).sin())
+                    .collect::<Vec<_>>()
+                    .as_slice(),
+                &o.device(),
+            )
+            .reshape([b, t, h]);
+            (o * c).sum()
+        };
+        let (xw1, w1) = (xw.clone().require_grad(), w.clone().require_grad());
+        let g1 = weights(lstm_recurrence(xw1.clone(), w1.clone())).backward();
+        let (xw2, w2) = (xw.require_grad(), w.require_grad());
+        let g2 = weights(reference(xw2.clone(), w2.clone())).backward();
+        let d_xw = max_diff(xw1.grad(&g1).unwrap(), xw2.grad(&g2).unwrap());
+        let d_w = max_diff(w1.grad(&g1).unwrap(), w2.grad(&g2).unwrap());
+        assert!(d_xw < 1e-5, "d xw differs by {d_xw}");
+        assert!(d_w < 1e-5, "d w_hh differs by {d_w}");
+    }
+}
