@@ -15,6 +15,7 @@ use aoifusion_preprocess::GridConfig;
 use aoifusion_sim::Scenario;
 use serde::Serialize;
 
+use crate::learned::Learned;
 use crate::{
     BenchTarget, Cli, Command, EvalArgs, ImportDataset, ScenarioAction, ScenarioArgs, SourceArgs,
 };
@@ -110,7 +111,9 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             },
             repeat,
         ),
-        Command::Train { job } => train_command(&job.source, job.seed, &job.eval, &job.out),
+        Command::Train { net, job } => {
+            train_command(&net, &job.source, job.seed, &job.eval, &job.out)
+        }
         Command::Predict {
             model,
             recording,
@@ -273,29 +276,67 @@ fn parse_methods(names: &[String]) -> Result<Vec<Method>> {
     Ok(split_methods(names)?.0)
 }
 
-/// Splits `--methods` into the classical methods and whether aoi-fusionnet is asked for.
-fn split_methods(names: &[String]) -> Result<(Vec<Method>, bool)> {
+/// Splits `--methods` into the classical and the learned methods.
+fn split_methods(names: &[String]) -> Result<(Vec<Method>, Vec<Learned>)> {
     let mut out = Vec::new();
-    let mut learned = false;
+    let mut learned = Vec::new();
     for n in names.iter().map(|s| s.trim()).filter(|s| !s.is_empty()) {
-        if n == crate::learned::AOI_FUSIONNET {
-            learned = true;
+        if let Some(l) = Learned::parse(n) {
+            if !learned.contains(&l) {
+                learned.push(l);
+            }
             continue;
         }
-        let m: Method = n
-            .parse()
-            .map_err(|e: String| anyhow::anyhow!("{e}, {}", crate::learned::AOI_FUSIONNET))?;
+        let m: Method = n.parse().map_err(|e: String| {
+            anyhow::anyhow!(
+                "{e}, {}, {}",
+                crate::learned::LC_BILSTM,
+                crate::learned::AOI_FUSIONNET
+            )
+        })?;
         if !out.contains(&m) {
             out.push(m);
         }
     }
-    if out.is_empty() && !learned {
+    if out.is_empty() && learned.is_empty() {
         bail!("--methods names no method");
     }
     Ok((out, learned))
 }
 
 /// Training settings from the command line.
+/// Extra training rides of aoi-fusionnet on a simulated scenario unless --train-rides says.
+const DEFAULT_TRAIN_RIDES: usize = 8;
+
+/// The extra simulated rides of --train-rides (for a scenario, [`DEFAULT_TRAIN_RIDES`] by
+/// default; none for a recording).
+fn extra_rides(
+    scenario: Option<&aoifusion_sim::Scenario>,
+    seed: u64,
+    eval: &EvalArgs,
+    cfg: &PipelineConfig,
+) -> Result<Vec<Prepared>> {
+    let count = match (scenario, eval.train_rides) {
+        (_, Some(0)) | (None, None) => return Ok(Vec::new()),
+        (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
+        (Some(_), Some(k)) => k,
+        (Some(_), None) => DEFAULT_TRAIN_RIDES,
+    };
+    let scenario = scenario.expect("matched above");
+    if !(0.0..0.5).contains(&eval.ride_speed_spread) {
+        bail!("--ride-speed-spread must be in [0, 0.5)");
+    }
+    let rides = crate::learned::ExtraRides {
+        count,
+        speed_spread: eval.ride_speed_spread,
+    };
+    eprintln!("      simulating {} extra training rides", rides.count);
+    Ok(crate::learned::simulate_rides(scenario, seed, &rides, cfg)?
+        .into_iter()
+        .map(|(p, _)| p)
+        .collect())
+}
+
 fn train_config(eval: &EvalArgs, seed: u64) -> Result<aoifusion_nn::training::TrainConfig> {
     if eval.epochs == 0 || eval.stride == 0 || eval.batch == 0 {
         bail!("--epochs, --stride and --batch must be at least 1");
@@ -443,8 +484,11 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         sigma_range: 0.15,
         passes: 1,
         epochs: 200,
-        stride: 10,
+        stride: 20,
         batch: 64,
+        train_rides: None,
+        ride_speed_spread: 0.1,
+        bilstm_preset: "default".into(),
     };
     let report = run(&source, seed, &methods, &eval, out, true)?;
     if let Some(index) = report {
@@ -504,22 +548,32 @@ fn run(
                 .map(|m| m.name())
                 .collect::<Vec<_>>()
                 .join(", "),
-            if learned { ", aoi-fusionnet" } else { "" }
+            learned
+                .iter()
+                .map(|l| format!(", {}", l.name()))
+                .collect::<String>()
         ),
         &start,
     );
     let mut estimates = run_methods(&rec, &prep, &methods, &cfg)?;
-    if learned {
-        eprintln!("      training aoi-fusionnet on the training part (validation: the next 15 %)");
-        let (est, _) = crate::learned::train_and_predict(
-            &prep,
-            &tcfg,
-            None,
-            crate::learned::AOI_FUSIONNET,
-            out,
-            true,
-        )?;
-        estimates.push(est);
+    if !learned.is_empty() {
+        let extra = extra_rides(loaded.scenario.as_ref(), seed, eval, &cfg)?;
+        let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
+        let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+        for &l in &learned {
+            eprintln!(
+                "      training {} on the training part{} (validation: the next 15 %)",
+                l.name(),
+                if extra.is_empty() {
+                    String::new()
+                } else {
+                    format!(" and {} extra rides", extra.len())
+                }
+            );
+            estimates.push(crate::learned::run_learned(
+                l, &prep, &extra, &tcfg, aoi, preset, out, true,
+            )?);
+        }
     }
     stage(
         4,
@@ -565,9 +619,7 @@ fn run(
         )?;
     }
     let mut names: Vec<String> = methods.iter().map(|m| m.name().to_string()).collect();
-    if learned {
-        names.push(crate::learned::AOI_FUSIONNET.into());
-    }
+    names.extend(learned.iter().map(|l| l.name().to_string()));
     let mut prov = provenance(
         &prep,
         &source_name,
@@ -788,49 +840,112 @@ fn bench(
     Ok(())
 }
 
-fn train_command(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
+fn train_command(
+    net: &str,
+    source: &SourceArgs,
+    seed: u64,
+    eval: &EvalArgs,
+    out: &Path,
+) -> Result<()> {
+    let Some(learned) = Learned::parse(net) else {
+        bail!("unknown --net `{net}` (aoi-fusionnet or lc-bilstm)");
+    };
     let Loaded {
         recording: rec,
         name,
-        ..
+        scenario,
     } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
-    let trained = aoifusion_nn::training::train(&prep.grid, &prep.split, None, &tcfg, true)?;
-    aoifusion_nn::training::save(&trained, out)?;
-    let best = trained
-        .log
-        .iter()
-        .map(|l| l.val_endpoint_m)
-        .fold(f64::INFINITY, f64::min);
-    println!("trained on {name}: {} epochs, best epoch {} (validation endpoint error {best:.3} m), {:.1} s; model in {}", trained.log.len(), trained.best_epoch, trained.log.last().map_or(0.0, |l| l.elapsed_s), out.display());
+    let extra = extra_rides(scenario.as_ref(), seed, eval, &cfg)?;
+    let data = crate::learned::training_data(&prep, &extra);
+    let (epochs, best_epoch, wall, best) = match learned {
+        Learned::AoiFusionNet => {
+            let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+            let t = aoifusion_nn::training::train(&data, aoi, &tcfg, true)?;
+            aoifusion_nn::training::save(&t, out)?;
+            summary(&t.log, t.best_epoch)
+        }
+        Learned::LcBiLstm => {
+            let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
+            let (mcfg, tcfg) = crate::learned::bilstm_settings(preset, &tcfg);
+            let t = aoifusion_nn::training::train(&data, mcfg, &tcfg, true)?;
+            aoifusion_nn::training::save(&t, out)?;
+            summary(&t.log, t.best_epoch)
+        }
+    };
+    println!("trained {net} on {name} and {} extra rides: {epochs} epochs, best epoch {best_epoch} (validation endpoint error {best:.3} m), {wall:.1} s; model in {}", extra.len(), out.display());
     Ok(())
 }
 
-fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) -> Result<()> {
-    let (net, norm, _) = aoifusion_nn::training::load(model)?;
-    let rec = load_recording(recording)?;
-    let mut cfg = pipeline_config(eval, Some(&rec))?;
+/// Epochs run, best epoch, training wall time and best validation endpoint error of a log.
+fn summary(
+    log: &[aoifusion_nn::training::EpochLog],
+    best_epoch: usize,
+) -> (usize, usize, f64, f64) {
+    let best = log
+        .iter()
+        .map(|l| l.val_endpoint_m)
+        .fold(f64::INFINITY, f64::min);
+    (
+        log.len(),
+        best_epoch,
+        log.last().map_or(0.0, |l| l.elapsed_s),
+        best,
+    )
+}
+
+/// Loads a model folder of config `C` and predicts over the whole recording.
+fn predict_with<C: aoifusion_nn::training::NetConfig>(
+    model: &Path,
+    rec: &Recording,
+    cfg: &mut PipelineConfig,
+    eval: &EvalArgs,
+    method: &str,
+) -> Result<(aoifusion_nn::inference::Prediction, Prepared)> {
+    let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
     cfg.grid.rate_hz = 1.0 / norm.dt_s;
-    let prep = prepare(&rec, &cfg)?;
-    let whole = 0..prep.grid.len();
+    let prep = prepare(rec, cfg)?;
     let pred = aoifusion_nn::inference::predict(
         &net,
         &norm,
         &prep.grid,
-        whole,
+        &prep.uwb.estimate.pos_m,
+        0..prep.grid.len(),
         eval.window,
-        crate::learned::AOI_FUSIONNET,
+        method,
     )?;
+    Ok((pred, prep))
+}
+
+fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) -> Result<()> {
+    use aoifusion_nn::bilstm::BiLstmConfig;
+    use aoifusion_nn::model::ModelConfig;
+    use aoifusion_nn::training::saved_method;
+    let method = saved_method(model)?;
+    let Some(learned) = Learned::parse(&method) else {
+        bail!(
+            "{}: unknown method `{method}`",
+            model.join("config.json").display()
+        );
+    };
+    let rec = load_recording(recording)?;
+    let mut cfg = pipeline_config(eval, Some(&rec))?;
+    let (pred, prep) = match learned {
+        Learned::AoiFusionNet => predict_with::<ModelConfig>(model, &rec, &mut cfg, eval, &method)?,
+        Learned::LcBiLstm => predict_with::<BiLstmConfig>(model, &rec, &mut cfg, eval, &method)?,
+    };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    tables::write_trajectory_csv(
-        &out.join("trajectory_aoi-fusionnet.csv"),
-        &prep.grid,
-        &pred.estimate,
-    )?;
-    crate::learned::write_gates(&out.join("gates_aoi-fusionnet.csv"), &prep, &pred)?;
-    println!("wrote {} and {} ({} steps; chained from the reference at the first step, or the origin without one)", out.join("trajectory_aoi-fusionnet.csv").display(), out.join("gates_aoi-fusionnet.csv").display(), prep.grid.len());
+    let traj = out.join(format!("trajectory_{method}.csv"));
+    tables::write_trajectory_csv(&traj, &prep.grid, &pred.estimate)?;
+    let mut wrote = traj.display().to_string();
+    if pred.alpha.iter().any(Option::is_some) {
+        let gates = out.join(format!("gates_{method}.csv"));
+        crate::learned::write_gates(&gates, &prep, &pred)?;
+        wrote += &format!(" and {}", gates.display());
+    }
+    println!("wrote {wrote} ({} steps; chained from the reference at the first step, or the origin without one)", prep.grid.len());
     Ok(())
 }
 
@@ -839,11 +954,12 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
     let Loaded {
         recording: rec,
         name,
-        ..
+        scenario,
     } = source_recording(source, seed, |_| {})?;
     let cfg = pipeline_config(eval, Some(&rec))?;
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
+    let extra = extra_rides(scenario.as_ref(), seed, eval, &cfg)?;
     let base = ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
     let variants = [
         ("att-aoi", true, true, AoiWeighting::Held),
@@ -867,8 +983,9 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         std::fs::create_dir_all(&dir)?;
         let (est, _) = crate::learned::train_and_predict(
             &prep,
+            &extra,
             &tcfg,
-            Some(mcfg),
+            mcfg,
             crate::learned::AOI_FUSIONNET,
             &dir,
             true,

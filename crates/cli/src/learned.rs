@@ -1,4 +1,5 @@
-//! The learned method `aoi-fusionnet` inside `run`, `train`, `predict` and `ablation`.
+//! The learned methods `aoi-fusionnet` and `lc-bilstm` inside `run`, `train`, `predict` and
+//! `ablation`.
 
 use std::io::Write;
 use std::path::Path;
@@ -6,29 +7,169 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::Prepared;
+use aoifusion_eval::pipeline::{prepare, PipelineConfig};
+use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
+use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::{predict, Prediction};
 use aoifusion_nn::model::ModelConfig;
-use aoifusion_nn::training::{save, train, TrainConfig, Trained};
+use aoifusion_nn::training::{save, train, NetConfig, TrainConfig, Trained, TrainingData};
+use aoifusion_sim::Scenario;
+use rand::{Rng, SeedableRng};
 
 /// Method name of AoI-FusionNet.
 pub const AOI_FUSIONNET: &str = "aoi-fusionnet";
+/// Method name of LC-Bi-LSTM.
+pub const LC_BILSTM: &str = "lc-bilstm";
 
-/// Trains on the prepared recording's training part (selection on validation), predicts on
-/// its test segment, and writes the model folder and the gate weights into `out`.
-pub fn train_and_predict(
+/// A learned method of `--methods`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Learned {
+    /// The paper's network.
+    AoiFusionNet,
+    /// The paper's loosely coupled Bi-LSTM baseline.
+    LcBiLstm,
+}
+
+impl Learned {
+    /// The method name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Learned::AoiFusionNet => AOI_FUSIONNET,
+            Learned::LcBiLstm => LC_BILSTM,
+        }
+    }
+
+    /// The learned method called `name`, if it is one.
+    pub fn parse(name: &str) -> Option<Self> {
+        [Learned::AoiFusionNet, Learned::LcBiLstm]
+            .into_iter()
+            .find(|m| m.name() == name)
+    }
+}
+
+/// The LC-Bi-LSTM preset named on the command line.
+pub fn bilstm_preset(name: &str) -> Result<BiLstmPreset> {
+    match name {
+        "default" => Ok(BiLstmPreset::Default),
+        "paper" => Ok(BiLstmPreset::Paper),
+        other => anyhow::bail!("unknown --bilstm-preset `{other}` (default or paper)"),
+    }
+}
+
+/// LC-Bi-LSTM's config and training settings: the paper's optimizer and loss with the
+/// window, stride, batch, epochs and seed of `base`.
+pub fn bilstm_settings(preset: BiLstmPreset, base: &TrainConfig) -> (BiLstmConfig, TrainConfig) {
+    let t = BiLstmConfig::train_config(base.seed);
+    (
+        BiLstmConfig::new(preset),
+        TrainConfig {
+            window: base.window,
+            stride: base.stride,
+            batch: base.batch,
+            max_epochs: base.max_epochs,
+            ..t
+        },
+    )
+}
+
+/// The training data: the run's training and validation parts plus the `extra` rides whole.
+pub fn training_data<'a>(prep: &'a Prepared, extra: &'a [Prepared]) -> TrainingData<'a> {
+    let mut data = TrainingData::single(&prep.grid, &prep.uwb.estimate.pos_m, &prep.split);
+    data.train.extend(extra.iter().map(|p| Part {
+        grid: &p.grid,
+        uwb_fix_m: &p.uwb.estimate.pos_m,
+        steps: 0..p.grid.len(),
+    }));
+    data
+}
+
+/// Extra simulated rides for training (the cross-ride protocol): the same scenario at a
+/// cruise speed scaled by a factor drawn uniformly from 1 +- `speed_spread`, with rests at the
+/// stations drawn from [the scenario's, + 10 s] (so that windows starting at rest at either
+/// end occur in training, as they do when a test segment is tiled), each with its own seed,
+/// disjoint from the evaluated run's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExtraRides {
+    /// Number of extra rides (0: the paper's single-trajectory protocol).
+    pub count: usize,
+    /// Half-width of the relative cruise-speed spread (0.1: +-10 %).
+    pub speed_spread: f64,
+}
+
+/// Seed of extra ride `i` for an evaluation with `seed` (never a small seed a user evaluates).
+pub fn ride_seed(seed: u64, i: usize) -> u64 {
+    0x5EED_0000_0000 + seed * 10_000 + i as u64
+}
+
+/// Simulates and prepares the extra training rides of `scenario` for an evaluation with
+/// `seed`; returns them with their cruise speeds.
+pub fn simulate_rides(
+    scenario: &Scenario,
+    seed: u64,
+    rides: &ExtraRides,
+    cfg: &PipelineConfig,
+) -> Result<Vec<(Prepared, f64)>> {
+    (0..rides.count)
+        .map(|i| {
+            let s = ride_seed(seed, i);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
+            let factor = 1.0 + rides.speed_spread * (2.0 * rng.random::<f64>() - 1.0);
+            let mut ride = scenario.clone();
+            ride.path.cruise_speed_mps *= factor;
+            ride.path.rest_start_s += 10.0 * rng.random::<f64>();
+            ride.path.rest_end_s += 10.0 * rng.random::<f64>();
+            let rec = aoifusion_sim::simulate(&ride, s).with_context(|| {
+                format!("simulating extra ride {i} (cruise speed x {factor:.3})")
+            })?;
+            let prep = prepare(&rec, cfg).with_context(|| format!("preparing extra ride {i}"))?;
+            Ok((prep, ride.path.cruise_speed_mps))
+        })
+        .collect()
+}
+
+/// Runs learned method `m` (AoI-FusionNet with `aoi` as its config, LC-Bi-LSTM with the
+/// `preset`) on `prep`: trains, predicts the test segment, writes the model folder.
+#[allow(clippy::too_many_arguments)]
+pub fn run_learned(
+    m: Learned,
     prep: &Prepared,
+    extra: &[Prepared],
     cfg: &TrainConfig,
-    model: Option<ModelConfig>,
+    aoi: ModelConfig,
+    preset: BiLstmPreset,
+    out: &Path,
+    progress: bool,
+) -> Result<Estimate> {
+    Ok(match m {
+        Learned::AoiFusionNet => {
+            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress)?.0
+        }
+        Learned::LcBiLstm => {
+            let (mcfg, tcfg) = bilstm_settings(preset, cfg);
+            train_and_predict(prep, extra, &tcfg, mcfg, m.name(), out, progress)?.0
+        }
+    })
+}
+
+/// Trains on the prepared recording's training part and, whole, on the `extra` rides
+/// (selection on the recording's validation part), predicts on its test segment, and writes
+/// the model folder and the gate weights into `out`.
+pub fn train_and_predict<C: NetConfig>(
+    prep: &Prepared,
+    extra: &[Prepared],
+    cfg: &TrainConfig,
+    model: C,
     name: &str,
     out: &Path,
     progress: bool,
-) -> Result<(Estimate, Trained)> {
-    let trained = train(&prep.grid, &prep.split, model, cfg, progress)
-        .with_context(|| format!("training {name}"))?;
+) -> Result<(Estimate, Trained<C>)> {
+    let data = training_data(prep, extra);
+    let trained = train(&data, model, cfg, progress).with_context(|| format!("training {name}"))?;
     let pred = predict(
         &trained.model,
         &trained.normalization,
         &prep.grid,
+        &prep.uwb.estimate.pos_m,
         prep.split.test.clone(),
         cfg.window,
         name,
@@ -38,10 +179,13 @@ pub fn train_and_predict(
         out.join(format!("model_{name}")).join("training_log.csv"),
         out.join(format!("training_log_{name}.csv")),
     )?;
-    write_gates(&out.join(format!("gates_{name}.csv")), prep, &pred)?;
+    if pred.alpha.iter().any(Option::is_some) {
+        write_gates(&out.join(format!("gates_{name}.csv")), prep, &pred)?;
+    }
     let mut est = pred.estimate;
     let last = trained.log.last().map(|l| l.epoch).unwrap_or(0);
     est.info = vec![
+        ("extra_training_rides".into(), extra.len().to_string()),
         ("best_epoch".into(), trained.best_epoch.to_string()),
         ("epochs_run".into(), last.to_string()),
         (
@@ -66,6 +210,10 @@ pub fn train_and_predict(
         (
             "q_prior".into(),
             format!("{:.4}", trained.normalization.q_prior),
+        ),
+        (
+            "model".into(),
+            serde_json::to_string(&trained.model_config).unwrap_or_default(),
         ),
     ];
     Ok((est, trained))

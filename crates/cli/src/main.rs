@@ -102,7 +102,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts, aoi-fusionnet).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -130,12 +130,17 @@ enum Command {
         #[arg(long, default_value = "aoifusion-out")]
         out: PathBuf,
     },
-    /// Train AoI-FusionNet on a recording's training part (selection on validation) and save it.
+    /// Train AoI-FusionNet (or LC-Bi-LSTM) on a recording's training part (selection on
+    /// validation) and save it.
     Train {
+        /// The network: aoi-fusionnet or lc-bilstm.
+        #[arg(long, default_value = "aoi-fusionnet")]
+        net: String,
         #[command(flatten)]
         job: LearnArgs,
     },
-    /// Apply a trained AoI-FusionNet to a recording: trajectory and gate weights per step.
+    /// Apply a trained network to a recording: trajectory (and, for AoI-FusionNet, the gate
+    /// weights) per step.
     Predict {
         /// Model folder written by `aoifusion train`.
         #[arg(long)]
@@ -305,11 +310,23 @@ struct EvalArgs {
     #[arg(long, default_value_t = 200)]
     epochs: usize,
     /// aoi-fusionnet: stride between training windows, steps.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 20)]
     stride: usize,
     /// aoi-fusionnet: mini-batch size.
     #[arg(long, default_value_t = 64)]
     batch: usize,
+    /// aoi-fusionnet and lc-bilstm on a simulated scenario: also train on this many extra rides of the
+    /// scenario (other seeds, cruise speeds and station rests; the evaluated run is never
+    /// among them). 0: the paper's single-trajectory protocol. Default: 8 for a scenario,
+    /// 0 for a recording.
+    #[arg(long)]
+    train_rides: Option<usize>,
+    /// aoi-fusionnet: relative cruise-speed spread of the extra rides (0.1: +-10 %).
+    #[arg(long, default_value_t = 0.1)]
+    ride_speed_spread: f64,
+    /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
+    #[arg(long, default_value = "default")]
+    bilstm_preset: String,
 }
 
 fn main() {

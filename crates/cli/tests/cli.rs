@@ -379,7 +379,16 @@ fn run_writes_a_report_whose_figures_exist_and_whose_table_equals_metrics_json()
 fn aoi_fusionnet_trains_predicts_and_reports() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let tiny = ["--epochs", "2", "--window", "40", "--stride", "40"];
+    let tiny = [
+        "--epochs",
+        "2",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--train-rides",
+        "1",
+    ];
     let mut args = vec![
         "run",
         "--seed",
@@ -401,6 +410,13 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
         .any(|r| r["method"] == "aoi-fusionnet"
             && r["protocol"] == "window-relative"
             && r["rmse_m"].is_number()));
+    // the extra training ride is recorded with the method
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(
+        run["method_info"]["aoi-fusionnet"]["extra_training_rides"], "1",
+        "{run}"
+    );
     for f in [
         "model_aoi-fusionnet/model.bpk",
         "training_log_aoi-fusionnet.csv",

@@ -63,6 +63,7 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
         aoi: t3(aoi, a),
         avail: Tensor::ones([b, t, a], device),
         mask: t3(mask, a),
+        uwb_pos: Tensor::random([b, t, 3], Distribution::Normal(0.0, 1.0), device),
         target: Tensor::random([b, t, 3], Distribution::Normal(0.0, 0.1), device),
     }
 }

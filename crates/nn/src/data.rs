@@ -1,5 +1,5 @@
-//! Windows of the time grid for AoI-FusionNet, and the normalization fitted on the training
-//! part only.
+//! Windows of the time grid for the learned methods (AoI-FusionNet, LC-Bi-LSTM), and the
+//! normalization fitted on the training parts only.
 //!
 //! A window starting at grid step t0 holds the inputs of steps t0+1 ..= t0+T and the target
 //! increments dp_k = p(t0+k+1) - p(t0+k), k = 0..T: the increment into step t0+k+1 is
@@ -8,6 +8,7 @@
 
 use std::ops::Range;
 
+use aoifusion_core::Vec3;
 use aoifusion_preprocess::grid::AOI_NEVER;
 use aoifusion_preprocess::TimeGrid;
 use burn::prelude::*;
@@ -33,6 +34,10 @@ pub struct Normalization {
     pub aoi_cap_steps: f64,
     /// Grid step, s (the model is tied to it).
     pub dt_s: f64,
+    /// Per-axis mean of the held UWB-only fixes on the training parts, m.
+    pub uwb_mean_m: [f64; 3],
+    /// Per-axis standard deviation of the held UWB-only fixes on the training parts, m.
+    pub uwb_std_m: [f64; 3],
 }
 
 fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
@@ -43,24 +48,52 @@ fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     v[((q / 100.0) * (v.len() - 1) as f64).round() as usize]
 }
 
+/// Grid steps of one recording: its grid, its held UWB-only fixes and the steps used.
+#[derive(Debug, Clone)]
+pub struct Part<'a> {
+    /// The recording's time grid.
+    pub grid: &'a TimeGrid,
+    /// Held UWB-only multilateration fix per grid step, local frame, m (LC-Bi-LSTM's input).
+    pub uwb_fix_m: &'a [Option<Vec3>],
+    /// The steps of this part.
+    pub steps: Range<usize>,
+}
+
 impl Normalization {
-    /// Fits the statistics on the grid steps of `train`.
-    pub fn fit(grid: &TimeGrid, train: Range<usize>) -> Result<Self, NnError> {
+    /// Fits the statistics on the grid steps of the training `parts` (all with the same
+    /// anchors and grid step as the first).
+    pub fn fit(parts: &[Part]) -> Result<Self, NnError> {
+        let Some(first) = parts.first() else {
+            return Err(NnError::Input("no training data".into()));
+        };
+        let grid = first.grid;
         let na = grid.anchor_ids.len();
-        if grid.imu.is_none() {
-            return Err(NnError::Input("aoi-fusionnet needs an IMU".into()));
+        for p in parts {
+            if p.grid.imu.is_none() {
+                return Err(NnError::Input("aoi-fusionnet needs an IMU".into()));
+            }
+            if p.grid.anchor_ids != grid.anchor_ids || (p.grid.dt_s - grid.dt_s).abs() > 1e-9 {
+                return Err(NnError::Input(
+                    "every training recording needs the same anchors and grid step".into(),
+                ));
+            }
         }
+        // every (part, step) pair of the training data
+        let steps = || {
+            parts
+                .iter()
+                .flat_map(|p| p.steps.clone().map(move |k| (p.grid, k)))
+        };
+        let total = parts.iter().map(|p| p.steps.len()).sum::<usize>().max(1) as f64;
         let mut mean = vec![0.0; na];
         let mut std = vec![1.0; na];
         let mut avail = vec![0.0; na];
         for a in 0..na {
-            let vals: Vec<f64> = train
-                .clone()
-                .filter(|&k| grid.held_available(k, a))
-                .map(|k| grid.held_range_m[k][a])
+            let vals: Vec<f64> = steps()
+                .filter(|&(g, k)| g.held_available(k, a))
+                .map(|(g, k)| g.held_range_m[k][a])
                 .collect();
-            avail[a] = train.clone().filter(|&k| grid.mask[k][a]).count() as f64
-                / train.len().max(1) as f64;
+            avail[a] = steps().filter(|&(g, k)| g.mask[k][a]).count() as f64 / total;
             if vals.len() > 1 {
                 let m = vals.iter().sum::<f64>() / vals.len() as f64;
                 let s = (vals.iter().map(|v| (v - m).powi(2)).sum::<f64>()
@@ -70,12 +103,29 @@ impl Normalization {
                 std[a] = s.max(1e-3);
             }
         }
+        let fixes: Vec<Vec3> = parts
+            .iter()
+            .flat_map(|p| {
+                p.steps
+                    .clone()
+                    .filter_map(|k| p.uwb_fix_m.get(k).copied().flatten())
+            })
+            .collect();
+        let (mut uwb_mean, mut uwb_std) = ([0.0; 3], [1.0; 3]);
+        if fixes.len() > 1 {
+            for i in 0..3 {
+                let n = fixes.len() as f64;
+                let m = fixes.iter().map(|f| f[i]).sum::<f64>() / n;
+                let v = fixes.iter().map(|f| (f[i] - m).powi(2)).sum::<f64>() / (n - 1.0);
+                uwb_mean[i] = m;
+                uwb_std[i] = v.sqrt().max(1e-3);
+            }
+        }
         let mut scale = [1.0; 3];
         for (i, s) in scale.iter_mut().enumerate() {
-            let v: Vec<f64> = train
-                .clone()
-                .filter_map(|k| {
-                    Some((grid.truth_m.get(k + 1)?.as_ref()? - grid.truth_m[k].as_ref()?)[i].abs())
+            let v: Vec<f64> = steps()
+                .filter_map(|(g, k)| {
+                    Some((g.truth_m.get(k + 1)?.as_ref()? - g.truth_m[k].as_ref()?)[i].abs())
                 })
                 .collect();
             let p = percentile(v, 99.0);
@@ -91,6 +141,8 @@ impl Normalization {
             q_prior: avail.iter().sum::<f64>() / na.max(1) as f64,
             aoi_cap_steps: 1000.0,
             dt_s: grid.dt_s,
+            uwb_mean_m: uwb_mean,
+            uwb_std_m: uwb_std,
         })
     }
 
@@ -130,6 +182,8 @@ pub struct Batch {
     pub mask: Tensor<3>,
     /// 1 where a held value exists: `[B, T, A]`.
     pub avail: Tensor<3>,
+    /// Held UWB-only fix, standardized per axis (0 before the first fix): `[B, T, 3]`.
+    pub uwb_pos: Tensor<3>,
     /// Target increments, m: `[B, T, 3]` (zeros where unknown at inference).
     pub target: Tensor<3>,
 }
@@ -152,19 +206,18 @@ pub fn window_starts(
     out
 }
 
-/// Builds a batch of windows of length `t` starting at `starts` (inputs from steps t0+1..).
-/// Steps past the grid's end are padded with the last step (only for inference).
+/// Builds a batch of windows of length `t` starting at the steps `starts` of their parts'
+/// grids (inputs from steps t0+1 ..). Steps past a grid's end are padded with its last step
+/// (only for inference).
 pub fn make_batch(
-    grid: &TimeGrid,
+    starts: &[(&Part, usize)],
     norm: &Normalization,
-    starts: &[usize],
     t: usize,
     device: &Device,
 ) -> Batch {
-    let na = grid.anchor_ids.len();
+    let na = norm.anchor_ids.len();
     let b = starts.len();
-    let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
-    let n = grid.len();
+    let mut uwb = Vec::with_capacity(b * t * 3);
     let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (
         Vec::with_capacity(b * t * 3),
         Vec::with_capacity(b * t * na),
@@ -173,11 +226,20 @@ pub fn make_batch(
         Vec::with_capacity(b * t * na),
         Vec::with_capacity(b * t * 3),
     );
-    for &t0 in starts {
+    for &(part, t0) in starts {
+        let grid = part.grid;
+        let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
+        let n = grid.len();
         for k in 0..t {
             let s = (t0 + k + 1).min(n - 1);
             let a = imu_steps[s].acc_n_mps2;
             imu.extend([a.x as f32, a.y as f32, a.z as f32]);
+            match part.uwb_fix_m.get(s).copied().flatten() {
+                Some(p) => uwb.extend(
+                    (0..3).map(|i| ((p[i] - norm.uwb_mean_m[i]) / norm.uwb_std_m[i]) as f32),
+                ),
+                None => uwb.extend([0.0f32; 3]),
+            }
             for j in 0..na {
                 let held = grid.held_available(s, j);
                 range.push(if held {
@@ -199,7 +261,7 @@ pub fn make_batch(
                 grid.truth_m.get(t0 + k).copied().flatten(),
             ) {
                 (Some(p1), Some(p0)) if t0 + k + 1 < n => p1 - p0,
-                _ => aoifusion_core::Vec3::zeros(),
+                _ => Vec3::zeros(),
             };
             target.extend([dp.x as f32, dp.y as f32, dp.z as f32]);
         }
@@ -211,6 +273,7 @@ pub fn make_batch(
         aoi: t3(aoi, na),
         mask: t3(mask, na),
         avail: t3(avail, na),
+        uwb_pos: t3(uwb, 3),
         target: t3(target, 3),
     }
 }

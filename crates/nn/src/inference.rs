@@ -8,8 +8,8 @@ use aoifusion_estimate::Estimate;
 use aoifusion_preprocess::TimeGrid;
 use burn::prelude::*;
 
-use crate::data::{make_batch, Normalization};
-use crate::model::AoiFusionNet;
+use crate::data::{make_batch, Normalization, Part};
+use crate::training::WindowNet;
 use crate::NnError;
 
 /// A prediction over a segment.
@@ -17,27 +17,29 @@ use crate::NnError;
 pub struct Prediction {
     /// Chained positions on the grid (inside the segment), m.
     pub estimate: Estimate,
-    /// IMU gate weight alpha_t per grid step (None outside the segment); w_UWB = 1 - alpha.
+    /// IMU gate weight alpha_t per grid step (None outside the segment, or for a network
+    /// without a gate); w_UWB = 1 - alpha.
     pub alpha: Vec<Option<f64>>,
 }
 
 /// Predicts over `segment`: windows of `window` steps tiled from its start (the LSTM state is
 /// reset per window, as in training), positions chained from the reference at the segment's
 /// first step (or the origin when it has none).
-pub fn predict(
-    model: &AoiFusionNet,
+pub fn predict<N: WindowNet>(
+    model: &N,
     norm: &Normalization,
     grid: &TimeGrid,
+    uwb_fix_m: &[Option<Vec3>],
     segment: Range<usize>,
     window: usize,
     method: &str,
 ) -> Result<Prediction, NnError> {
     norm.check(grid)?;
-    if model.anchors() != grid.anchor_ids.len() {
+    if uwb_fix_m.len() != grid.len() {
         return Err(NnError::Input(format!(
-            "the model has {} anchors, the recording {}",
-            model.anchors(),
-            grid.anchor_ids.len()
+            "{} UWB fixes for a grid of {} steps",
+            uwb_fix_m.len(),
+            grid.len()
         )));
     }
     let n = grid.len();
@@ -58,18 +60,21 @@ pub fn predict(
     let starts: Vec<usize> = (segment.start..segment.end)
         .step_by(window.max(1))
         .collect();
-    let batch = make_batch(grid, norm, &starts, window, &device);
-    let out = model.forward(batch.imu, batch.range, batch.aoi, batch.mask, batch.avail);
-    let dp: Vec<f32> = out
-        .dp
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| NnError::Input(format!("{e:?}")))?;
-    let al: Vec<f32> = out
-        .alpha
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| NnError::Input(format!("{e:?}")))?;
+    let part = Part {
+        grid,
+        uwb_fix_m,
+        steps: segment.clone(),
+    };
+    let items: Vec<(&Part, usize)> = starts.iter().map(|&t0| (&part, t0)).collect();
+    let batch = make_batch(&items, norm, window, &device);
+    let (dp, alpha_t) = model.increments(&batch);
+    let to_vec = |t: Tensor<3>| {
+        t.into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| NnError::Input(format!("{e:?}")))
+    };
+    let dp = to_vec(dp)?;
+    let al = alpha_t.map(to_vec).transpose()?;
     let mut p = grid.truth_m[segment.start].unwrap_or_else(Vec3::zeros);
     pos[segment.start] = Some(p);
     for (w, &t0) in starts.iter().enumerate() {
@@ -81,7 +86,7 @@ pub fn predict(
             let i = (w * window + k) * 3;
             p += Vec3::new(dp[i] as f64, dp[i + 1] as f64, dp[i + 2] as f64);
             pos[step] = Some(p);
-            alpha[step] = Some(al[w * window + k] as f64);
+            alpha[step] = al.as_ref().map(|al| al[w * window + k] as f64);
         }
     }
     let covered = pos.iter().map(Option::is_some).collect();

@@ -5,6 +5,7 @@
 //! [`inference`] (increments chained into a trajectory, gate weights per step).
 
 pub mod bench;
+pub mod bilstm;
 pub mod data;
 pub mod fused_lstm;
 pub mod inference;

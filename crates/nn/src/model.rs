@@ -62,10 +62,7 @@ impl ModelConfig {
     /// Builds the network on `device`.
     pub fn init(&self, device: &Device) -> AoiFusionNet {
         let h = self.hidden;
-        let mlp = |i: usize, o: usize| Mlp {
-            a: LinearConfig::new(i, h).init(device),
-            b: LinearConfig::new(h, o).init(device),
-        };
+        let mlp = |i: usize, o: usize| Mlp::new(i, h, o, device);
         AoiFusionNet {
             imu_encoder: mlp(3, h),
             anchor_encoder: mlp(2 + self.embed, h),
@@ -77,10 +74,7 @@ impl ModelConfig {
             // lambda = softplus(raw) + 1 step; raw = 3 gives lambda of about 4 steps at start
             lambda_raw: Param::from_tensor(Tensor::ones([self.anchors], device) * 3.0),
             lstm: FusedLstm::new(2 * h + 2, h, device),
-            gate: Mlp {
-                a: LinearConfig::new(2 * h + 1, h / 2).init(device),
-                b: LinearConfig::new(h / 2, 1).init(device),
-            },
+            gate: Mlp::new(2 * h + 1, h / 2, 1, device),
             head: mlp(2 * h, 3),
             anchors: self.anchors,
             hidden: h,
@@ -102,6 +96,14 @@ pub struct Mlp {
 }
 
 impl Mlp {
+    /// `inputs -> hidden -> outputs`.
+    pub fn new(inputs: usize, hidden: usize, outputs: usize, device: &Device) -> Self {
+        Self {
+            a: LinearConfig::new(inputs, hidden).init(device),
+            b: LinearConfig::new(hidden, outputs).init(device),
+        }
+    }
+
     /// The weighted mean over axis 2 of the encoded inputs, sum_a w_a f(x_a) / (sum_a w_a + eps):
     /// `x` `[B, T, A, in]`, `w` `[B, T, A]` -> `[B, T, out]`.
     ///

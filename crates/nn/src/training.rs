@@ -7,6 +7,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use aoifusion_preprocess::{SequenceSplit, TimeGrid};
+use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::store::ModuleRecord;
@@ -15,7 +16,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{make_batch, window_starts, Batch, Normalization};
+use crate::data::{make_batch, window_starts, Batch, Normalization, Part};
 use crate::model::{AoiFusionNet, ModelConfig};
 use crate::NnError;
 
@@ -24,7 +25,7 @@ use crate::NnError;
 pub struct TrainConfig {
     /// Window length T, steps (default 200).
     pub window: usize,
-    /// Stride between training windows, steps (default 10).
+    /// Stride between training windows, steps (default 20).
     pub stride: usize,
     /// Batch size (default 64).
     pub batch: usize,
@@ -44,13 +45,26 @@ pub struct TrainConfig {
     pub loss_weights: [f64; 2],
     /// Seed of initialization and shuffling.
     pub seed: u64,
+    /// Training loss (default: the composite Huber loss of AoI-FusionNet).
+    pub loss: LossKind,
+    /// Cosine decay after the warm-up (default true); false keeps the learning rate constant.
+    pub cosine_decay: bool,
+}
+
+/// Which loss a network is trained with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum LossKind {
+    /// AoI-FusionNet: Huber on increments, cumulative positions and the endpoint error.
+    Composite,
+    /// LC-Bi-LSTM: weighted mean squared error of the increments, weights per axis (x, y, z).
+    Wmse([f64; 3]),
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
             window: 200,
-            stride: 10,
+            stride: 20,
             batch: 64,
             max_epochs: 200,
             patience: 20,
@@ -60,6 +74,8 @@ impl Default for TrainConfig {
             huber_delta_m: [0.05, 1.0, 1.0],
             loss_weights: [0.1, 0.1],
             seed: 0,
+            loss: LossKind::Composite,
+            cosine_decay: true,
         }
     }
 }
@@ -81,12 +97,59 @@ pub struct EpochLog {
     pub elapsed_s: f64,
 }
 
+/// A network trained by [`train`]: windows in, increments out.
+pub trait WindowNet: Module {
+    /// Predicted increments `[B, T, 3]`, m, and the IMU gate weight `[B, T, 1]` if it has one.
+    fn increments(&self, batch: &Batch) -> (Tensor<3>, Option<Tensor<3>>);
+}
+
+/// The configuration of a [`WindowNet`]: what is saved with it and builds it.
+pub trait NetConfig: Clone + Serialize + serde::de::DeserializeOwned {
+    /// The network it builds.
+    type Net: WindowNet;
+    /// Method name (written into config.json; a folder of another method is refused).
+    const METHOD: &'static str;
+    /// The config completed with the data-derived values (anchors, scales).
+    fn fitted(self, norm: &Normalization) -> Self;
+    /// Builds the network on `device`.
+    fn build(&self, device: &Device) -> Self::Net;
+}
+
+impl WindowNet for AoiFusionNet {
+    fn increments(&self, b: &Batch) -> (Tensor<3>, Option<Tensor<3>>) {
+        let out = self.forward(
+            b.imu.clone(),
+            b.range.clone(),
+            b.aoi.clone(),
+            b.mask.clone(),
+            b.avail.clone(),
+        );
+        (out.dp, Some(out.alpha))
+    }
+}
+
+impl NetConfig for ModelConfig {
+    type Net = AoiFusionNet;
+    const METHOD: &'static str = "aoi-fusionnet";
+    fn fitted(self, norm: &Normalization) -> Self {
+        ModelConfig {
+            anchors: norm.anchor_ids.len(),
+            step_scale_m: norm.step_scale_m,
+            q_prior: norm.q_prior,
+            ..self
+        }
+    }
+    fn build(&self, device: &Device) -> AoiFusionNet {
+        self.init(device)
+    }
+}
+
 /// A trained model with everything needed to apply it.
-pub struct Trained {
+pub struct Trained<C: NetConfig = ModelConfig> {
     /// The best model (inference device).
-    pub model: AoiFusionNet,
+    pub model: C::Net,
     /// Its config.
-    pub model_config: ModelConfig,
+    pub model_config: C,
     /// The normalization it was trained with.
     pub normalization: Normalization,
     /// The training settings.
@@ -104,6 +167,24 @@ pub fn huber<const D: usize>(e: Tensor<D>, delta: f64) -> Tensor<D> {
     quad.clone() * quad.clone() * 0.5 + (a - quad) * delta
 }
 
+/// The training loss of `cfg.loss`.
+pub fn loss(dp: Tensor<3>, target: Tensor<3>, cfg: &TrainConfig) -> Tensor<1> {
+    match cfg.loss {
+        LossKind::Composite => composite_loss(dp, target, cfg),
+        LossKind::Wmse(w) => wmse_loss(dp, target, w),
+    }
+}
+
+/// Weighted MSE of the increments (paper, LC-Bi-LSTM): mean over steps of
+/// w_x e_x^2 + w_y e_y^2 + w_z e_z^2.
+pub fn wmse_loss(dp: Tensor<3>, target: Tensor<3>, w: [f64; 3]) -> Tensor<1> {
+    let device = dp.device();
+    let w = Tensor::<1>::from_floats([w[0] as f32, w[1] as f32, w[2] as f32], &device)
+        .reshape([1, 1, 3]);
+    let e = dp - target;
+    (e.clone() * e * w).sum_dim(2).mean()
+}
+
 /// The composite loss: increments, cumulative positions, Euclidean endpoint error.
 pub fn composite_loss(dp: Tensor<3>, target: Tensor<3>, cfg: &TrainConfig) -> Tensor<1> {
     let [b, t, _] = dp.dims();
@@ -116,9 +197,9 @@ pub fn composite_loss(dp: Tensor<3>, target: Tensor<3>, cfg: &TrainConfig) -> Te
     inc + cum * cfg.loss_weights[0] + tail * cfg.loss_weights[1]
 }
 
-fn forward_batch(model: &AoiFusionNet, b: Batch) -> (Tensor<3>, Tensor<3>) {
-    let out = model.forward(b.imu, b.range, b.aoi, b.mask, b.avail);
-    (out.dp, b.target)
+fn forward_batch<N: WindowNet>(model: &N, b: Batch) -> (Tensor<3>, Tensor<3>) {
+    let (dp, _) = model.increments(&b);
+    (dp, b.target)
 }
 
 /// Learning rate of an epoch (0-based): linear warm-up, then cosine decay to 10 %.
@@ -126,27 +207,28 @@ pub fn learning_rate(cfg: &TrainConfig, epoch: usize) -> f64 {
     if epoch < cfg.warmup_epochs {
         return cfg.lr * (epoch + 1) as f64 / cfg.warmup_epochs as f64;
     }
+    if !cfg.cosine_decay {
+        return cfg.lr;
+    }
     let span = (cfg.max_epochs.saturating_sub(cfg.warmup_epochs)).max(1) as f64;
     let x = ((epoch - cfg.warmup_epochs) as f64 / span).min(1.0);
     cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * x).cos()))
 }
 
 /// Validation loss and mean endpoint error over `starts`.
-fn validate(
-    model: &AoiFusionNet,
-    grid: &TimeGrid,
+fn validate<N: WindowNet>(
+    model: &N,
     norm: &Normalization,
-    starts: &[usize],
+    starts: &[(&Part, usize)],
     cfg: &TrainConfig,
     device: &Device,
 ) -> (f64, f64) {
     let (mut loss, mut end, mut n) = (0.0, 0.0, 0.0);
     for chunk in starts.chunks(cfg.batch) {
-        let batch = make_batch(grid, norm, chunk, cfg.window, device);
+        let batch = make_batch(chunk, norm, cfg.window, device);
         let (dp, target) = forward_batch(model, batch);
         let [b, _, _] = dp.dims();
-        loss +=
-            composite_loss(dp.clone(), target.clone(), cfg).into_scalar::<f32>() as f64 * b as f64;
+        loss += self::loss(dp.clone(), target.clone(), cfg).into_scalar::<f32>() as f64 * b as f64;
         let e = (dp.sum_dim(1) - target.sum_dim(1)).reshape([b, 3]);
         let norms = (e.clone() * e).sum_dim(1).sqrt();
         end += norms.sum().into_scalar::<f32>() as f64;
@@ -155,56 +237,95 @@ fn validate(
     (loss / n.max(1.0), end / n.max(1.0))
 }
 
-/// Trains on the training part of `grid` and selects on its validation part.
-pub fn train(
-    grid: &TimeGrid,
-    split: &SequenceSplit,
-    model_config: Option<ModelConfig>,
+/// What a model is trained on: training parts of one or more recordings and one validation
+/// part (all with the same anchors and grid step).
+#[derive(Debug, Clone)]
+pub struct TrainingData<'a> {
+    /// Training parts: windows and normalization come from these only.
+    pub train: Vec<Part<'a>>,
+    /// Validation part: model selection and early stopping.
+    pub val: Part<'a>,
+}
+
+impl<'a> TrainingData<'a> {
+    /// The paper's protocol: the training and validation parts of one recording.
+    pub fn single(
+        grid: &'a TimeGrid,
+        uwb_fix_m: &'a [Option<aoifusion_core::Vec3>],
+        split: &SequenceSplit,
+    ) -> Self {
+        Self {
+            train: vec![Part {
+                grid,
+                uwb_fix_m,
+                steps: split.train.clone(),
+            }],
+            val: Part {
+                grid,
+                uwb_fix_m,
+                steps: split.val.clone(),
+            },
+        }
+    }
+}
+
+/// Trains on the training parts and selects on the validation part.
+pub fn train<C: NetConfig>(
+    data: &TrainingData,
+    model_config: C,
     cfg: &TrainConfig,
     progress: bool,
-) -> Result<Trained, NnError> {
-    let norm = Normalization::fit(grid, split.train.clone())?;
-    let train_starts = window_starts(grid, split.train.clone(), cfg.window, cfg.stride);
-    let mut val_starts =
-        window_starts(grid, split.val.clone(), cfg.window, (cfg.window / 4).max(1));
+) -> Result<Trained<C>, NnError> {
+    let norm = Normalization::fit(&data.train)?;
+    let train_starts: Vec<(&Part, usize)> = data
+        .train
+        .iter()
+        .flat_map(|p| {
+            window_starts(p.grid, p.steps.clone(), cfg.window, cfg.stride)
+                .into_iter()
+                .map(move |t0| (p, t0))
+        })
+        .collect();
+    let (vpart, vgrid, vsteps) = (&data.val, data.val.grid, data.val.steps.clone());
+    norm.check(vgrid)?;
+    let mut val_starts: Vec<(&Part, usize)> =
+        window_starts(vgrid, vsteps.clone(), cfg.window, (cfg.window / 4).max(1))
+            .into_iter()
+            .map(|t0| (vpart, t0))
+            .collect();
     if train_starts.is_empty() {
         return Err(NnError::Input(format!(
-            "the training part ({} steps) holds no window of {} steps with a reference",
-            split.train.len(),
+            "the training parts ({} steps) hold no window of {} steps with a reference",
+            data.train.iter().map(|p| p.steps.len()).sum::<usize>(),
             cfg.window
         )));
     }
     if val_starts.is_empty() {
         // a validation part shorter than a window: validate on its end-aligned window
-        if split.val.end > cfg.window
-            && (split.val.end - cfg.window - 1..split.val.end).all(|k| grid.truth_m[k].is_some())
+        if vsteps.end > cfg.window
+            && (vsteps.end - cfg.window - 1..vsteps.end).all(|k| vgrid.truth_m[k].is_some())
         {
-            val_starts.push(split.val.end - cfg.window - 1);
+            val_starts.push((vpart, vsteps.end - cfg.window - 1));
         } else {
             return Err(NnError::Input(
                 "the validation part holds no window with a reference".into(),
             ));
         }
     }
-    let mcfg = model_config.unwrap_or_else(|| {
-        ModelConfig::new(grid.anchor_ids.len(), norm.step_scale_m, norm.q_prior)
-    });
-    let mcfg = ModelConfig {
-        anchors: grid.anchor_ids.len(),
-        step_scale_m: norm.step_scale_m,
-        q_prior: norm.q_prior,
-        ..mcfg
-    };
+    let mcfg = model_config.fitted(&norm);
     let device = Device::default().autodiff();
     device.seed(cfg.seed);
     let inner = device.clone().inner();
-    let mut model = mcfg.init(&device);
+    let mut model = mcfg.build(&device);
+    // clipping the gradient norm keeps a rare huge cumulative-position gradient from
+    // throwing the weights off (seen as loss spikes without it)
     let mut optim = AdamWConfig::new()
         .with_weight_decay(cfg.weight_decay)
+        .with_grad_clipping(Some(GradientClippingConfig::Norm(1.0)))
         .init();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut log = Vec::new();
-    let mut best: Option<(f64, AoiFusionNet, usize)> = None;
+    let mut best: Option<(f64, C::Net, usize)> = None;
     let start = Instant::now();
     let bar = if progress {
         indicatif::ProgressBar::new(cfg.max_epochs as u64)
@@ -223,16 +344,16 @@ pub fn train(
         order.shuffle(&mut rng);
         let (mut sum, mut n) = (0.0, 0.0);
         for chunk in order.chunks(cfg.batch) {
-            let batch = make_batch(grid, &norm, chunk, cfg.window, &device);
+            let batch = make_batch(chunk, &norm, cfg.window, &device);
             let (dp, target) = forward_batch(&model, batch);
-            let loss = composite_loss(dp, target, cfg);
+            let loss = loss(dp, target, cfg);
             sum += loss.clone().into_scalar::<f32>() as f64 * chunk.len() as f64;
             n += chunk.len() as f64;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
         }
         let valid = model.valid();
-        let (val_loss, val_end) = validate(&valid, grid, &norm, &val_starts, cfg, &inner);
+        let (val_loss, val_end) = validate(&valid, &norm, &val_starts, cfg, &inner);
         log.push(EpochLog {
             epoch: epoch + 1,
             train_loss: sum / n.max(1.0),
@@ -275,9 +396,9 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> NnError {
 }
 
 /// Writes `dir/model.bpk` (weights), `config.json`, `normalization.json`, `training_log.csv`.
-pub fn save(trained: &Trained, dir: &Path) -> Result<(), NnError> {
+pub fn save<C: NetConfig>(trained: &Trained<C>, dir: &Path) -> Result<(), NnError> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
-    let cfg = serde_json::json!({ "model": trained.model_config, "training": trained.train_config, "best_epoch": trained.best_epoch });
+    let cfg = serde_json::json!({ "method": C::METHOD, "model": trained.model_config, "training": trained.train_config, "best_epoch": trained.best_epoch });
     std::fs::write(
         dir.join("config.json"),
         serde_json::to_string_pretty(&cfg).expect("serializable") + "\n",
@@ -307,8 +428,21 @@ pub fn save(trained: &Trained, dir: &Path) -> Result<(), NnError> {
         .map_err(|e| io_err(&dir.join("model.bpk"), e))
 }
 
+/// The method a model folder written by [`save`] holds (from its config.json).
+pub fn saved_method(dir: &Path) -> Result<String, NnError> {
+    let path = dir.join("config.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        io_err(
+            &path,
+            format!("{e} (is this a model folder written by `aoifusion train`?)"),
+        )
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| io_err(&path, e))?;
+    Ok(v["method"].as_str().unwrap_or("aoi-fusionnet").to_string())
+}
+
 /// Loads a model folder written by [`save`] onto the CPU device.
-pub fn load(dir: &Path) -> Result<(AoiFusionNet, Normalization, ModelConfig), NnError> {
+pub fn load<C: NetConfig>(dir: &Path) -> Result<(C::Net, Normalization, C), NnError> {
     let read = |name: &str| {
         std::fs::read_to_string(dir.join(name)).map_err(|e| {
             io_err(
@@ -319,12 +453,19 @@ pub fn load(dir: &Path) -> Result<(AoiFusionNet, Normalization, ModelConfig), Nn
     };
     let cfg: serde_json::Value = serde_json::from_str(&read("config.json")?)
         .map_err(|e| io_err(&dir.join("config.json"), e))?;
-    let mcfg: ModelConfig = serde_json::from_value(cfg["model"].clone())
+    let method = cfg["method"].as_str().unwrap_or("aoi-fusionnet");
+    if method != C::METHOD {
+        return Err(io_err(
+            &dir.join("config.json"),
+            format!("holds a `{method}` model, not `{}`", C::METHOD),
+        ));
+    }
+    let mcfg: C = serde_json::from_value(cfg["model"].clone())
         .map_err(|e| io_err(&dir.join("config.json"), e))?;
     let norm: Normalization = serde_json::from_str(&read("normalization.json")?)
         .map_err(|e| io_err(&dir.join("normalization.json"), e))?;
     let record =
         ModuleRecord::load(dir.join("model.bpk")).map_err(|e| io_err(&dir.join("model.bpk"), e))?;
-    let model = mcfg.init(&Device::default()).load_record(record);
+    let model = mcfg.build(&Device::default()).load_record(record);
     Ok((model, norm, mcfg))
 }

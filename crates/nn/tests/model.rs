@@ -4,7 +4,7 @@
 use aoifusion_eval::pipeline::{prepare, PipelineConfig};
 use aoifusion_nn::inference::predict;
 use aoifusion_nn::model::ModelConfig;
-use aoifusion_nn::training::{load, save, train, TrainConfig};
+use aoifusion_nn::training::{load, save, train, TrainConfig, TrainingData};
 use burn::prelude::*;
 use burn::tensor::{Distribution, TensorData};
 
@@ -113,9 +113,8 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
         ..Default::default()
     };
     let trained = train(
-        &prep.grid,
-        &prep.split,
-        Some(small(rec.anchors.len())),
+        &TrainingData::single(&prep.grid, &prep.uwb.estimate.pos_m, &prep.split),
+        small(rec.anchors.len()),
         &cfg,
         false,
     )
@@ -137,20 +136,45 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
     ] {
         assert!(dir.path().join(f).is_file(), "{f}");
     }
-    let (loaded, norm, _) = load(dir.path()).unwrap();
+    let (loaded, norm, _) = load::<ModelConfig>(dir.path()).unwrap();
+    let fixes = &prep.uwb.estimate.pos_m;
+    let test = prep.split.test.clone();
     let a = predict(
         &trained.model,
         &trained.normalization,
         &prep.grid,
-        prep.split.test.clone(),
+        fixes,
+        test.clone(),
         40,
         "m",
     )
     .unwrap();
-    let b = predict(&loaded, &norm, &prep.grid, prep.split.test.clone(), 40, "m").unwrap();
+    let b = predict(&loaded, &norm, &prep.grid, fixes, test, 40, "m").unwrap();
     assert_eq!(a.estimate.pos_m, b.estimate.pos_m);
     // a grid with other anchors is refused
     let mut other = prep.grid.clone();
     other.anchor_ids[0] = 99;
-    assert!(predict(&loaded, &norm, &other, 0..10, 40, "m").is_err());
+    assert!(predict(&loaded, &norm, &other, fixes, 0..10, 40, "m").is_err());
+    // a folder of another method is refused with a clear error
+    let e = load::<aoifusion_nn::bilstm::BiLstmConfig>(dir.path())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("holds a `aoi-fusionnet` model"), "{e}");
+}
+
+#[test]
+fn anchor_pooling_after_the_hidden_layer_equals_pooling_the_encodings() {
+    // sum_a w_a MLP(x_a) / (sum_a w_a + eps), computed the direct way
+    let device = Device::default();
+    let mlp = aoifusion_nn::model::Mlp::new(5, 8, 4, &device);
+    let x = Tensor::<4>::random([2, 3, 6, 5], Distribution::Normal(0.0, 1.0), &device);
+    let w = Tensor::<3>::random([2, 3, 6], Distribution::Uniform(0.0, 1.0), &device);
+    let direct = (mlp.forward(x.clone()) * w.clone().unsqueeze_dim::<4>(3))
+        .sum_dim(2)
+        .reshape([2, 3, 4])
+        / (w.clone().sum_dim(2) + 1e-6);
+    let pooled = mlp.weighted_mean(x, w);
+    let diff = (direct - pooled).abs().max().into_scalar::<f32>();
+    assert!(diff < 1e-5, "{diff}");
 }
