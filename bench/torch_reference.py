@@ -5,6 +5,7 @@ in alternation with `aoifusion bench train-step` / `aoifusion bench infer`.
 Needs torch (only this script does). Usage, from the repository root after a release build:
 
     python3 bench/torch_reference.py --rounds 5 [--pooled] [--bin target/release/aoifusion]
+    python3 bench/torch_reference.py --net lc-bilstm [--hidden 512]   # the paper preset
 
 Each round times PyTorch (median of --repeat steps after two warm-up steps) and then runs the
 Rust benchmark once (which reports its own median); the medians over rounds of both and their
@@ -80,6 +81,22 @@ class AoiFusionNet(nn.Module):
         return torch.tanh(f / self.s) * self.s, alpha
 
 
+class LcBiLstm(nn.Module):
+    def __init__(self, hidden=64, layers=3):
+        super().__init__()
+        self.lstm = nn.LSTM(6, hidden, num_layers=layers, bidirectional=True, batch_first=True)
+        self.head = nn.Linear(2 * hidden, 3)
+
+    def forward(self, acc, pos):
+        h, _ = self.lstm(torch.cat([acc, pos], dim=-1))
+        return self.head(h)
+
+
+def wmse(dp, target):
+    w = torch.tensor([1.0, 1.0, 2.0])
+    return ((dp - target) ** 2 * w).sum(-1).mean()
+
+
 def huber(e, delta):
     a = e.abs()
     q = a.clamp(max=delta)
@@ -113,13 +130,27 @@ def batch(b, t, a):
 
 def time_torch(args, train):
     torch.manual_seed(0)
-    model = AoiFusionNet(args.anchors, args.hidden, pooled=args.pooled)
-    opt = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=1e-4)
+    bilstm = args.net == "lc-bilstm"
+    if bilstm:
+        model = LcBiLstm(args.hidden)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    else:
+        model = AoiFusionNet(args.anchors, args.hidden, pooled=args.pooled)
+        opt = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=1e-4)
     times = []
     for k in range(2 + args.repeat):
         imu, rng, aoi, mask, avail, target = batch(args.batch, args.window, args.anchors)
+        pos = torch.randn(args.batch, args.window, 3)
         start = time.perf_counter()
-        if train:
+        if train and bilstm:
+            loss = wmse(model(imu, pos), target)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        elif bilstm:
+            with torch.no_grad():
+                model(imu, pos)
+        elif train:
             dp, _ = model(imu, rng, aoi, mask, avail)
             loss = composite_loss(dp, target)
             opt.zero_grad()
@@ -135,9 +166,9 @@ def time_torch(args, train):
 
 def time_burn(args, target):
     out = subprocess.run(
-        [args.bin, "bench", target, "--batch", str(args.batch), "--window", str(args.window),
-         "--anchors", str(args.anchors), "--hidden", str(args.hidden),
-         "--repeat", str(args.repeat)],
+        [args.bin, "bench", target, "--net", args.net, "--batch", str(args.batch),
+         "--window", str(args.window), "--anchors", str(args.anchors),
+         "--hidden", str(args.hidden), "--repeat", str(args.repeat)],
         check=True, capture_output=True, text=True,
         env={"RAYON_NUM_THREADS": str(args.threads), "PATH": "/usr/bin:/bin"},
     ).stdout
@@ -149,15 +180,19 @@ def main():
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--window", type=int, default=200)
     p.add_argument("--anchors", type=int, default=6)
-    p.add_argument("--hidden", type=int, default=128)
+    p.add_argument("--net", default="aoi-fusionnet", choices=["aoi-fusionnet", "lc-bilstm"])
+    p.add_argument("--hidden", type=int, default=None,
+                   help="default 128 for aoi-fusionnet, 512 (the paper preset) for lc-bilstm")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--pooled", action="store_true")
     p.add_argument("--bin", default="target/release/aoifusion")
     args = p.parse_args()
+    if args.hidden is None:
+        args.hidden = 512 if args.net == "lc-bilstm" else 128
     torch.set_num_threads(args.threads)
-    print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch}, "
+    print(f"{args.net}: torch {torch.__version__}, {args.threads} threads, batch {args.batch}, "
           f"window {args.window}, anchors {args.anchors}, hidden {args.hidden}, "
           f"{'pooled' if args.pooled else 'per-anchor'} anchor encoder in the reference")
     for what, train in (("train-step", True), ("infer", False)):

@@ -96,21 +96,35 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         } => bench(&source, seed, &methods, repeat, &eval),
         Command::Bench {
             target,
+            net,
             anchors,
             hidden,
             repeat,
             eval,
             ..
-        } => bench_network(
-            target,
-            &aoifusion_nn::bench::BenchShape {
-                batch: eval.batch,
-                window: eval.window,
-                anchors,
-                hidden,
-            },
-            repeat,
-        ),
+        } => {
+            let Some(learned) = Learned::parse(&net) else {
+                bail!("unknown --net `{net}` (aoi-fusionnet or lc-bilstm)");
+            };
+            let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
+            // LC-Bi-LSTM's width comes from its preset unless --hidden is given
+            let hidden = hidden.unwrap_or(match learned {
+                Learned::AoiFusionNet => 128,
+                Learned::LcBiLstm => aoifusion_nn::bilstm::BiLstmConfig::new(preset).hidden,
+            });
+            bench_network(
+                target,
+                learned,
+                preset,
+                &aoifusion_nn::bench::BenchShape {
+                    batch: eval.batch,
+                    window: eval.window,
+                    anchors,
+                    hidden,
+                },
+                repeat,
+            )
+        }
         Command::Train { net, job } => {
             train_command(&net, &job.source, job.seed, &job.eval, &job.out)
         }
@@ -542,16 +556,13 @@ fn run(
         3,
         5,
         &format!(
-            "estimating: {}{}",
+            "estimating: {}",
             methods
                 .iter()
                 .map(|m| m.name())
+                .chain(learned.iter().map(|l| l.name()))
                 .collect::<Vec<_>>()
-                .join(", "),
-            learned
-                .iter()
-                .map(|l| format!(", {}", l.name()))
-                .collect::<String>()
+                .join(", ")
         ),
         &start,
     );
@@ -741,10 +752,12 @@ fn source_recording(source: &SourceArgs, seed: u64, announce: impl Fn(&str)) -> 
 /// untimed warm-up passes).
 fn bench_network(
     target: BenchTarget,
+    net: Learned,
+    preset: aoifusion_nn::bilstm::BiLstmPreset,
     shape: &aoifusion_nn::bench::BenchShape,
     repeat: usize,
 ) -> Result<()> {
-    use aoifusion_nn::bench::{infer_seconds, median, train_step_seconds};
+    use aoifusion_nn::bench::{aoi_config, infer_seconds, median, train_step_seconds};
     if repeat == 0
         || shape.batch == 0
         || shape.window == 0
@@ -754,16 +767,38 @@ fn bench_network(
         bail!("--repeat, --batch, --window, --anchors and --hidden must be at least 1");
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let (what, times) = match target {
-        BenchTarget::TrainStep => ("train-step", train_step_seconds(shape, 2, repeat)),
-        _ => ("infer", infer_seconds(shape, 2, repeat)),
+    let train = target == BenchTarget::TrainStep;
+    let what = if train { "train-step" } else { "infer" };
+    let times = match net {
+        Learned::AoiFusionNet => {
+            let c = aoi_config(shape);
+            let t = aoifusion_nn::training::TrainConfig::default();
+            if train {
+                train_step_seconds(&c, &t, shape, 2, repeat)
+            } else {
+                infer_seconds(&c, shape, 2, repeat)
+            }
+        }
+        Learned::LcBiLstm => {
+            let c = aoifusion_nn::bilstm::BiLstmConfig {
+                hidden: shape.hidden,
+                ..aoifusion_nn::bilstm::BiLstmConfig::new(preset)
+            };
+            let t = aoifusion_nn::bilstm::BiLstmConfig::train_config(0);
+            if train {
+                train_step_seconds(&c, &t, shape, 2, repeat)
+            } else {
+                infer_seconds(&c, shape, 2, repeat)
+            }
+        }
     };
     let m = median(&times);
     let (lo, hi) = times
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &t| (a.min(t), b.max(t)));
     println!(
-        "{what}: batch {} window {} anchors {} hidden {}, {threads} threads (RAYON_NUM_THREADS), {} runs",
+        "{what} of {}: batch {} window {} anchors {} hidden {}, {threads} threads (RAYON_NUM_THREADS), {} runs",
+        net.name(),
         shape.batch, shape.window, shape.anchors, shape.hidden, times.len()
     );
     println!("median {m:.4} s (min {lo:.4}, max {hi:.4})");

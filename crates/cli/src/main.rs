@@ -64,9 +64,14 @@ enum Command {
         /// train-step / infer: anchors (batch and window come from --batch and --window).
         #[arg(long, default_value_t = 6)]
         anchors: usize,
-        /// train-step / infer: LSTM hidden size.
-        #[arg(long, default_value_t = 128)]
-        hidden: usize,
+        /// train-step / infer: the network, aoi-fusionnet or lc-bilstm (its size from
+        /// --bilstm-preset).
+        #[arg(long, default_value = "aoi-fusionnet")]
+        net: String,
+        /// train-step / infer: LSTM hidden size (default 128 for aoi-fusionnet, the preset's
+        /// for lc-bilstm).
+        #[arg(long)]
+        hidden: Option<usize>,
         #[command(flatten)]
         source: SourceArgs,
         /// Seed of the simulation (ignored with --recording).

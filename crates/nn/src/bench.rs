@@ -9,7 +9,7 @@ use burn::tensor::{Distribution, TensorData};
 
 use crate::data::Batch;
 use crate::model::ModelConfig;
-use crate::training::{composite_loss, TrainConfig};
+use crate::training::{loss, NetConfig, TrainConfig, WindowNet};
 
 /// Shapes of a benchmark.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,31 +68,39 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
     }
 }
 
-fn model_config(s: &BenchShape) -> ModelConfig {
+/// The AoI-FusionNet of a benchmark shape.
+pub fn aoi_config(s: &BenchShape) -> ModelConfig {
     ModelConfig {
         hidden: s.hidden,
         ..ModelConfig::new(s.anchors, [0.5, 0.5, 0.3], 0.6)
     }
 }
 
-/// Seconds of each of `repeats` training steps (forward, composite loss, backward, AdamW),
-/// after `warmup` untimed steps.
-pub fn train_step_seconds(s: &BenchShape, warmup: usize, repeats: usize) -> Vec<f64> {
+/// Seconds of each of `repeats` training steps of `net` (forward, `cfg`'s loss, backward,
+/// AdamW with `cfg`'s weight decay), after `warmup` untimed steps.
+pub fn train_step_seconds<C: NetConfig>(
+    net: &C,
+    cfg: &TrainConfig,
+    s: &BenchShape,
+    warmup: usize,
+    repeats: usize,
+) -> Vec<f64> {
     let device = Device::default().autodiff();
     device.seed(0);
-    let mut model = model_config(s).init(&device);
-    let mut optim = AdamWConfig::new().init();
-    let cfg = TrainConfig::default();
+    let mut model = net.build(&device);
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(cfg.weight_decay)
+        .init();
     let mut out = Vec::with_capacity(repeats);
     for k in 0..warmup + repeats {
         let b = synthetic_batch(s, &device);
         let start = Instant::now();
-        let o = model.forward(b.imu, b.range, b.aoi, b.mask, b.avail);
-        let loss = composite_loss(o.dp, b.target, &cfg);
-        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let (dp, _) = model.increments(&b);
+        let l = loss(dp, b.target, cfg);
+        let grads = GradientsParams::from_grads(l.backward(), &model);
         model = optim.step(cfg.lr, model, grads);
-        // read one value so that the step has finished
-        let _ = model.lambda().into_data();
+        // reading the updated weights waits for the step to finish
+        let _ = model.clone().into_record();
         if k >= warmup {
             out.push(start.elapsed().as_secs_f64());
         }
@@ -100,17 +108,22 @@ pub fn train_step_seconds(s: &BenchShape, warmup: usize, repeats: usize) -> Vec<
     out
 }
 
-/// Seconds of each of `repeats` inference passes over one batch, after `warmup` passes.
-pub fn infer_seconds(s: &BenchShape, warmup: usize, repeats: usize) -> Vec<f64> {
+/// Seconds of each of `repeats` inference passes of `net` over one batch, after `warmup`.
+pub fn infer_seconds<C: NetConfig>(
+    net: &C,
+    s: &BenchShape,
+    warmup: usize,
+    repeats: usize,
+) -> Vec<f64> {
     let device = Device::default();
     device.seed(0);
-    let model = model_config(s).init(&device);
+    let model = net.build(&device);
     let mut out = Vec::with_capacity(repeats);
     for k in 0..warmup + repeats {
         let b = synthetic_batch(s, &device);
         let start = Instant::now();
-        let o = model.forward(b.imu, b.range, b.aoi, b.mask, b.avail);
-        let _ = o.dp.into_data();
+        let (dp, _) = model.increments(&b);
+        let _ = dp.into_data();
         if k >= warmup {
             out.push(start.elapsed().as_secs_f64());
         }
