@@ -885,6 +885,43 @@ fn train_command(
     let Some(learned) = Learned::parse(net) else {
         bail!("unknown --net `{net}` (aoi-fusionnet or lc-bilstm)");
     };
+    let LearningSetup {
+        rec,
+        name,
+        tcfg,
+        prep,
+        extra,
+        ..
+    } = learning_setup(source, seed, eval)?;
+    let data = crate::learned::training_data(&prep, &extra);
+    let (epochs, best_epoch, wall, best) = match learned {
+        Learned::AoiFusionNet => {
+            let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+            train_and_save(&data, aoi, &tcfg, out)?
+        }
+        Learned::LcBiLstm => {
+            let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
+            let (mcfg, tcfg) = crate::learned::bilstm_settings(preset, &tcfg);
+            train_and_save(&data, mcfg, &tcfg, out)?
+        }
+    };
+    println!("trained {net} on {name} and {} extra rides: {epochs} epochs, best epoch {best_epoch} (validation endpoint error {best:.3} m), {wall:.1} s; model in {}", extra.len(), out.display());
+    Ok(())
+}
+
+/// What the learned commands start from: the recording, its settings and preparation, and the
+/// extra training rides.
+struct LearningSetup {
+    rec: Recording,
+    name: String,
+    cfg: PipelineConfig,
+    tcfg: aoifusion_nn::training::TrainConfig,
+    prep: Prepared,
+    extra: Vec<Prepared>,
+}
+
+/// Loads or simulates the source, prepares it and simulates the extra rides.
+fn learning_setup(source: &SourceArgs, seed: u64, eval: &EvalArgs) -> Result<LearningSetup> {
     let Loaded {
         recording: rec,
         name,
@@ -894,24 +931,26 @@ fn train_command(
     let tcfg = train_config(eval, seed)?;
     let prep = prepare(&rec, &cfg)?;
     let extra = extra_rides(scenario.as_ref(), seed, eval, &cfg)?;
-    let data = crate::learned::training_data(&prep, &extra);
-    let (epochs, best_epoch, wall, best) = match learned {
-        Learned::AoiFusionNet => {
-            let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
-            let t = aoifusion_nn::training::train(&data, aoi, &tcfg, true)?;
-            aoifusion_nn::training::save(&t, out)?;
-            summary(&t.log, t.best_epoch)
-        }
-        Learned::LcBiLstm => {
-            let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
-            let (mcfg, tcfg) = crate::learned::bilstm_settings(preset, &tcfg);
-            let t = aoifusion_nn::training::train(&data, mcfg, &tcfg, true)?;
-            aoifusion_nn::training::save(&t, out)?;
-            summary(&t.log, t.best_epoch)
-        }
-    };
-    println!("trained {net} on {name} and {} extra rides: {epochs} epochs, best epoch {best_epoch} (validation endpoint error {best:.3} m), {wall:.1} s; model in {}", extra.len(), out.display());
-    Ok(())
+    Ok(LearningSetup {
+        rec,
+        name,
+        cfg,
+        tcfg,
+        prep,
+        extra,
+    })
+}
+
+/// Trains a network of config `C`, saves it in `out` and returns its [`summary`].
+fn train_and_save<C: aoifusion_nn::training::NetConfig>(
+    data: &aoifusion_nn::training::TrainingData,
+    net: C,
+    tcfg: &aoifusion_nn::training::TrainConfig,
+    out: &Path,
+) -> Result<(usize, usize, f64, f64)> {
+    let t = aoifusion_nn::training::train(data, net, tcfg, true)?;
+    aoifusion_nn::training::save(&t, out)?;
+    Ok(summary(&t.log, t.best_epoch))
 }
 
 /// Epochs run, best epoch, training wall time and best validation endpoint error of a log.
@@ -986,15 +1025,14 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
 
 fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
     use aoifusion_nn::model::{AoiWeighting, ModelConfig};
-    let Loaded {
-        recording: rec,
+    let LearningSetup {
+        rec,
         name,
-        scenario,
-    } = source_recording(source, seed, |_| {})?;
-    let cfg = pipeline_config(eval, Some(&rec))?;
-    let tcfg = train_config(eval, seed)?;
-    let prep = prepare(&rec, &cfg)?;
-    let extra = extra_rides(scenario.as_ref(), seed, eval, &cfg)?;
+        cfg,
+        tcfg,
+        prep,
+        extra,
+    } = learning_setup(source, seed, eval)?;
     let base = ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
     let variants = [
         ("att-aoi", true, true, AoiWeighting::Held),
