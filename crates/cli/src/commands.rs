@@ -104,12 +104,12 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             ..
         } => {
             let Some(learned) = Learned::parse(&net) else {
-                bail!("unknown --net `{net}` (aoi-fusionnet or lc-bilstm)");
+                bail!("unknown --net `{net}` (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
             };
             let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
             // LC-Bi-LSTM's width comes from its preset unless --hidden is given
             let hidden = hidden.unwrap_or(match learned {
-                Learned::AoiFusionNet => 128,
+                Learned::AoiFusionNet | Learned::AoiFusionNetDgan => 128,
                 Learned::LcBiLstm => aoifusion_nn::bilstm::BiLstmConfig::new(preset).hidden,
             });
             bench_network(
@@ -135,6 +135,22 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             eval,
         } => predict_command(&model, &recording, &out, &eval),
         Command::Ablation { job } => ablation(&job.source, job.seed, &job.eval, &job.out),
+        Command::AugmentAblation { job } => {
+            crate::residual_models::augment_ablation(&job.source, job.seed, &job.eval, &job.out)
+        }
+        Command::ResidualModels {
+            source,
+            static_dir,
+            seed,
+            eval,
+            out,
+        } => crate::residual_models::residual_models(
+            &source,
+            static_dir.as_deref(),
+            seed,
+            &eval,
+            &out,
+        ),
         Command::Sweep {
             scenario,
             seeds,
@@ -303,9 +319,10 @@ fn split_methods(names: &[String]) -> Result<(Vec<Method>, Vec<Learned>)> {
         }
         let m: Method = n.parse().map_err(|e: String| {
             anyhow::anyhow!(
-                "{e}, {}, {}",
+                "{e}, {}, {}, {}",
                 crate::learned::LC_BILSTM,
-                crate::learned::AOI_FUSIONNET
+                crate::learned::AOI_FUSIONNET,
+                crate::learned::AOI_FUSIONNET_DGAN,
             )
         })?;
         if !out.contains(&m) {
@@ -503,6 +520,10 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         train_rides: None,
         ride_speed_spread: 0.1,
         bilstm_preset: "default".into(),
+        augment: None,
+        alpha_gan: 0.5,
+        augment_share: 0.1,
+        gen_iterations: 3000,
     };
     let report = run(&source, seed, &methods, &eval, out, true)?;
     if let Some(index) = report {
@@ -571,6 +592,14 @@ fn run(
         let extra = extra_rides(loaded.scenario.as_ref(), seed, eval, &cfg)?;
         let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
         let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+        let augment = crate::learned::augment_settings(
+            eval.augment.as_deref(),
+            Some(aoifusion_nn::residual::GeneratorKind::Diffusion),
+            eval.alpha_gan,
+            eval.augment_share,
+            eval.gen_iterations,
+            seed,
+        )?;
         for &l in &learned {
             eprintln!(
                 "      training {} on the training part{} (validation: the next 15 %)",
@@ -582,7 +611,15 @@ fn run(
                 }
             );
             estimates.push(crate::learned::run_learned(
-                l, &prep, &extra, &tcfg, aoi, preset, out, true,
+                l,
+                &prep,
+                &extra,
+                &tcfg,
+                aoi,
+                preset,
+                augment.as_ref(),
+                out,
+                true,
             )?);
         }
     }
@@ -770,7 +807,7 @@ fn bench_network(
     let train = target == BenchTarget::TrainStep;
     let what = if train { "train-step" } else { "infer" };
     let times = match net {
-        Learned::AoiFusionNet => {
+        Learned::AoiFusionNet | Learned::AoiFusionNetDgan => {
             let c = aoi_config(shape);
             let t = aoifusion_nn::training::TrainConfig::default();
             if train {
@@ -883,7 +920,7 @@ fn train_command(
     out: &Path,
 ) -> Result<()> {
     let Some(learned) = Learned::parse(net) else {
-        bail!("unknown --net `{net}` (aoi-fusionnet or lc-bilstm)");
+        bail!("unknown --net `{net}` (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
     };
     let LearningSetup {
         rec,
@@ -893,9 +930,32 @@ fn train_command(
         extra,
         ..
     } = learning_setup(source, seed, eval)?;
-    let data = crate::learned::training_data(&prep, &extra);
+    let mut data = crate::learned::training_data(&prep, &extra);
+    let default_gen = (learned == Learned::AoiFusionNetDgan)
+        .then_some(aoifusion_nn::residual::GeneratorKind::Diffusion);
+    let augment = crate::learned::augment_settings(
+        eval.augment.as_deref(),
+        default_gen,
+        eval.alpha_gan,
+        eval.augment_share,
+        eval.gen_iterations,
+        seed,
+    )?;
+    if augment.is_some() && learned == Learned::LcBiLstm {
+        bail!("--augment applies to aoi-fusionnet only");
+    }
+    let augmenter = match &augment {
+        Some(s) => Some(crate::learned::build_augmenter(&data.train, s, true)?),
+        None => None,
+    };
+    if let Some((a, fit_s, draw_s)) = &augmenter {
+        eprintln!(
+            "residual generator trained in {fit_s:.1} s, fake residuals drawn in {draw_s:.1} s"
+        );
+        data.augment = Some(a);
+    }
     let (epochs, best_epoch, wall, best) = match learned {
-        Learned::AoiFusionNet => {
+        Learned::AoiFusionNet | Learned::AoiFusionNetDgan => {
             let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
             train_and_save(&data, aoi, &tcfg, out)?
         }
@@ -911,17 +971,27 @@ fn train_command(
 
 /// What the learned commands start from: the recording, its settings and preparation, and the
 /// extra training rides.
-struct LearningSetup {
-    rec: Recording,
-    name: String,
-    cfg: PipelineConfig,
-    tcfg: aoifusion_nn::training::TrainConfig,
-    prep: Prepared,
-    extra: Vec<Prepared>,
+pub(crate) struct LearningSetup {
+    /// The recording (simulated or read).
+    pub rec: Recording,
+    /// Its name for messages.
+    pub name: String,
+    /// Pipeline settings.
+    pub cfg: PipelineConfig,
+    /// Training settings.
+    pub tcfg: aoifusion_nn::training::TrainConfig,
+    /// The prepared recording.
+    pub prep: Prepared,
+    /// Extra training rides.
+    pub extra: Vec<Prepared>,
 }
 
 /// Loads or simulates the source, prepares it and simulates the extra rides.
-fn learning_setup(source: &SourceArgs, seed: u64, eval: &EvalArgs) -> Result<LearningSetup> {
+pub(crate) fn learning_setup(
+    source: &SourceArgs,
+    seed: u64,
+    eval: &EvalArgs,
+) -> Result<LearningSetup> {
     let Loaded {
         recording: rec,
         name,
@@ -1007,7 +1077,9 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
     let rec = load_recording(recording)?;
     let mut cfg = pipeline_config(eval, Some(&rec))?;
     let (pred, prep) = match learned {
-        Learned::AoiFusionNet => predict_with::<ModelConfig>(model, &rec, &mut cfg, eval, &method)?,
+        Learned::AoiFusionNet | Learned::AoiFusionNetDgan => {
+            predict_with::<ModelConfig>(model, &rec, &mut cfg, eval, &method)?
+        }
         Learned::LcBiLstm => predict_with::<BiLstmConfig>(model, &rec, &mut cfg, eval, &method)?,
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
@@ -1062,6 +1134,7 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
             crate::learned::AOI_FUSIONNET,
             &dir,
             true,
+            None,
         )?;
         for (row, _) in evaluate_all(&prep, &[est], &cfg) {
             let mark = |b: bool| if b { "yes" } else { "no" };

@@ -12,6 +12,8 @@ use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
 use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::{predict, Prediction};
 use aoifusion_nn::model::ModelConfig;
+use aoifusion_nn::residual::augment::{training_residuals, AugmentConfig, Augmenter};
+use aoifusion_nn::residual::{GeneratorConfig, GeneratorKind, ResidualGenerator};
 use aoifusion_nn::training::{save, train, NetConfig, TrainConfig, Trained, TrainingData};
 use aoifusion_sim::Scenario;
 use rand::{Rng, SeedableRng};
@@ -20,6 +22,8 @@ use rand::{Rng, SeedableRng};
 pub const AOI_FUSIONNET: &str = "aoi-fusionnet";
 /// Method name of LC-Bi-LSTM.
 pub const LC_BILSTM: &str = "lc-bilstm";
+/// Method name of AoI-FusionNet trained with residual augmentation.
+pub const AOI_FUSIONNET_DGAN: &str = "aoi-fusionnet-dgan";
 
 /// A learned method of `--methods`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -28,6 +32,8 @@ pub enum Learned {
     AoiFusionNet,
     /// The paper's loosely coupled Bi-LSTM baseline.
     LcBiLstm,
+    /// AoI-FusionNet trained with residual augmentation (AoI-FusionNet-DGAN).
+    AoiFusionNetDgan,
 }
 
 impl Learned {
@@ -36,14 +42,19 @@ impl Learned {
         match self {
             Learned::AoiFusionNet => AOI_FUSIONNET,
             Learned::LcBiLstm => LC_BILSTM,
+            Learned::AoiFusionNetDgan => AOI_FUSIONNET_DGAN,
         }
     }
 
     /// The learned method called `name`, if it is one.
     pub fn parse(name: &str) -> Option<Self> {
-        [Learned::AoiFusionNet, Learned::LcBiLstm]
-            .into_iter()
-            .find(|m| m.name() == name)
+        [
+            Learned::AoiFusionNet,
+            Learned::LcBiLstm,
+            Learned::AoiFusionNetDgan,
+        ]
+        .into_iter()
+        .find(|m| m.name() == name)
     }
 }
 
@@ -70,6 +81,71 @@ pub fn bilstm_settings(preset: BiLstmPreset, base: &TrainConfig) -> (BiLstmConfi
             ..t
         },
     )
+}
+
+/// Residual augmentation settings (AoI-FusionNet-DGAN).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AugmentSettings {
+    /// How windows are perturbed.
+    pub augment: AugmentConfig,
+    /// How the generator is trained.
+    pub generator: GeneratorConfig,
+}
+
+/// The augmentation named by `--augment` (or `default` when it is not given); `None` for
+/// `none`.
+pub fn augment_settings(
+    name: Option<&str>,
+    default: Option<GeneratorKind>,
+    alpha_gan: f64,
+    share: f64,
+    iterations: usize,
+    seed: u64,
+) -> Result<Option<AugmentSettings>> {
+    let kind = match name {
+        None => default,
+        Some("none") => None,
+        Some(n) => Some(GeneratorKind::parse(n).with_context(|| {
+            format!("unknown --augment `{n}` (diffusion, wgan-gp, crms-gan or none)")
+        })?),
+    };
+    if !(0.0..=1.0).contains(&alpha_gan) || !(0.0..=1.0).contains(&share) {
+        anyhow::bail!("--alpha-gan and --augment-share must lie in [0, 1]");
+    }
+    if iterations == 0 {
+        anyhow::bail!("--gen-iterations must be at least 1");
+    }
+    Ok(kind.map(|k| AugmentSettings {
+        augment: AugmentConfig {
+            alpha_gan,
+            point_share: share,
+            ..AugmentConfig::new(k)
+        },
+        generator: GeneratorConfig {
+            iterations,
+            ..GeneratorConfig::new(k, seed)
+        },
+    }))
+}
+
+/// Fits the generator on the residuals of the training parts and draws the fake residuals
+/// of every valid training point; returns the augmenter and the seconds of both stages.
+pub fn build_augmenter(
+    parts: &[Part],
+    s: &AugmentSettings,
+    progress: bool,
+) -> Result<(Augmenter, f64, f64)> {
+    let residuals = training_residuals(parts);
+    let generator =
+        ResidualGenerator::fit(&residuals, &s.generator, progress).with_context(|| {
+            format!(
+                "training the {} residual generator",
+                s.generator.kind.name()
+            )
+        })?;
+    let start = std::time::Instant::now();
+    let aug = Augmenter::new(parts, &generator, s.augment, s.generator.seed ^ 0xFA4E);
+    Ok((aug, generator.fit_seconds, start.elapsed().as_secs_f64()))
 }
 
 /// The training data: the run's training and validation parts plus the `extra` rides whole.
@@ -128,7 +204,8 @@ pub fn simulate_rides(
 }
 
 /// Runs learned method `m` (AoI-FusionNet with `aoi` as its config, LC-Bi-LSTM with the
-/// `preset`) on `prep`: trains, predicts the test segment, writes the model folder.
+/// `preset`, AoI-FusionNet-DGAN with `aoi` and the augmentation `augment`) on `prep`:
+/// trains, predicts the test segment, writes the model folder.
 #[allow(clippy::too_many_arguments)]
 pub fn run_learned(
     m: Learned,
@@ -137,23 +214,29 @@ pub fn run_learned(
     cfg: &TrainConfig,
     aoi: ModelConfig,
     preset: BiLstmPreset,
+    augment: Option<&AugmentSettings>,
     out: &Path,
     progress: bool,
 ) -> Result<Estimate> {
     Ok(match m {
         Learned::AoiFusionNet => {
-            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress)?.0
+            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, None)?.0
+        }
+        Learned::AoiFusionNetDgan => {
+            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, augment)?.0
         }
         Learned::LcBiLstm => {
             let (mcfg, tcfg) = bilstm_settings(preset, cfg);
-            train_and_predict(prep, extra, &tcfg, mcfg, m.name(), out, progress)?.0
+            train_and_predict(prep, extra, &tcfg, mcfg, m.name(), out, progress, None)?.0
         }
     })
 }
 
 /// Trains on the prepared recording's training part and, whole, on the `extra` rides
-/// (selection on the recording's validation part), predicts on its test segment, and writes
-/// the model folder and the gate weights into `out`.
+/// (selection on the recording's validation part; training windows perturbed by `augment`
+/// if given), predicts on its test segment, and writes the model folder and the gate
+/// weights into `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn train_and_predict<C: NetConfig>(
     prep: &Prepared,
     extra: &[Prepared],
@@ -162,8 +245,16 @@ pub fn train_and_predict<C: NetConfig>(
     name: &str,
     out: &Path,
     progress: bool,
+    augment: Option<&AugmentSettings>,
 ) -> Result<(Estimate, Trained<C>)> {
-    let data = training_data(prep, extra);
+    let mut data = training_data(prep, extra);
+    let augmenter = match augment {
+        Some(s) => Some(build_augmenter(&data.train, s, progress)?),
+        None => None,
+    };
+    if let Some((a, _, _)) = &augmenter {
+        data.augment = Some(a);
+    }
     let trained = train(&data, model, cfg, progress).with_context(|| format!("training {name}"))?;
     let pred = predict(
         &trained.model,
@@ -216,6 +307,28 @@ pub fn train_and_predict<C: NetConfig>(
             serde_json::to_string(&trained.model_config).unwrap_or_default(),
         ),
     ];
+    if let (Some(s), Some((_, fit_s, draw_s))) = (augment, &augmenter) {
+        est.info.extend([
+            ("augment".into(), s.generator.kind.name().to_string()),
+            ("alpha_gan".into(), s.augment.alpha_gan.to_string()),
+            ("augment_share".into(), s.augment.point_share.to_string()),
+            (
+                "augment_window_probability".into(),
+                format!(
+                    "{} -> {} over {} epochs",
+                    s.augment.window_prob_start,
+                    s.augment.window_prob_end,
+                    s.augment.curriculum_epochs
+                ),
+            ),
+            (
+                "generator_iterations".into(),
+                s.generator.iterations.to_string(),
+            ),
+            ("generator_fit_s".into(), format!("{fit_s:.1}")),
+            ("fake_residuals_draw_s".into(), format!("{draw_s:.1}")),
+        ]);
+    }
     Ok((est, trained))
 }
 

@@ -5,6 +5,7 @@
 
 mod commands;
 mod learned;
+mod residual_models;
 
 use std::path::PathBuf;
 
@@ -107,7 +108,7 @@ enum Command {
         /// Seed of the simulation (ignored with --recording).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet).
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts, tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan).
         #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -164,6 +165,30 @@ enum Command {
     Ablation {
         #[command(flatten)]
         job: LearnArgs,
+    },
+    /// The augmentation ablation: AoI-FusionNet trained without residual augmentation and
+    /// with each generator (diffusion, WGAN-GP, CRMS-GAN), test segment in both protocols.
+    AugmentAblation {
+        #[command(flatten)]
+        job: LearnArgs,
+    },
+    /// Train the residual generators (diffusion, WGAN-GP, CRMS-GAN) on training residuals and
+    /// compare their samples with held-out real residuals: table and figures.
+    ResidualModels {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// The Hanyang `Static_measurements` folder instead (per file: the first 80 % of the
+        /// samples train, the rest is held out).
+        #[arg(long = "static", conflicts_with_all = ["scenario", "scenario_file", "recording"])]
+        static_dir: Option<PathBuf>,
+        /// Seed of the simulation, the generators and their samples.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        eval: EvalArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Write the HTML report (and every figure as PNG and SVG) of a run folder.
     Report {
@@ -332,6 +357,20 @@ struct EvalArgs {
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long, default_value = "default")]
     bilstm_preset: String,
+    /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
+    /// `wgan-gp`, `crms-gan` or `none` (default: diffusion for aoi-fusionnet-dgan, none for
+    /// `train`; aoi-fusionnet in `run` is never augmented).
+    #[arg(long)]
+    augment: Option<String>,
+    /// Augmentation: alpha_gan, the weight of the generated residual in the mixture.
+    #[arg(long, default_value_t = 0.5)]
+    alpha_gan: f64,
+    /// Augmentation: share of a selected window's valid points that are perturbed.
+    #[arg(long, default_value_t = 0.1)]
+    augment_share: f64,
+    /// Residual generators: training iterations (generator steps).
+    #[arg(long, default_value_t = 3000)]
+    gen_iterations: usize,
 }
 
 fn main() {

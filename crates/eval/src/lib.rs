@@ -3,6 +3,7 @@
 //! method), [`tables`] (metrics.json / .csv / .md and per-step CSVs) and [`pipeline`]
 //! (recording -> grid -> estimators -> rows).
 
+pub mod fidelity;
 pub mod hanyang;
 pub mod metrics;
 pub mod pipeline;

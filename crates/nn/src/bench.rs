@@ -60,6 +60,7 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
     Batch {
         imu: Tensor::random([b, t, 3], Distribution::Normal(0.0, 0.5), device),
         range: Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device),
+        rate: Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device),
         aoi: t3(aoi, a),
         avail: Tensor::ones([b, t, a], device),
         mask: t3(mask, a),

@@ -6,6 +6,7 @@
 //! predicted from data known at that step (causal), and the trajectory is the true p(t0)
 //! plus the cumulative sum.
 
+use std::collections::HashMap;
 use std::ops::Range;
 
 use aoifusion_core::Vec3;
@@ -38,7 +39,47 @@ pub struct Normalization {
     pub uwb_mean_m: [f64; 3],
     /// Per-axis standard deviation of the held UWB-only fixes on the training parts, m.
     pub uwb_std_m: [f64; 3],
+    /// Standard deviation of the held range rate over all anchors on the training parts,
+    /// m per step (0 in folders written before the range rate existed: no rate input).
+    #[serde(default)]
+    pub range_rate_std_m: f64,
 }
+
+/// Replacement ranges of one window, m, by (grid step, anchor column): residual augmentation
+/// replaces measured ranges and the held values and rates follow them.
+pub type RangeOverrides = HashMap<(usize, usize), f64>;
+
+/// The step of `anchor`'s last range at or before `step`, if any.
+fn last_range_step(grid: &TimeGrid, step: usize, anchor: usize) -> Option<usize> {
+    if !grid.held_available(step, anchor) {
+        return None;
+    }
+    step.checked_sub(grid.aoi_steps[step][anchor] as usize)
+}
+
+/// Held range rate of `anchor` at `step`, m per grid step: the change between its last two
+/// ranges divided by the steps between them, held until the next range; `None` before its
+/// second range. It gives the network the speed along each anchor's line of sight, which the
+/// held range (standardized by a spread of about 100 m) carries only as a 1e-3 change.
+pub fn range_rate_m_per_step(grid: &TimeGrid, step: usize, anchor: usize) -> Option<f64> {
+    range_rate_with(grid, step, anchor, &|k| grid.held_range_m[k][anchor])
+}
+
+/// [`range_rate_m_per_step`] with the range measured at step k given by `range_at(k)`.
+fn range_rate_with(
+    grid: &TimeGrid,
+    step: usize,
+    anchor: usize,
+    range_at: &dyn Fn(usize) -> f64,
+) -> Option<f64> {
+    let last = last_range_step(grid, step, anchor)?;
+    let prev = last_range_step(grid, last.checked_sub(1)?, anchor)?;
+    let rate = (range_at(last) - range_at(prev)) / (last - prev) as f64;
+    rate.is_finite().then_some(rate)
+}
+
+/// Normalized rates are clipped to this many standard deviations (NLOS jumps).
+const RATE_CLIP: f64 = 5.0;
 
 fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
     if v.is_empty() {
@@ -121,6 +162,16 @@ impl Normalization {
                 uwb_std[i] = v.sqrt().max(1e-3);
             }
         }
+        let rates: Vec<f64> = steps()
+            .flat_map(|(g, k)| (0..na).filter_map(move |a| range_rate_m_per_step(g, k, a)))
+            .collect();
+        let rate_std = if rates.len() > 1 {
+            (rates.iter().map(|r| r * r).sum::<f64>() / (rates.len() - 1) as f64)
+                .sqrt()
+                .max(1e-3)
+        } else {
+            1.0
+        };
         let mut scale = [1.0; 3];
         for (i, s) in scale.iter_mut().enumerate() {
             let v: Vec<f64> = steps()
@@ -143,6 +194,7 @@ impl Normalization {
             dt_s: grid.dt_s,
             uwb_mean_m: uwb_mean,
             uwb_std_m: uwb_std,
+            range_rate_std_m: rate_std,
         })
     }
 
@@ -176,6 +228,9 @@ pub struct Batch {
     pub imu: Tensor<3>,
     /// Normalized held range (0 where no value is held yet): `[B, T, A]`.
     pub range: Tensor<3>,
+    /// Held range rate over its training standard deviation, clipped to +-5 (0 before an
+    /// anchor's second range, and everywhere for models without the rate input): `[B, T, A]`.
+    pub rate: Tensor<3>,
     /// AoI in steps (clipped): `[B, T, A]`.
     pub aoi: Tensor<3>,
     /// 1 where the anchor was ranged in the step: `[B, T, A]`.
@@ -215,9 +270,22 @@ pub fn make_batch(
     t: usize,
     device: &Device,
 ) -> Batch {
+    make_batch_with(starts, norm, t, device, &[])
+}
+
+/// [`make_batch`] with replacement ranges for some windows (`overrides[i]` for window i;
+/// missing entries leave a window as measured).
+pub fn make_batch_with(
+    starts: &[(&Part, usize)],
+    norm: &Normalization,
+    t: usize,
+    device: &Device,
+    overrides: &[Option<RangeOverrides>],
+) -> Batch {
     let na = norm.anchor_ids.len();
     let b = starts.len();
     let mut uwb = Vec::with_capacity(b * t * 3);
+    let mut rate = Vec::with_capacity(b * t * na);
     let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (
         Vec::with_capacity(b * t * 3),
         Vec::with_capacity(b * t * na),
@@ -226,8 +294,9 @@ pub fn make_batch(
         Vec::with_capacity(b * t * na),
         Vec::with_capacity(b * t * 3),
     );
-    for &(part, t0) in starts {
+    for (w, &(part, t0)) in starts.iter().enumerate() {
         let grid = part.grid;
+        let over = overrides.get(w).and_then(|o| o.as_ref());
         let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
         let n = grid.len();
         for k in 0..t {
@@ -241,11 +310,20 @@ pub fn make_batch(
                 None => uwb.extend([0.0f32; 3]),
             }
             for j in 0..na {
+                let range_at = |k: usize| match over.and_then(|o| o.get(&(k, j))) {
+                    Some(&r) => r,
+                    None => grid.held_range_m[k][j],
+                };
                 let held = grid.held_available(s, j);
-                range.push(if held {
-                    ((grid.held_range_m[s][j] - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32
-                } else {
-                    0.0
+                range.push(match last_range_step(grid, s, j) {
+                    Some(k) => ((range_at(k) - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32,
+                    None => 0.0,
+                });
+                rate.push(match range_rate_with(grid, s, j, &range_at) {
+                    Some(r) if norm.range_rate_std_m > 0.0 => {
+                        (r / norm.range_rate_std_m).clamp(-RATE_CLIP, RATE_CLIP) as f32
+                    }
+                    _ => 0.0,
                 });
                 let age = grid.aoi_steps[s][j];
                 aoi.push(if age == AOI_NEVER {
@@ -270,6 +348,7 @@ pub fn make_batch(
     Batch {
         imu: t3(imu, 3),
         range: t3(range, na),
+        rate: t3(rate, na),
         aoi: t3(aoi, na),
         mask: t3(mask, na),
         avail: t3(avail, na),

@@ -10,6 +10,7 @@ pub mod data;
 pub mod fused_lstm;
 pub mod inference;
 pub mod model;
+pub mod residual;
 pub mod training;
 
 /// Errors of the learned methods.

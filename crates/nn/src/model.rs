@@ -35,6 +35,10 @@ pub struct ModelConfig {
     pub use_aoi_decay: bool,
     /// Aggregation weight (default `Held`).
     pub aoi_weighting: AoiWeighting,
+    /// Held range rate as a third per-anchor input (default false; our addition to the paper's
+    /// [range, decay, embedding], docs/aoi-fusionnet.md; false in folders written before it).
+    #[serde(default)]
+    pub use_range_rate: bool,
     /// Lower bound of alpha when no anchor is ranged (default 0.8).
     pub alpha_min: f64,
     /// Step scale s per axis, m (from the training data).
@@ -53,6 +57,7 @@ impl ModelConfig {
             use_gate: true,
             use_aoi_decay: true,
             aoi_weighting: AoiWeighting::Held,
+            use_range_rate: false,
             alpha_min: 0.8,
             step_scale_m,
             q_prior,
@@ -65,7 +70,7 @@ impl ModelConfig {
         let mlp = |i: usize, o: usize| Mlp::new(i, h, o, device);
         AoiFusionNet {
             imu_encoder: mlp(3, h),
-            anchor_encoder: mlp(2 + self.embed, h),
+            anchor_encoder: mlp(2 + usize::from(self.use_range_rate) + self.embed, h),
             embedding: Param::from_tensor(Tensor::random(
                 [self.anchors, self.embed],
                 Distribution::Normal(0.0, 0.5),
@@ -81,6 +86,7 @@ impl ModelConfig {
             use_gate: self.use_gate,
             use_aoi_decay: self.use_aoi_decay,
             literal_weighting: self.aoi_weighting == AoiWeighting::Literal,
+            use_range_rate: self.use_range_rate,
             alpha_min: self.alpha_min,
             step_scale: self.step_scale_m,
             q_prior: self.q_prior,
@@ -201,6 +207,7 @@ pub struct AoiFusionNet {
     use_gate: bool,
     use_aoi_decay: bool,
     literal_weighting: bool,
+    use_range_rate: bool,
     alpha_min: f64,
     step_scale: [f64; 3],
     q_prior: f64,
@@ -221,11 +228,14 @@ impl AoiFusionNet {
         softplus(self.lambda_raw.val(), 1.0) + 1.0
     }
 
-    /// Forward pass over windows: imu `[B,T,3]`, range/aoi/mask/avail `[B,T,A]`.
+    /// Forward pass over windows: imu `[B,T,3]`, range/rate/aoi/mask/avail `[B,T,A]` (`rate`
+    /// is ignored by a model without the range-rate input).
+    #[allow(clippy::too_many_arguments)]
     pub fn forward(
         &self,
         imu: Tensor<3>,
         range: Tensor<3>,
+        rate: Tensor<3>,
         aoi: Tensor<3>,
         mask: Tensor<3>,
         avail: Tensor<3>,
@@ -244,15 +254,13 @@ impl AoiFusionNet {
             .val()
             .reshape([1, 1, a, self.embed_dim()])
             .expand([b, t, a, self.embed_dim()]);
-        let x = Tensor::cat(
-            vec![
-                range.unsqueeze_dim::<4>(3),
-                decay.clone().unsqueeze_dim::<4>(3),
-                emb,
-            ],
-            3,
-        ); // [B, T, A, 2 + E]
-           // aggregation weight m~: [B, T, A]
+        let mut parts = vec![range.unsqueeze_dim::<4>(3)];
+        if self.use_range_rate {
+            parts.push(rate.unsqueeze_dim::<4>(3));
+        }
+        parts.extend([decay.clone().unsqueeze_dim::<4>(3), emb]);
+        let x = Tensor::cat(parts, 3); // [B, T, A, 2 (+1) + E]
+                                       // aggregation weight m~: [B, T, A]
         let weight = if self.literal_weighting {
             mask.clone() * decay
         } else {

@@ -16,8 +16,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{make_batch, window_starts, Batch, Normalization, Part};
+use crate::data::{
+    make_batch, make_batch_with, window_starts, Batch, Normalization, Part, RangeOverrides,
+};
 use crate::model::{AoiFusionNet, ModelConfig};
+use crate::residual::augment::WindowAugment;
 use crate::NnError;
 
 /// Training settings (defaults from the paper where it gives them).
@@ -120,6 +123,7 @@ impl WindowNet for AoiFusionNet {
         let out = self.forward(
             b.imu.clone(),
             b.range.clone(),
+            b.rate.clone(),
             b.aoi.clone(),
             b.mask.clone(),
             b.avail.clone(),
@@ -245,6 +249,8 @@ pub struct TrainingData<'a> {
     pub train: Vec<Part<'a>>,
     /// Validation part: model selection and early stopping.
     pub val: Part<'a>,
+    /// Residual augmentation of training windows (AoI-FusionNet-DGAN), if any.
+    pub augment: Option<&'a dyn WindowAugment>,
 }
 
 impl<'a> TrainingData<'a> {
@@ -265,6 +271,7 @@ impl<'a> TrainingData<'a> {
                 uwb_fix_m,
                 steps: split.val.clone(),
             },
+            augment: None,
         }
     }
 }
@@ -277,13 +284,15 @@ pub fn train<C: NetConfig>(
     progress: bool,
 ) -> Result<Trained<C>, NnError> {
     let norm = Normalization::fit(&data.train)?;
-    let train_starts: Vec<(&Part, usize)> = data
+    // (part index, window start)
+    let train_starts: Vec<(usize, usize)> = data
         .train
         .iter()
-        .flat_map(|p| {
+        .enumerate()
+        .flat_map(|(i, p)| {
             window_starts(p.grid, p.steps.clone(), cfg.window, cfg.stride)
                 .into_iter()
-                .map(move |t0| (p, t0))
+                .map(move |t0| (i, t0))
         })
         .collect();
     let (vpart, vgrid, vsteps) = (&data.val, data.val.grid, data.val.steps.clone());
@@ -324,6 +333,8 @@ pub fn train<C: NetConfig>(
         .with_grad_clipping(Some(GradientClippingConfig::Norm(1.0)))
         .init();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    // its own stream, so that a run without augmentation shuffles exactly as before
+    let mut aug_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA06_0000);
     let mut log = Vec::new();
     let mut best: Option<(f64, C::Net, usize)> = None;
     let start = Instant::now();
@@ -344,7 +355,16 @@ pub fn train<C: NetConfig>(
         order.shuffle(&mut rng);
         let (mut sum, mut n) = (0.0, 0.0);
         for chunk in order.chunks(cfg.batch) {
-            let batch = make_batch(chunk, &norm, cfg.window, &device);
+            let windows: Vec<(&Part, usize)> =
+                chunk.iter().map(|&(i, t0)| (&data.train[i], t0)).collect();
+            let overrides: Vec<Option<RangeOverrides>> = match data.augment {
+                Some(aug) => chunk
+                    .iter()
+                    .map(|&(i, t0)| aug.overrides(i, t0, cfg.window, epoch, &mut aug_rng))
+                    .collect(),
+                None => Vec::new(),
+            };
+            let batch = make_batch_with(&windows, &norm, cfg.window, &device, &overrides);
             let (dp, target) = forward_batch(&model, batch);
             let loss = loss(dp, target, cfg);
             sum += loss.clone().into_scalar::<f32>() as f64 * chunk.len() as f64;

@@ -15,13 +15,14 @@ fn small(anchors: usize) -> ModelConfig {
     }
 }
 
-fn inputs(b: usize, t: usize, a: usize, device: &Device) -> [Tensor<3>; 5] {
+fn inputs(b: usize, t: usize, a: usize, device: &Device) -> [Tensor<3>; 6] {
     let imu = Tensor::random([b, t, 3], Distribution::Normal(0.0, 1.0), device);
     let range = Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device);
+    let rate = Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device);
     let aoi = Tensor::random([b, t, a], Distribution::Uniform(0.0, 20.0), device);
     let mask = Tensor::random([b, t, a], Distribution::Bernoulli(0.5), device);
     let avail = Tensor::ones([b, t, a], device);
-    [imu, range, aoi, mask, avail]
+    [imu, range, rate, aoi, mask, avail]
 }
 
 fn to_vec(t: Tensor<3>) -> Vec<f32> {
@@ -32,8 +33,8 @@ fn to_vec(t: Tensor<3>) -> Vec<f32> {
 fn output_shapes_and_step_bound() {
     let device = Device::default();
     let model = small(6).init(&device);
-    let [imu, range, aoi, mask, avail] = inputs(2, 7, 6, &device);
-    let out = model.forward(imu, range, aoi, mask, avail);
+    let [imu, range, rate, aoi, mask, avail] = inputs(2, 7, 6, &device);
+    let out = model.forward(imu, range, rate, aoi, mask, avail);
     assert_eq!(out.dp.dims(), [2, 7, 3]);
     assert_eq!(out.alpha.dims(), [2, 7, 1]);
     // |dp| <= s by the s tanh(f / s) head; alpha in [0, 1]
@@ -45,7 +46,7 @@ fn output_shapes_and_step_bound() {
 fn a_fully_masked_anchor_changes_nothing() {
     let device = Device::default();
     let model = small(4).init(&device);
-    let [imu, range, aoi, _, _] = inputs(1, 9, 4, &device);
+    let [imu, range, rate, aoi, _, _] = inputs(1, 9, 4, &device);
     // anchor 2 never observed: mask and availability 0
     let mut m = vec![1.0f32; 9 * 4];
     let mut av = vec![1.0f32; 9 * 4];
@@ -58,6 +59,7 @@ fn a_fully_masked_anchor_changes_nothing() {
     let a = model.forward(
         imu.clone(),
         range.clone(),
+        rate.clone(),
         aoi.clone(),
         mask.clone(),
         avail.clone(),
@@ -71,6 +73,7 @@ fn a_fully_masked_anchor_changes_nothing() {
     let b = model.forward(
         imu,
         range + noise.clone() * sel.clone(),
+        rate + noise.clone() * sel.clone(),
         aoi + noise.abs() * sel,
         mask,
         avail,
@@ -89,9 +92,9 @@ fn aoi_decay_falls_with_age_and_alpha_min_holds_without_ranges() {
     assert!(lambda.iter().all(|&l| l > 0.0));
     let decay = |tau: f32| (-tau / lambda[0]).exp();
     assert!(decay(0.0) > decay(1.0) && decay(1.0) > decay(10.0));
-    let [imu, range, aoi, _, avail] = inputs(2, 5, 3, &device);
+    let [imu, range, rate, aoi, _, avail] = inputs(2, 5, 3, &device);
     let mask = Tensor::zeros([2, 5, 3], &device);
-    let out = model.forward(imu, range, aoi, mask, avail);
+    let out = model.forward(imu, range, rate, aoi, mask, avail);
     assert!(to_vec(out.alpha)
         .iter()
         .all(|&a| a as f64 >= cfg.alpha_min - 1e-6));

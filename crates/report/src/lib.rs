@@ -7,6 +7,7 @@
 pub mod data;
 pub mod figures;
 pub mod html;
+pub mod residuals;
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,85 @@
+//! The small networks of the residual generators: a three-layer MLP (denoiser, GAN
+//! generator) and a critic whose gradient with respect to its sample input is built in the
+//! forward graph (WGAN-GP's penalty without second-order autodiff).
+
+use burn::nn::{Linear, LinearConfig};
+use burn::prelude::*;
+use burn::tensor::activation::{leaky_relu, silu};
+
+/// Slope of the critic's leaky ReLU for negative inputs.
+pub const LEAKY_SLOPE: f64 = 0.2;
+
+/// `inputs -> hidden -> hidden -> 1` with SiLU activations.
+#[derive(Module, Debug)]
+pub struct Mlp3 {
+    a: Linear,
+    b: Linear,
+    c: Linear,
+}
+
+impl Mlp3 {
+    /// A new MLP on `device`.
+    pub fn new(inputs: usize, hidden: usize, device: &Device) -> Self {
+        Self {
+            a: LinearConfig::new(inputs, hidden).init(device),
+            b: LinearConfig::new(hidden, hidden).init(device),
+            c: LinearConfig::new(hidden, 1).init(device),
+        }
+    }
+
+    /// `[N, inputs] -> [N, 1]`.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.c
+            .forward(silu(self.b.forward(silu(self.a.forward(x)))))
+    }
+}
+
+/// A critic D([x, c]) with leaky-ReLU layers; the sample x is its first input column.
+#[derive(Module, Debug)]
+pub struct Critic {
+    a: Linear,
+    b: Linear,
+    c: Linear,
+}
+
+impl Critic {
+    /// A new critic of `inputs` columns (the sample and the context features).
+    pub fn new(inputs: usize, hidden: usize, device: &Device) -> Self {
+        Self {
+            a: LinearConfig::new(inputs, hidden).init(device),
+            b: LinearConfig::new(hidden, hidden).init(device),
+            c: LinearConfig::new(hidden, 1).init(device),
+        }
+    }
+
+    /// Scores `[N, 1]` of `x` `[N, inputs]`.
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        let h = leaky_relu(self.a.forward(x), LEAKY_SLOPE);
+        self.c.forward(leaky_relu(self.b.forward(h), LEAKY_SLOPE))
+    }
+
+    /// Scores `[N, 1]` and their derivative with respect to the first input column `[N, 1]`,
+    /// by the chain rule through the layers (exact: the activation's slope is piecewise
+    /// constant), as a differentiable function of the weights.
+    pub fn forward_with_sample_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let z1 = self.a.forward(x);
+        let s1 = slope(&z1);
+        let h1 = leaky_relu(z1, LEAKY_SLOPE);
+        let z2 = self.b.forward(h1);
+        let s2 = slope(&z2);
+        let score = self.c.forward(leaky_relu(z2, LEAKY_SLOPE));
+        // d score / d h2 = W_c^T (one row), then back through the layers
+        let w_c = self.c.weight.val(); // [H, 1]
+        let g2 = w_c.transpose() * s2; // [N, H]
+        let g1 = g2.matmul(self.b.weight.val().transpose()) * s1; // [N, H]
+        let w_x = self.a.weight.val().narrow(0, 0, 1); // [1, H]: the sample's row
+        let dx = (g1 * w_x).sum_dim(1); // [N, 1]
+        (score, dx)
+    }
+}
+
+/// The leaky ReLU's slope at each pre-activation (a constant of the graph).
+fn slope(z: &Tensor<2>) -> Tensor<2> {
+    let positive = z.clone().detach().greater_elem(0.0).float();
+    positive * (1.0 - LEAKY_SLOPE) + LEAKY_SLOPE
+}
