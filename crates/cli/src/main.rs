@@ -184,6 +184,13 @@ enum Command {
         /// Seed of the simulation, the generators and their samples.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Comma-separated generators to compare.
+        #[arg(
+            long,
+            default_value = "diffusion,wgan-gp,crms-gan",
+            value_delimiter = ','
+        )]
+        generators: Vec<String>,
         #[command(flatten)]
         eval: EvalArgs,
         /// Output folder.

@@ -91,11 +91,23 @@ pub fn residual_models(
     source: &SourceArgs,
     static_dir: Option<&Path>,
     seed: u64,
+    generators: &[String],
     eval: &EvalArgs,
     out: &Path,
 ) -> Result<()> {
     if eval.gen_iterations == 0 {
         bail!("--gen-iterations must be at least 1");
+    }
+    let kinds = generators
+        .iter()
+        .map(|n| {
+            GeneratorKind::parse(n.trim()).with_context(|| {
+                format!("unknown generator `{n}` (diffusion, wgan-gp or crms-gan)")
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if kinds.is_empty() {
+        bail!("--generators names no generator");
     }
     let (train, held, label) = match static_dir {
         Some(dir) => static_sets(dir)?,
@@ -117,7 +129,7 @@ pub fn residual_models(
     let real = &held.residual_m;
     let mut rows: Vec<(Fidelity, f64)> = Vec::new();
     let mut samples: Vec<Vec<f64>> = Vec::new();
-    for kind in GeneratorKind::ALL {
+    for &kind in &kinds {
         let cfg = GeneratorConfig {
             iterations: eval.gen_iterations,
             ..GeneratorConfig::new(kind, seed)
@@ -128,8 +140,8 @@ pub fn residual_models(
         samples.push(fake);
     }
     write_tables(out, &label, &train, &rows)?;
-    write_samples(out, &held, &samples)?;
-    write_figures(out, &label, real, &samples, &rows)?;
+    write_samples(out, &held, &kinds, &samples)?;
+    write_figures(out, &label, real, &kinds, &samples, &rows)?;
     print!("{}", std::fs::read_to_string(out.join("fidelity.md"))?);
     Ok(())
 }
@@ -170,12 +182,17 @@ fn write_tables(
 }
 
 /// One row per held-out point: its group and range, the real residual and each sample.
-fn write_samples(out: &Path, held: &ResidualSet, samples: &[Vec<f64>]) -> Result<()> {
+fn write_samples(
+    out: &Path,
+    held: &ResidualSet,
+    kinds: &[GeneratorKind],
+    samples: &[Vec<f64>],
+) -> Result<()> {
     let path = out.join("residual_samples.csv");
     let mut w = std::io::BufWriter::new(
         std::fs::File::create(&path).with_context(|| format!("cannot write {}", path.display()))?,
     );
-    let names: Vec<&str> = GeneratorKind::ALL.iter().map(|k| k.name()).collect();
+    let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
     writeln!(w, "group,range_m,speed_mps,real_m,{}", names.join(","))?;
     for (i, c) in held.context.iter().enumerate() {
         let fakes: Vec<String> = samples.iter().map(|s| s[i].to_string()).collect();
@@ -196,6 +213,7 @@ fn write_figures(
     out: &Path,
     label: &str,
     real: &[f64],
+    kinds: &[GeneratorKind],
     samples: &[Vec<f64>],
     rows: &[(Fidelity, f64)],
 ) -> Result<()> {
@@ -203,7 +221,7 @@ fn write_figures(
     sorted.sort_by(f64::total_cmp);
     let (lo, hi) = (percentile(&sorted, 0.5), percentile(&sorted, 99.5));
     let mut curves = vec![("real".to_string(), ecdf(real, lo, hi, 200))];
-    for (kind, s) in GeneratorKind::ALL.iter().zip(samples) {
+    for (kind, s) in kinds.iter().zip(samples) {
         curves.push((kind.name().to_string(), ecdf(s, lo, hi, 200)));
     }
     let figs = [

@@ -475,3 +475,89 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
         text(&o)
     );
 }
+
+#[test]
+fn aoi_fusionnet_dgan_trains_with_augmentation_and_residual_models_compare() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--seed",
+        "1",
+        "--methods",
+        "aoi-fusionnet-dgan",
+        "--augment",
+        "crms-gan",
+        "--gen-iterations",
+        "10",
+        "--epochs",
+        "1",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--train-rides",
+        "0",
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let info = &run["method_info"]["aoi-fusionnet-dgan"];
+    assert_eq!(info["augment"], "crms-gan", "{run}");
+    assert_eq!(info["alpha_gan"], "0.5", "{run}");
+    let rows = std::fs::read_to_string(out.join("metrics.json")).unwrap();
+    assert!(rows.contains("aoi-fusionnet-dgan"));
+    // an unknown generator is named in the error
+    let o = aoifusion(&[
+        "run",
+        "--methods",
+        "aoi-fusionnet-dgan",
+        "--augment",
+        "magic",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("unknown --augment `magic`"),
+        "{}",
+        text(&o)
+    );
+    // the fidelity comparison on the scenario's held-out residuals
+    let fid = dir.path().join("fid");
+    let o = aoifusion(&[
+        "residual-models",
+        "--seed",
+        "1",
+        "--train-rides",
+        "0",
+        "--gen-iterations",
+        "10",
+        "--out",
+        fid.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fid.join("fidelity.json")).unwrap()).unwrap();
+    let rows = j["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    let n_real = rows[0]["fidelity"]["n_real"].as_u64().unwrap() as usize;
+    for r in rows {
+        let ks = r["fidelity"]["ks"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&ks));
+        assert_eq!(r["fidelity"]["n_fake"].as_u64().unwrap() as usize, n_real);
+    }
+    let samples = std::fs::read_to_string(fid.join("residual_samples.csv")).unwrap();
+    assert_eq!(samples.lines().count(), n_real + 1);
+    for f in [
+        "fidelity.md",
+        "fig_residual_cdf.png",
+        "fig_residual_cdf.svg",
+        "fig_residual_absdev.png",
+    ] {
+        assert!(fid.join(f).is_file(), "missing {f}");
+    }
+}

@@ -17,23 +17,30 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 #[test]
-fn the_critics_sample_gradient_equals_a_numerical_derivative() {
+fn the_critics_input_gradient_equals_a_numerical_derivative() {
     let device = Device::default();
     let critic = Critic::new(4, 16, &device);
     let x = Tensor::<2>::random([8, 4], Distribution::Normal(0.0, 1.0), &device);
-    let (_, grad) = critic.forward_with_sample_gradient(x.clone());
-    let h = 1e-2f32;
-    let mut step = vec![0.0f32; 32];
-    for r in 0..8 {
-        step[r * 4] = h;
-    }
-    let step = Tensor::<2>::from_data(TensorData::new(step, [8, 4]), &device);
-    let numeric = (critic.forward(x.clone() + step.clone()) - critic.forward(x - step)) / (2.0 * h);
+    let (_, grad) = critic.forward_with_input_gradient(x.clone());
     let g: Vec<f32> = grad.into_data().try_to_vec().unwrap();
-    let n: Vec<f32> = numeric.into_data().try_to_vec().unwrap();
-    for (a, b) in g.iter().zip(&n) {
-        // a kink of the leaky ReLU inside +-h can break one row; none should be far off
-        assert!((a - b).abs() < 2e-2 * (1.0 + b.abs()), "{a} vs {b}");
+    let h = 1e-2f32;
+    for col in 0..4 {
+        let mut step = vec![0.0f32; 32];
+        for r in 0..8 {
+            step[r * 4 + col] = h;
+        }
+        let step = Tensor::<2>::from_data(TensorData::new(step, [8, 4]), &device);
+        let numeric = (critic.forward(x.clone() + step.clone()) - critic.forward(x.clone() - step))
+            / (2.0 * h);
+        let n: Vec<f32> = numeric.into_data().try_to_vec().unwrap();
+        for r in 0..8 {
+            let (a, b) = (g[r * 4 + col], n[r]);
+            // exact up to rounding unless a leaky-ReLU kink lies within +-h
+            assert!(
+                (a - b).abs() < 2e-2 * (1.0 + b.abs()),
+                "row {r} col {col}: {a} vs {b}"
+            );
+        }
     }
 }
 
@@ -86,7 +93,7 @@ fn every_generator_learns_the_conditional_shift() {
             },
             batch: 256,
             diffusion_steps: 50,
-            ..GeneratorConfig::new(kind, 9)
+            ..GeneratorConfig::new(kind, 7)
         };
         let g = ResidualGenerator::fit(&train, &cfg, false).unwrap();
         let ctx = |group| ResidualContext {

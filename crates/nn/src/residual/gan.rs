@@ -17,6 +17,8 @@ use super::{normal_vec, rows_tensor, Batches, GeneratorConfig};
 pub const GP_LAMBDA: f64 = 10.0;
 /// WGAN-GP's critic steps per generator step.
 pub const CRITIC_STEPS: usize = 5;
+/// WGAN-GP's learning rate (Gulrajani et al.: 1e-4).
+pub const WGAN_LR: f64 = 1e-4;
 /// CRMS-GAN's weight of the statistics-matching term.
 pub const STATS_WEIGHT: f64 = 1.0;
 
@@ -89,9 +91,7 @@ pub(super) fn train(
     let mut g = Mlp3::new(cfg.noise_dim + width, cfg.hidden, &device);
     let mut d = Critic::new(1 + width, cfg.hidden, &device);
     let (lr, beta_2, critic_steps) = match game {
-        // Gulrajani et al. use 1e-4; on one-dimensional residuals the critic then stayed on
-        // the wrong side of the data for thousands of steps (measured), 5e-4 converges
-        Game::WganGp => (5e-4, 0.9, CRITIC_STEPS),
+        Game::WganGp => (WGAN_LR, 0.9, CRITIC_STEPS),
         Game::Crms => (2e-4, 0.999, 1),
     };
     let adam = || AdamConfig::new().with_beta_1(0.5).with_beta_2(beta_2);
@@ -110,8 +110,14 @@ pub(super) fn train(
                     let u: Vec<f32> = idx.iter().map(|_| rng.random::<f32>()).collect();
                     let u = rows_tensor(u, 1, &device);
                     let mix = real.clone() * u.clone() + fake.clone() * (u.neg() + 1.0);
-                    let (_, grad) = d.forward_with_sample_gradient(critic_input(mix, &f, &device));
-                    let gap = grad.abs() - 1.0;
+                    // the norm over the whole critic input (sample and context; real and
+                    // generated share the context), as conditional WGAN-GP implementations
+                    // do: with the sample's derivative alone, a one-dimensional critic cannot
+                    // turn its slope around without passing |dD/dx| = 0, which the penalty
+                    // bars (measured: the critic stayed on the wrong side of the data and the
+                    // generator drifted away)
+                    let (_, grad) = d.forward_with_input_gradient(critic_input(mix, &f, &device));
+                    let gap = (grad.clone() * grad).sum_dim(1).sqrt() - 1.0;
                     d.forward(critic_input(fake, &f, &device)).mean()
                         - d.forward(critic_input(real, &f, &device)).mean()
                         + (gap.clone() * gap).mean() * GP_LAMBDA

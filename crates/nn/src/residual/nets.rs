@@ -58,10 +58,10 @@ impl Critic {
         self.c.forward(leaky_relu(self.b.forward(h), LEAKY_SLOPE))
     }
 
-    /// Scores `[N, 1]` and their derivative with respect to the first input column `[N, 1]`,
-    /// by the chain rule through the layers (exact: the activation's slope is piecewise
-    /// constant), as a differentiable function of the weights.
-    pub fn forward_with_sample_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+    /// Scores `[N, 1]` and their gradient with respect to the inputs `[N, inputs]`, by the
+    /// chain rule through the layers (exact: the activation's slope is piecewise constant),
+    /// as a differentiable function of the weights.
+    pub fn forward_with_input_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
         let z1 = self.a.forward(x);
         let s1 = slope(&z1);
         let h1 = leaky_relu(z1, LEAKY_SLOPE);
@@ -72,8 +72,7 @@ impl Critic {
         let w_c = self.c.weight.val(); // [H, 1]
         let g2 = w_c.transpose() * s2; // [N, H]
         let g1 = g2.matmul(self.b.weight.val().transpose()) * s1; // [N, H]
-        let w_x = self.a.weight.val().narrow(0, 0, 1); // [1, H]: the sample's row
-        let dx = (g1 * w_x).sum_dim(1); // [N, 1]
+        let dx = g1.matmul(self.a.weight.val().transpose()); // [N, inputs]
         (score, dx)
     }
 }
