@@ -522,6 +522,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         train_rides: None,
         ride_speed_spread: 0.1,
         bilstm_preset: "default".into(),
+        range_rate: false,
         augment: None,
         alpha_gan: 0.5,
         augment_share: 0.1,
@@ -593,7 +594,7 @@ fn run(
     if !learned.is_empty() {
         let extra = extra_rides(loaded.scenario.as_ref(), seed, eval, &cfg)?;
         let preset = crate::learned::bilstm_preset(&eval.bilstm_preset)?;
-        let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+        let aoi = crate::learned::aoi_config(rec.anchors.len(), eval);
         let augment = crate::learned::augment_settings(
             eval.augment.as_deref(),
             Some(aoifusion_nn::residual::GeneratorKind::Diffusion),
@@ -958,7 +959,7 @@ fn train_command(
     }
     let (epochs, best_epoch, wall, best) = match learned {
         Learned::AoiFusionNet | Learned::AoiFusionNetDgan => {
-            let aoi = aoifusion_nn::model::ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+            let aoi = crate::learned::aoi_config(rec.anchors.len(), eval);
             train_and_save(&data, aoi, &tcfg, out)?
         }
         Learned::LcBiLstm => {
@@ -1107,7 +1108,7 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         prep,
         extra,
     } = learning_setup(source, seed, eval)?;
-    let base = ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+    let base = crate::learned::aoi_config(rec.anchors.len(), eval);
     let variants = [
         ("att-aoi", true, true, AoiWeighting::Held),
         ("att-noaoi", true, false, AoiWeighting::Held),

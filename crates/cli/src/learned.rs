@@ -58,6 +58,15 @@ impl Learned {
     }
 }
 
+/// AoI-FusionNet's config for `anchors` anchors with the command line's switches (the
+/// data-derived scales are filled in by training).
+pub fn aoi_config(anchors: usize, eval: &crate::EvalArgs) -> ModelConfig {
+    ModelConfig {
+        use_range_rate: eval.range_rate,
+        ..ModelConfig::new(anchors, [1.0; 3], 0.0)
+    }
+}
+
 /// The LC-Bi-LSTM preset named on the command line.
 pub fn bilstm_preset(name: &str) -> Result<BiLstmPreset> {
     match name {

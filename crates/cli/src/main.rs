@@ -364,6 +364,10 @@ struct EvalArgs {
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long, default_value = "default")]
     bilstm_preset: String,
+    /// aoi-fusionnet(-dgan): add the held range rate as a per-anchor input (an addition to
+    /// the paper's model; off by default, docs/aoi-fusionnet.md).
+    #[arg(long)]
+    range_rate: bool,
     /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
     /// `wgan-gp`, `crms-gan` or `none` (default: diffusion for aoi-fusionnet-dgan, none for
     /// `train`; aoi-fusionnet in `run` is never augmented).

@@ -9,7 +9,6 @@ use aoifusion_eval::fidelity::{compare, ecdf, Fidelity};
 use aoifusion_eval::metrics::percentile;
 use aoifusion_eval::pipeline::evaluate_all;
 use aoifusion_eval::residuals::static_residuals;
-use aoifusion_nn::model::ModelConfig;
 use aoifusion_nn::residual::augment::training_residuals;
 use aoifusion_nn::residual::context::{ResidualContext, ResidualSet};
 use aoifusion_nn::residual::{GeneratorConfig, GeneratorKind, ResidualGenerator};
@@ -250,7 +249,7 @@ pub fn augment_ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &P
         prep,
         extra,
     } = learning_setup(source, seed, eval)?;
-    let base = ModelConfig::new(rec.anchors.len(), [1.0; 3], 0.0);
+    let base = crate::learned::aoi_config(rec.anchors.len(), eval);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let mut md = format!("### Augmentation ablation on {name} (test segment; m)\n\n| augmentation | protocol | RMSE | MAE | P50 | P95 | P99 | generator s | training s |\n|---|---|---|---|---|---|---|---|---|\n");
     let mut all = Vec::new();
