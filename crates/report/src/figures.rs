@@ -438,7 +438,7 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
     skipped.push((
         "residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations"
             .into(),
-        "need the DGAN work (not implemented yet)".into(),
+        "written by `aoifusion residual-models` into its own folder (fig_residual_cdf, fig_residual_absdev, fidelity.md), not part of a run".into(),
     ));
     skipped.push((
         "ablation table (ATT x AoI)".into(),
