@@ -363,10 +363,28 @@ fn extra_rides(
         count,
         speed_spread: eval.ride_speed_spread,
     };
+    if eval.val_rides >= count {
+        bail!(
+            "--val-rides ({}) must be fewer than the extra rides ({count})",
+            eval.val_rides
+        );
+    }
     eprintln!("      simulating {} extra training rides", rides.count);
     Ok(crate::learned::simulate_rides(scenario, seed, &rides, cfg)?
         .into_iter()
-        .map(|(p, _)| p)
+        .enumerate()
+        .map(|(i, (mut p, _))| {
+            // a ride trains whole, or (the last --val-rides of them) validates whole; it is
+            // never tested on
+            let n = p.grid.len();
+            let validates = i >= count - eval.val_rides;
+            p.split = aoifusion_preprocess::SequenceSplit {
+                train: if validates { 0..0 } else { 0..n },
+                val: if validates { 0..n } else { n..n },
+                test: n..n,
+            };
+            p
+        })
         .collect())
 }
 
@@ -522,6 +540,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         train_rides: None,
         ride_speed_spread: 0.1,
         bilstm_preset: "default".into(),
+        val_rides: 0,
         range_rate: false,
         augment: None,
         alpha_gan: 0.5,

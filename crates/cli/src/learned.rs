@@ -157,14 +157,27 @@ pub fn build_augmenter(
     Ok((aug, generator.fit_seconds, start.elapsed().as_secs_f64()))
 }
 
-/// The training data: the run's training and validation parts plus the `extra` rides whole.
+/// The training data: the run's training and validation parts plus the `extra` rides (their
+/// training parts; their validation parts, when not empty, validate too).
 pub fn training_data<'a>(prep: &'a Prepared, extra: &'a [Prepared]) -> TrainingData<'a> {
     let mut data = TrainingData::single(&prep.grid, &prep.uwb.estimate.pos_m, &prep.split);
-    data.train.extend(extra.iter().map(|p| Part {
+    let part = |p: &'a Prepared, steps: std::ops::Range<usize>| Part {
         grid: &p.grid,
         uwb_fix_m: &p.uwb.estimate.pos_m,
-        steps: 0..p.grid.len(),
-    }));
+        steps,
+    };
+    data.train.extend(
+        extra
+            .iter()
+            .filter(|p| !p.split.train.is_empty())
+            .map(|p| part(p, p.split.train.clone())),
+    );
+    data.extra_val.extend(
+        extra
+            .iter()
+            .filter(|p| !p.split.val.is_empty())
+            .map(|p| part(p, p.split.val.clone())),
+    );
     data
 }
 
@@ -285,7 +298,22 @@ pub fn train_and_predict<C: NetConfig>(
     let mut est = pred.estimate;
     let last = trained.log.last().map(|l| l.epoch).unwrap_or(0);
     est.info = vec![
-        ("extra_training_rides".into(), extra.len().to_string()),
+        (
+            "extra_training_rides".into(),
+            extra
+                .iter()
+                .filter(|p| !p.split.train.is_empty())
+                .count()
+                .to_string(),
+        ),
+        (
+            "extra_ride_validation_steps".into(),
+            extra
+                .iter()
+                .map(|p| p.split.val.len())
+                .sum::<usize>()
+                .to_string(),
+        ),
         ("best_epoch".into(), trained.best_epoch.to_string()),
         ("epochs_run".into(), last.to_string()),
         (

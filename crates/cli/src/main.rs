@@ -364,6 +364,10 @@ struct EvalArgs {
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long, default_value = "default")]
     bilstm_preset: String,
+    /// Learned methods with extra rides: this many of them validate (whole, pooled with the
+    /// run's validation part) instead of training (default 0: every extra ride trains).
+    #[arg(long, default_value_t = 0)]
+    val_rides: usize,
     /// aoi-fusionnet(-dgan): add the held range rate as a per-anchor input (an addition to
     /// the paper's model; off by default, docs/aoi-fusionnet.md).
     #[arg(long)]

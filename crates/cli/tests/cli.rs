@@ -387,6 +387,8 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
         "--stride",
         "40",
         "--train-rides",
+        "2",
+        "--val-rides",
         "1",
     ];
     let mut args = vec![
@@ -417,6 +419,13 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
         run["method_info"]["aoi-fusionnet"]["extra_training_rides"], "1",
         "{run}"
     );
+    // and the other ride validates, whole
+    let val_steps: usize = run["method_info"]["aoi-fusionnet"]["extra_ride_validation_steps"]
+        .as_str()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(val_steps > 1000, "{run}");
     for f in [
         "model_aoi-fusionnet/model.bpk",
         "training_log_aoi-fusionnet.csv",

@@ -249,6 +249,8 @@ pub struct TrainingData<'a> {
     pub train: Vec<Part<'a>>,
     /// Validation part: model selection and early stopping.
     pub val: Part<'a>,
+    /// Further validation parts pooled with `val` (held-out tails of extra rides).
+    pub extra_val: Vec<Part<'a>>,
     /// Residual augmentation of training windows (AoI-FusionNet-DGAN), if any.
     pub augment: Option<&'a dyn WindowAugment>,
 }
@@ -271,12 +273,21 @@ impl<'a> TrainingData<'a> {
                 uwb_fix_m,
                 steps: split.val.clone(),
             },
+            extra_val: Vec::new(),
             augment: None,
         }
     }
 }
 
-/// Trains on the training parts and selects on the validation part.
+/// Validation windows of a part: every quarter window.
+fn validation_windows<'b, 'a>(p: &'b Part<'a>, window: usize) -> Vec<(&'b Part<'a>, usize)> {
+    window_starts(p.grid, p.steps.clone(), window, (window / 4).max(1))
+        .into_iter()
+        .map(|t0| (p, t0))
+        .collect()
+}
+
+/// Trains on the training parts and selects on the validation parts.
 pub fn train<C: NetConfig>(
     data: &TrainingData,
     model_config: C,
@@ -297,11 +308,7 @@ pub fn train<C: NetConfig>(
         .collect();
     let (vpart, vgrid, vsteps) = (&data.val, data.val.grid, data.val.steps.clone());
     norm.check(vgrid)?;
-    let mut val_starts: Vec<(&Part, usize)> =
-        window_starts(vgrid, vsteps.clone(), cfg.window, (cfg.window / 4).max(1))
-            .into_iter()
-            .map(|t0| (vpart, t0))
-            .collect();
+    let mut val_starts = validation_windows(vpart, cfg.window);
     if train_starts.is_empty() {
         return Err(NnError::Input(format!(
             "the training parts ({} steps) hold no window of {} steps with a reference",
@@ -320,6 +327,10 @@ pub fn train<C: NetConfig>(
                 "the validation part holds no window with a reference".into(),
             ));
         }
+    }
+    for p in &data.extra_val {
+        norm.check(p.grid)?;
+        val_starts.extend(validation_windows(p, cfg.window));
     }
     let mcfg = model_config.fitted(&norm);
     let device = Device::default().autodiff();
