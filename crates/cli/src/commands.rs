@@ -624,12 +624,17 @@ fn run(
         )?;
         for &l in &learned {
             eprintln!(
-                "      training {} on the training part{} (validation: the next 15 %)",
+                "      training {} on the training part{} (validation: the next 15 %{})",
                 l.name(),
-                if extra.is_empty() {
-                    String::new()
+                if extra.len() > eval.val_rides {
+                    format!(" and {} extra rides", extra.len() - eval.val_rides)
                 } else {
-                    format!(" and {} extra rides", extra.len())
+                    String::new()
+                },
+                if eval.val_rides > 0 {
+                    format!(" and {} extra rides", eval.val_rides)
+                } else {
+                    String::new()
                 }
             );
             estimates.push(crate::learned::run_learned(
