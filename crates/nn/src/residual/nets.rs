@@ -34,45 +34,44 @@ impl Mlp3 {
     }
 }
 
-/// A critic D([x, c]) with leaky-ReLU layers; the sample x is its first input column.
+/// A critic D([x, c]): the layers of an [`Mlp3`] with leaky-ReLU activations; the sample x
+/// is its first input column.
 #[derive(Module, Debug)]
 pub struct Critic {
-    a: Linear,
-    b: Linear,
-    c: Linear,
+    layers: Mlp3,
 }
 
 impl Critic {
     /// A new critic of `inputs` columns (the sample and the context features).
     pub fn new(inputs: usize, hidden: usize, device: &Device) -> Self {
         Self {
-            a: LinearConfig::new(inputs, hidden).init(device),
-            b: LinearConfig::new(hidden, hidden).init(device),
-            c: LinearConfig::new(hidden, 1).init(device),
+            layers: Mlp3::new(inputs, hidden, device),
         }
     }
 
     /// Scores `[N, 1]` of `x` `[N, inputs]`.
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let h = leaky_relu(self.a.forward(x), LEAKY_SLOPE);
-        self.c.forward(leaky_relu(self.b.forward(h), LEAKY_SLOPE))
+        let l = &self.layers;
+        let h = leaky_relu(l.a.forward(x), LEAKY_SLOPE);
+        l.c.forward(leaky_relu(l.b.forward(h), LEAKY_SLOPE))
     }
 
     /// Scores `[N, 1]` and their gradient with respect to the inputs `[N, inputs]`, by the
     /// chain rule through the layers (exact: the activation's slope is piecewise constant),
     /// as a differentiable function of the weights.
     pub fn forward_with_input_gradient(&self, x: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let z1 = self.a.forward(x);
+        let l = &self.layers;
+        let z1 = l.a.forward(x);
         let s1 = slope(&z1);
         let h1 = leaky_relu(z1, LEAKY_SLOPE);
-        let z2 = self.b.forward(h1);
+        let z2 = l.b.forward(h1);
         let s2 = slope(&z2);
-        let score = self.c.forward(leaky_relu(z2, LEAKY_SLOPE));
+        let score = l.c.forward(leaky_relu(z2, LEAKY_SLOPE));
         // d score / d h2 = W_c^T (one row), then back through the layers
-        let w_c = self.c.weight.val(); // [H, 1]
+        let w_c = l.c.weight.val(); // [H, 1]
         let g2 = w_c.transpose() * s2; // [N, H]
-        let g1 = g2.matmul(self.b.weight.val().transpose()) * s1; // [N, H]
-        let dx = g1.matmul(self.a.weight.val().transpose()); // [N, inputs]
+        let g1 = g2.matmul(l.b.weight.val().transpose()) * s1; // [N, H]
+        let dx = g1.matmul(l.a.weight.val().transpose()); // [N, inputs]
         (score, dx)
     }
 }
