@@ -617,9 +617,7 @@ fn run(
         let augment = crate::learned::augment_settings(
             eval.augment.as_deref(),
             Some(aoifusion_nn::residual::GeneratorKind::Diffusion),
-            eval.alpha_gan,
-            eval.augment_share,
-            eval.gen_iterations,
+            eval,
             seed,
         )?;
         for &l in &learned {
@@ -960,21 +958,15 @@ fn train_command(
     let mut data = crate::learned::training_data(&prep, &extra);
     let default_gen = (learned == Learned::AoiFusionNetDgan)
         .then_some(aoifusion_nn::residual::GeneratorKind::Diffusion);
-    let augment = crate::learned::augment_settings(
-        eval.augment.as_deref(),
-        default_gen,
-        eval.alpha_gan,
-        eval.augment_share,
-        eval.gen_iterations,
-        seed,
-    )?;
+    let augment =
+        crate::learned::augment_settings(eval.augment.as_deref(), default_gen, eval, seed)?;
     if augment.is_some() && learned == Learned::LcBiLstm {
         bail!("--augment applies to aoi-fusionnet only");
     }
-    let augmenter = match &augment {
-        Some(s) => Some(crate::learned::build_augmenter(&data.train, s, true)?),
-        None => None,
-    };
+    let augmenter = augment
+        .as_ref()
+        .map(|s| crate::learned::build_augmenter(&data.train, s, true))
+        .transpose()?;
     if let Some((a, fit_s, draw_s)) = &augmenter {
         eprintln!(
             "residual generator trained in {fit_s:.1} s, fake residuals drawn in {draw_s:.1} s"
@@ -1179,10 +1171,20 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
             all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "row": row }));
         }
     }
-    std::fs::write(out.join("ablation.md"), &md)?;
+    write_table(out, "ablation", &md, &all)
+}
+
+/// Writes `out/STEM.md` (the table `md`, also printed) and `out/STEM.json` (its `rows`).
+pub(crate) fn write_table(
+    out: &Path,
+    stem: &str,
+    md: &str,
+    rows: &[serde_json::Value],
+) -> Result<()> {
+    std::fs::write(out.join(format!("{stem}.md")), md)?;
     std::fs::write(
-        out.join("ablation.json"),
-        serde_json::to_string_pretty(&all)? + "\n",
+        out.join(format!("{stem}.json")),
+        serde_json::to_string_pretty(rows)? + "\n",
     )?;
     print!("{md}");
     Ok(())

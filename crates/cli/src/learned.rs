@@ -101,14 +101,28 @@ pub struct AugmentSettings {
     pub generator: GeneratorConfig,
 }
 
-/// The augmentation named by `--augment` (or `default` when it is not given); `None` for
-/// `none`.
+/// The settings of generator `kind` from the command line (`--gen-iterations`).
+pub fn generator_config(
+    kind: GeneratorKind,
+    eval: &crate::EvalArgs,
+    seed: u64,
+) -> Result<GeneratorConfig> {
+    if eval.gen_iterations == 0 {
+        anyhow::bail!("--gen-iterations must be at least 1");
+    }
+    Ok(GeneratorConfig {
+        iterations: eval.gen_iterations,
+        ..GeneratorConfig::new(kind, seed)
+    })
+}
+
+/// The augmentation named by `name` (`--augment`, or `default` when it is not given; `None`
+/// for `none`) with the command line's `--alpha-gan`, `--augment-share` and
+/// `--gen-iterations`.
 pub fn augment_settings(
     name: Option<&str>,
     default: Option<GeneratorKind>,
-    alpha_gan: f64,
-    share: f64,
-    iterations: usize,
+    eval: &crate::EvalArgs,
     seed: u64,
 ) -> Result<Option<AugmentSettings>> {
     let kind = match name {
@@ -118,12 +132,11 @@ pub fn augment_settings(
             format!("unknown --augment `{n}` (diffusion, wgan-gp, crms-gan or none)")
         })?),
     };
+    let (alpha_gan, share) = (eval.alpha_gan, eval.augment_share);
     if !(0.0..=1.0).contains(&alpha_gan) || !(0.0..=1.0).contains(&share) {
         anyhow::bail!("--alpha-gan and --augment-share must lie in [0, 1]");
     }
-    if iterations == 0 {
-        anyhow::bail!("--gen-iterations must be at least 1");
-    }
+    let generator = generator_config(GeneratorKind::Diffusion, eval, seed)?;
     Ok(kind.map(|k| AugmentSettings {
         augment: AugmentConfig {
             alpha_gan,
@@ -131,8 +144,8 @@ pub fn augment_settings(
             ..AugmentConfig::new(k)
         },
         generator: GeneratorConfig {
-            iterations,
-            ..GeneratorConfig::new(k, seed)
+            kind: k,
+            ..generator
         },
     }))
 }
@@ -254,9 +267,9 @@ pub fn run_learned(
     })
 }
 
-/// Trains on the prepared recording's training part and, whole, on the `extra` rides
-/// (selection on the recording's validation part; training windows perturbed by `augment`
-/// if given), predicts on its test segment, and writes the model folder and the gate
+/// Trains on the prepared recording's training part and the `extra` rides' training parts
+/// (selection on the validation parts, see [`training_data`]; training windows perturbed by
+/// `augment` if given), predicts on its test segment, and writes the model folder and the gate
 /// weights into `out`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_and_predict<C: NetConfig>(
@@ -270,10 +283,9 @@ pub fn train_and_predict<C: NetConfig>(
     augment: Option<&AugmentSettings>,
 ) -> Result<(Estimate, Trained<C>)> {
     let mut data = training_data(prep, extra);
-    let augmenter = match augment {
-        Some(s) => Some(build_augmenter(&data.train, s, progress)?),
-        None => None,
-    };
+    let augmenter = augment
+        .map(|s| build_augmenter(&data.train, s, progress))
+        .transpose()?;
     if let Some((a, _, _)) = &augmenter {
         data.augment = Some(a);
     }

@@ -11,10 +11,10 @@ use aoifusion_eval::pipeline::evaluate_all;
 use aoifusion_eval::residuals::static_residuals;
 use aoifusion_nn::residual::augment::training_residuals;
 use aoifusion_nn::residual::context::{ResidualContext, ResidualSet};
-use aoifusion_nn::residual::{GeneratorConfig, GeneratorKind, ResidualGenerator};
+use aoifusion_nn::residual::{GeneratorKind, ResidualGenerator};
 
-use crate::commands::{learning_setup, LearningSetup};
-use crate::learned::{augment_settings, train_and_predict, training_data};
+use crate::commands::{learning_setup, write_table, LearningSetup};
+use crate::learned::{augment_settings, generator_config, train_and_predict, training_data};
 use crate::{EvalArgs, SourceArgs};
 
 /// Share of each static file's samples (in file order) that trains the generators.
@@ -94,9 +94,6 @@ pub fn residual_models(
     eval: &EvalArgs,
     out: &Path,
 ) -> Result<()> {
-    if eval.gen_iterations == 0 {
-        bail!("--gen-iterations must be at least 1");
-    }
     let kinds = generators
         .iter()
         .map(|n| {
@@ -108,6 +105,10 @@ pub fn residual_models(
     if kinds.is_empty() {
         bail!("--generators names no generator");
     }
+    let configs = kinds
+        .iter()
+        .map(|&k| generator_config(k, eval, seed))
+        .collect::<Result<Vec<_>>>()?;
     let (train, held, label) = match static_dir {
         Some(dir) => static_sets(dir)?,
         None => run_sets(source, seed, eval)?,
@@ -128,32 +129,29 @@ pub fn residual_models(
     let real = &held.residual_m;
     let mut rows: Vec<(Fidelity, f64)> = Vec::new();
     let mut samples: Vec<Vec<f64>> = Vec::new();
-    for &kind in &kinds {
-        let cfg = GeneratorConfig {
-            iterations: eval.gen_iterations,
-            ..GeneratorConfig::new(kind, seed)
-        };
-        let g = ResidualGenerator::fit(&train, &cfg, true)?;
+    for cfg in &configs {
+        let g = ResidualGenerator::fit(&train, cfg, true)?;
         let fake = g.sample(&held.context, seed ^ 0x5A3D);
-        rows.push((compare(kind.name(), real, &fake), g.fit_seconds));
+        rows.push((compare(cfg.kind.name(), real, &fake), g.fit_seconds));
         samples.push(fake);
     }
-    write_tables(out, &label, &train, &rows)?;
+    let md = write_tables(out, &label, &train, &rows)?;
     write_samples(out, &held, &kinds, &samples)?;
     write_figures(out, &label, real, &kinds, &samples, &rows)?;
-    print!("{}", std::fs::read_to_string(out.join("fidelity.md"))?);
+    print!("{md}");
     Ok(())
 }
 
+/// Writes `fidelity.md` and `fidelity.json`; returns the markdown table.
 fn write_tables(
     out: &Path,
     label: &str,
     train: &ResidualSet,
     rows: &[(Fidelity, f64)],
-) -> Result<()> {
+) -> Result<String> {
     let r = rows[0].0.real;
     let mut md = format!(
-        "### Residual generators against held-out real residuals ({label})\n\n{} training residuals, {} held out; real mean {:.3}, median {:.3}, P95 {:.3}, P99 {:.3} m.\n\n| generator | |dmean| | |dmedian| | |dP95| | |dP99| | KS | training s |\n|---|---|---|---|---|---|---|\n",
+        "### Residual generators against held-out real residuals ({label})\n\n{} training residuals, {} held out; real mean {:.3}, median {:.3}, P95 {:.3}, P99 {:.3} m.\n\n| generator | abs dev mean | abs dev median | abs dev P95 | abs dev P99 | KS | training s |\n|---|---|---|---|---|---|---|\n",
         train.len(),
         rows[0].0.n_real,
         r.mean_m,
@@ -177,7 +175,7 @@ fn write_tables(
         out.join("fidelity.json"),
         serde_json::to_string_pretty(&serde_json::json!({ "source": label, "rows": json }))? + "\n",
     )?;
-    Ok(())
+    Ok(md)
 }
 
 /// One row per held-out point: its group and range, the real residual and each sample.
@@ -256,14 +254,7 @@ pub fn augment_ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &P
     let variants = std::iter::once("none").chain(GeneratorKind::ALL.iter().map(|k| k.name()));
     for variant in variants {
         eprintln!("augmentation {variant}");
-        let augment = augment_settings(
-            Some(variant),
-            None,
-            eval.alpha_gan,
-            eval.augment_share,
-            eval.gen_iterations,
-            seed,
-        )?;
+        let augment = augment_settings(Some(variant), None, eval, seed)?;
         let dir = out.join(variant);
         std::fs::create_dir_all(&dir)?;
         let (est, trained) = train_and_predict(
@@ -292,11 +283,5 @@ pub fn augment_ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &P
             all.push(serde_json::json!({ "augmentation": variant, "row": row, "generator_fit_s": gen_s, "training_s": train_s, "best_epoch": trained.best_epoch }));
         }
     }
-    std::fs::write(out.join("augment_ablation.md"), &md)?;
-    std::fs::write(
-        out.join("augment_ablation.json"),
-        serde_json::to_string_pretty(&all)? + "\n",
-    )?;
-    print!("{md}");
-    Ok(())
+    write_table(out, "augment_ablation", &md, &all)
 }

@@ -13,6 +13,17 @@ pub mod model;
 pub mod residual;
 pub mod training;
 
+/// A progress bar of `len` steps drawn with `template` on stderr, or a hidden one.
+pub(crate) fn progress_bar(show: bool, len: usize, template: &str) -> indicatif::ProgressBar {
+    let bar = if show {
+        indicatif::ProgressBar::new(len as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(indicatif::ProgressStyle::with_template(template).expect("valid template"));
+    bar
+}
+
 /// Errors of the learned methods.
 #[derive(Debug, thiserror::Error)]
 pub enum NnError {

@@ -249,7 +249,7 @@ pub struct TrainingData<'a> {
     pub train: Vec<Part<'a>>,
     /// Validation part: model selection and early stopping.
     pub val: Part<'a>,
-    /// Further validation parts pooled with `val` (held-out tails of extra rides).
+    /// Further validation parts pooled with `val` (extra rides held out for validation).
     pub extra_val: Vec<Part<'a>>,
     /// Residual augmentation of training windows (AoI-FusionNet-DGAN), if any.
     pub augment: Option<&'a dyn WindowAugment>,
@@ -349,16 +349,10 @@ pub fn train<C: NetConfig>(
     let mut log = Vec::new();
     let mut best: Option<(f64, C::Net, usize)> = None;
     let start = Instant::now();
-    let bar = if progress {
-        indicatif::ProgressBar::new(cfg.max_epochs as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})",
-        )
-        .expect("valid template"),
+    let bar = crate::progress_bar(
+        progress,
+        cfg.max_epochs,
+        "training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})",
     );
     for epoch in 0..cfg.max_epochs {
         let lr = learning_rate(cfg, epoch);

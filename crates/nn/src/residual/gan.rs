@@ -55,11 +55,17 @@ fn generate(
     g.forward(rows_tensor(rows, w, device))
 }
 
-/// Critic input `[x, context]` from samples `[N, 1]` and context rows.
-fn critic_input(x: Tensor<2>, feats: &[&[f32]], device: &Device) -> Tensor<2> {
+/// The context rows of a batch as one `[N, width]` tensor (built once per batch, shared by
+/// every critic input of that batch).
+fn context_tensor(feats: &[&[f32]], device: &Device) -> Tensor<2> {
     let w = feats.first().map_or(0, |f| f.len());
     let c: Vec<f32> = feats.iter().flat_map(|f| f.iter().copied()).collect();
-    Tensor::cat(vec![x, rows_tensor(c, w, device)], 1)
+    rows_tensor(c, w, device)
+}
+
+/// Critic input `[x, context]` from samples `[N, 1]` and the batch's context tensor.
+fn critic_input(x: Tensor<2>, ctx: &Tensor<2>) -> Tensor<2> {
+    Tensor::cat(vec![x, ctx.clone()], 1)
 }
 
 /// Mean, standard deviation and sorted values matched between two `[N, 1]` batches.
@@ -103,6 +109,7 @@ pub(super) fn train(
         for _ in 0..critic_steps {
             let idx = batches.next(rng);
             let f: Vec<&[f32]> = idx.iter().map(|&i| feats[i].as_slice()).collect();
+            let ctx = context_tensor(&f, &device);
             let real = rows_tensor(idx.iter().map(|&i| x0[i]).collect(), 1, &device);
             let fake = generate(&g, &f, cfg.noise_dim, rng, &device).detach();
             let d_loss = match game {
@@ -116,15 +123,15 @@ pub(super) fn train(
                     // turn its slope around without passing |dD/dx| = 0, which the penalty
                     // bars (measured: the critic stayed on the wrong side of the data and the
                     // generator drifted away)
-                    let (_, grad) = d.forward_with_input_gradient(critic_input(mix, &f, &device));
+                    let (_, grad) = d.forward_with_input_gradient(critic_input(mix, &ctx));
                     let gap = (grad.clone() * grad).sum_dim(1).sqrt() - 1.0;
-                    d.forward(critic_input(fake, &f, &device)).mean()
-                        - d.forward(critic_input(real, &f, &device)).mean()
+                    d.forward(critic_input(fake, &ctx)).mean()
+                        - d.forward(critic_input(real, &ctx)).mean()
                         + (gap.clone() * gap).mean() * GP_LAMBDA
                 }
                 Game::Crms => {
-                    softplus(d.forward(critic_input(real, &f, &device)).neg(), 1.0).mean()
-                        + softplus(d.forward(critic_input(fake, &f, &device)), 1.0).mean()
+                    softplus(d.forward(critic_input(real, &ctx)).neg(), 1.0).mean()
+                        + softplus(d.forward(critic_input(fake, &ctx)), 1.0).mean()
                 }
             };
             d_loss_value = d_loss.clone().into_scalar::<f32>();
@@ -135,7 +142,7 @@ pub(super) fn train(
         let idx = batches.next(rng);
         let f: Vec<&[f32]> = idx.iter().map(|&i| feats[i].as_slice()).collect();
         let fake = generate(&g, &f, cfg.noise_dim, rng, &device);
-        let score = d.forward(critic_input(fake.clone(), &f, &device));
+        let score = d.forward(critic_input(fake.clone(), &context_tensor(&f, &device)));
         let g_loss = match game {
             Game::WganGp => score.mean().neg(),
             Game::Crms => {

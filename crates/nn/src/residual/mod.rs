@@ -190,17 +190,13 @@ impl ResidualGenerator {
             .map(|r| ((r - mean) / std) as f32)
             .collect();
         let feats = features(&scale, &train.context);
-        let bar = if progress {
-            indicatif::ProgressBar::new(cfg.iterations as u64)
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template(&format!(
+        let bar = crate::progress_bar(
+            progress,
+            cfg.iterations,
+            &format!(
                 "{} {{bar:30}} {{pos}}/{{len}} {{msg}} ({{elapsed}}, eta {{eta}})",
                 cfg.kind.name()
-            ))
-            .expect("valid template"),
+            ),
         );
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let fitted = match cfg.kind {
@@ -211,22 +207,14 @@ impl ResidualGenerator {
                 let margin = 0.1 * (hi - lo);
                 Fitted::Diffusion(net, schedule, (lo - margin, hi + margin))
             }
-            GeneratorKind::WganGp => Fitted::Gan(gan::train(
-                gan::Game::WganGp,
-                &x0,
-                &feats,
-                cfg,
-                &mut rng,
-                &bar,
-            )),
-            GeneratorKind::CrmsGan => Fitted::Gan(gan::train(
-                gan::Game::Crms,
-                &x0,
-                &feats,
-                cfg,
-                &mut rng,
-                &bar,
-            )),
+            GeneratorKind::WganGp | GeneratorKind::CrmsGan => {
+                let game = if cfg.kind == GeneratorKind::WganGp {
+                    gan::Game::WganGp
+                } else {
+                    gan::Game::Crms
+                };
+                Fitted::Gan(gan::train(game, &x0, &feats, cfg, &mut rng, &bar))
+            }
         };
         bar.finish_and_clear();
         Ok(Self {
