@@ -449,11 +449,20 @@ fn pipeline_config(eval: &EvalArgs, rec: Option<&Recording>) -> Result<PipelineC
         "anchor" => aoifusion_estimate::range_filter::BiasMode::PerAnchor,
         other => bail!("--range-bias `{other}` is not one of none, common, anchor"),
     };
-    if !(eval.q_accel > 0.0 && eval.sigma_range > 0.0) {
-        bail!("--q-accel and --sigma-range must be positive");
+    if !(eval.sigma_range.is_finite() && eval.sigma_range > 0.0) {
+        bail!("--sigma-range must be a positive number");
+    }
+    match eval.q_accel.as_str() {
+        "auto" => cfg.range.q_accel_auto = true,
+        text => match text.parse::<f64>() {
+            Ok(q) if q.is_finite() && q > 0.0 => {
+                cfg.range.q_accel = q;
+                cfg.range.q_accel_auto = false;
+            }
+            _ => bail!("--q-accel `{text}` is neither `auto` nor a positive number"),
+        },
     }
     cfg.eskf.ranges.bias = cfg.range.ranges.bias;
-    cfg.range.q_accel = eval.q_accel;
     cfg.range.ranges.sigma_range_m = eval.sigma_range;
     cfg.eskf.ranges.sigma_range_m = eval.sigma_range;
     if eval.passes == 0 {
@@ -531,7 +540,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         no_huber: false,
         three_anchor: false,
         range_bias: "none".into(),
-        q_accel: 1.0,
+        q_accel: "auto".into(),
         sigma_range: 0.15,
         passes: 1,
         epochs: 200,

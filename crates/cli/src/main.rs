@@ -334,9 +334,11 @@ struct EvalArgs {
     /// (one per anchor); the methods are then named with `+bias` / `+bias-anchor`.
     #[arg(long, default_value = "none")]
     range_bias: String,
-    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3.
-    #[arg(long, default_value_t = 1.0)]
-    q_accel: f64,
+    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3, or `auto`: the candidate
+    /// (1/64 to 16 by factors of two) whose range innovations are most likely (from the
+    /// ranges alone; the choice is in run.json).
+    #[arg(long, default_value = "auto")]
+    q_accel: String,
     /// range-ekf/rts: range noise sigma, m.
     #[arg(long, default_value_t = 0.15)]
     sigma_range: f64,

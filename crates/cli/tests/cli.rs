@@ -215,6 +215,22 @@ fn user_errors_are_clear() {
         "{}",
         text(&o)
     );
+    let o = aoifusion(&[
+        "run",
+        "--methods",
+        "range-rts",
+        "--q-accel",
+        "fast",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr)
+            .contains("--q-accel `fast` is neither `auto` nor a positive number"),
+        "{}",
+        text(&o)
+    );
     assert!(!Path::new(&out).join("metrics.json").exists());
 }
 
@@ -270,6 +286,35 @@ fn import_hanyang_then_run_writes_the_authors_protocol() {
             && has("uwb-only", "hanyang-lag")
             && has("uwb-only", "absolute-run")
     );
+    // range-rts with its maximum-likelihood process noise beats the GTSAM smoother's
+    // 0.477 m (3D RMSE, issue 4's table) on this run
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "range-rts",
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let rmse = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"] == "range-rts" && r["protocol"] == "hanyang")
+        .and_then(|r| r["rmse_m"].as_f64())
+        .unwrap();
+    assert!(rmse < 0.477, "range-rts 3D RMSE {rmse}");
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert!(info["method_info"]["range-rts"]["q_accel_m2_per_s3"]
+        .as_str()
+        .unwrap()
+        .contains("maximum likelihood"));
     let o = aoifusion(&[
         "run",
         "--recording",

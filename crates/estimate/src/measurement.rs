@@ -82,6 +82,22 @@ impl RobustNoise {
             },
         }
     }
+
+    /// Negative log-likelihood, up to a constant, of innovation `nu` with variance `s` under
+    /// Huber's least-favourable density: 0.5 ln s + rho(nu / sqrt(s)), with rho quadratic up
+    /// to `huber_k` and linear beyond (no gate: an outlier costs linearly, not infinitely, so
+    /// the score of different noise models compares the same ranges).
+    pub fn neg_log_likelihood(&self, nu: f64, s: f64) -> f64 {
+        let s = s.max(1e-18);
+        let r = (nu / s.sqrt()).abs();
+        let k = self.huber_k;
+        let rho = if r <= k {
+            0.5 * r * r
+        } else {
+            k * r - 0.5 * k * k
+        };
+        0.5 * s.ln() + rho
+    }
 }
 
 #[cfg(test)]
@@ -110,6 +126,18 @@ mod tests {
             let num_b = (m.predict(&p, 0.3 + 1e-6) - m.predict(&p, 0.3 - 1e-6)) / 2e-6;
             assert!((num_b - 1.0).abs() < 1e-8);
         }
+    }
+
+    #[test]
+    fn huber_likelihood_is_quadratic_then_linear_plus_half_log_variance() {
+        let r = RobustNoise::default();
+        let k = r.huber_k;
+        assert_eq!(r.neg_log_likelihood(0.0, 1.0), 0.0);
+        assert!((r.neg_log_likelihood(-1.0, 1.0) - 0.5).abs() < 1e-12);
+        assert!((r.neg_log_likelihood(2.0, 1.0) - (2.0 * k - 0.5 * k * k)).abs() < 1e-12);
+        // S = 4: r = nu / 2 and 0.5 ln 4 added
+        let e = 0.5 * 4f64.ln() + 0.5;
+        assert!((r.neg_log_likelihood(2.0, 4.0) - e).abs() < 1e-12);
     }
 
     #[test]

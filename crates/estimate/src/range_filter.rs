@@ -88,8 +88,13 @@ impl RangeUpdateConfig {
 /// Range-only filter settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RangeFilterConfig {
-    /// White-noise acceleration PSD q, m^2/s^3 (default 1.0).
+    /// White-noise acceleration PSD q, m^2/s^3 (default 1.0; the starting value when
+    /// `q_accel_auto` chooses it).
     pub q_accel: f64,
+    /// Choose q from [`Q_ACCEL_CANDIDATES_M2_PER_S3`] by the robust likelihood of the
+    /// forward filter's range innovations, i.e. from the ranges alone (default true; see
+    /// [`select_q_accel`]).
+    pub q_accel_auto: bool,
     /// How ranges enter the filter.
     pub ranges: RangeUpdateConfig,
     /// Initial velocity sigma, m/s (default 3).
@@ -110,6 +115,7 @@ impl Default for RangeFilterConfig {
     fn default() -> Self {
         Self {
             q_accel: 1.0,
+            q_accel_auto: true,
             ranges: RangeUpdateConfig::default(),
             sigma_v0_mps: 3.0,
             reject_streak_reset: 8,
@@ -117,6 +123,105 @@ impl Default for RangeFilterConfig {
             robust_gate_in_passes: 25.0,
         }
     }
+}
+
+/// The process-noise PSDs that [`select_q_accel`] compares, m^2/s^3: factors of two from
+/// 1/64 to 16, wide enough for a cable car at cruise and a vehicle that brakes hard.
+pub const Q_ACCEL_CANDIDATES_M2_PER_S3: [f64; 11] = [
+    0.015625, 0.03125, 0.0625, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0,
+];
+
+/// The process noise chosen by [`select_q_accel`], with the score of every candidate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QSelection {
+    /// The chosen white-noise acceleration PSD, m^2/s^3.
+    pub q_accel: f64,
+    /// (candidate q, robust negative log-likelihood of the range innovations), in the order
+    /// of [`Q_ACCEL_CANDIDATES_M2_PER_S3`].
+    pub scores: Vec<(f64, f64)>,
+}
+
+/// Maximum-likelihood process noise from the ranges alone: runs the forward filter with each
+/// candidate q and keeps the one whose range innovations have the smallest robust negative
+/// log-likelihood (sum of 0.5 ln S + Huber rho(nu / sqrt S) over every range, gated ones
+/// included, so every candidate is scored on the same ranges). The reference trajectory is
+/// never used. Ties keep the smaller q.
+pub fn select_q_accel(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &RangeFilterConfig,
+) -> QSelection {
+    // the candidates are independent: one thread each (the same numbers in any order)
+    let scores: Vec<(f64, f64)> = std::thread::scope(|scope| {
+        let runs: Vec<_> = Q_ACCEL_CANDIDATES_M2_PER_S3
+            .iter()
+            .map(|&q| {
+                scope.spawn(move || {
+                    let c = RangeFilterConfig { q_accel: q, ..*cfg };
+                    (
+                        q,
+                        forward(rec, grid, fixes, &c, None)
+                            .counts
+                            .neg_log_likelihood,
+                    )
+                })
+            })
+            .collect();
+        runs.into_iter()
+            .map(|h| h.join().expect("a q candidate's forward pass panicked"))
+            .collect()
+    });
+    let q_accel = scores
+        .iter()
+        .filter(|(_, nll)| nll.is_finite())
+        .fold(None::<(f64, f64)>, |best, &(q, nll)| match best {
+            Some((_, b)) if b <= nll => best,
+            _ => Some((q, nll)),
+        })
+        .map_or(cfg.q_accel, |(q, _)| q);
+    QSelection { q_accel, scores }
+}
+
+/// `cfg` with q chosen when `q_accel_auto` is set, and the `run.json` lines that say so.
+fn resolve_q_accel(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    cfg: &RangeFilterConfig,
+) -> (RangeFilterConfig, Vec<(String, String)>) {
+    if !cfg.q_accel_auto {
+        let line = (
+            "q_accel_m2_per_s3".to_string(),
+            format!("{} (fixed)", cfg.q_accel),
+        );
+        return (*cfg, vec![line]);
+    }
+    let sel = select_q_accel(rec, grid, fixes, cfg);
+    let scores = sel
+        .scores
+        .iter()
+        .map(|(q, nll)| format!("{q}: {nll:.1}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let info = vec![
+        (
+            "q_accel_m2_per_s3".to_string(),
+            format!(
+                "{} (maximum likelihood of the range innovations)",
+                sel.q_accel
+            ),
+        ),
+        ("q_accel_neg_log_likelihood".to_string(), scores),
+    ];
+    (
+        RangeFilterConfig {
+            q_accel: sel.q_accel,
+            q_accel_auto: false,
+            ..*cfg
+        },
+        info,
+    )
 }
 
 /// Method name suffix of the options: `+z` for a height prior, `+bias` / `+bias-anchor` for
@@ -358,6 +463,7 @@ fn forward(
             // first pass: gate and weight on the innovation; later passes: on the residual at
             // the smoothed trajectory, whitened by the range sigma (batch IRLS, as a
             // factor-graph smoother with a Huber kernel does)
+            fw.counts.neg_log_likelihood += cfg.ranges.robust.neg_log_likelihood(nu, s);
             let decision = match smoothed {
                 Some((pl, ps)) => {
                     // the residual at the smoothed trajectory, against its smoothed variance
@@ -443,6 +549,8 @@ pub(crate) struct RangeCounts {
     pub downweighted: usize,
     pub rejected: usize,
     pub nis: Vec<f64>,
+    /// Sum of the robust negative log-likelihood of every range's innovation.
+    pub neg_log_likelihood: f64,
     streak: usize,
 }
 
@@ -525,6 +633,7 @@ fn output(
     fw: &Forward,
     states: &[(DVector<f64>, DMatrix<f64>)],
     biases: Vec<BiasEstimate>,
+    extra: Vec<(String, String)>,
 ) -> TightOutput {
     let pos = fw
         .grid_node
@@ -536,7 +645,7 @@ fn output(
         .iter()
         .map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(0, 0).into_owned()))
         .collect();
-    tight_output(method, pos, cov, biases, &fw.counts, Vec::new())
+    tight_output(method, pos, cov, biases, &fw.counts, extra)
 }
 
 /// `range-ekf`: the forward filter. `fixes` (e.g. from `uwb-robust`) give the initial position.
@@ -546,6 +655,8 @@ pub fn range_ekf(
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
+    let (cfg, extra) = resolve_q_accel(rec, grid, fixes, cfg);
+    let cfg = &cfg;
     let fw = forward(rec, grid, fixes, cfg, None);
     let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw
         .nodes
@@ -555,7 +666,13 @@ pub fn range_ekf(
     let biases = states.last().map_or(Vec::new(), |(x, p)| {
         bias_estimates(rec, cfg.ranges.bias, 6, x, p)
     });
-    output(format!("range-ekf{}", cfg.suffix()), &fw, &states, biases)
+    output(
+        format!("range-ekf{}", cfg.suffix()),
+        &fw,
+        &states,
+        biases,
+        extra,
+    )
 }
 
 /// `range-rts`: the forward filter followed by the RTS smoother, iterated
@@ -566,6 +683,8 @@ pub fn range_rts(
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
+    let (cfg, extra) = resolve_q_accel(rec, grid, fixes, cfg);
+    let cfg = &cfg;
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);
     for _ in 1..cfg.smoother_passes.max(1) {
@@ -581,5 +700,11 @@ pub fn range_rts(
     let biases = states.first().map_or(Vec::new(), |(x, p)| {
         bias_estimates(rec, cfg.ranges.bias, 6, x, p)
     });
-    output(format!("range-rts{}", cfg.suffix()), &fw, &states, biases)
+    output(
+        format!("range-rts{}", cfg.suffix()),
+        &fw,
+        &states,
+        biases,
+        extra,
+    )
 }

@@ -10,7 +10,8 @@ use aoifusion_core::{
 use aoifusion_estimate::measurement::{HeightPrior, RobustNoise};
 use aoifusion_estimate::multilateration::Fix;
 use aoifusion_estimate::range_filter::{
-    range_ekf, range_rts, BiasMode, RangeFilterConfig, RangeUpdateConfig,
+    range_ekf, range_rts, select_q_accel, BiasMode, RangeFilterConfig, RangeUpdateConfig,
+    Q_ACCEL_CANDIDATES_M2_PER_S3,
 };
 use aoifusion_eval::pipeline::{prepare, run_methods, Method, PipelineConfig};
 use aoifusion_eval::protocol::{evaluate, Protocol};
@@ -45,6 +46,11 @@ fn anchors() -> Vec<Anchor> {
 /// A recording whose truth follows the filter's own model: white-noise acceleration sampled
 /// exactly, initial velocity ~ N(0, 3^2), one Gaussian range per anchor per step.
 fn model_recording(seed: u64) -> (Recording, Vec<(Vec3, Vec3)>) {
+    model_recording_with_q(seed, Q)
+}
+
+/// [`model_recording`] with white-noise acceleration PSD `q`, m^2/s^3.
+fn model_recording_with_q(seed: u64, q: f64) -> (Recording, Vec<(Vec3, Vec3)>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let n01 = Normal::new(0.0, 1.0).unwrap();
     let mut g = || n01.sample(&mut rng);
@@ -52,7 +58,7 @@ fn model_recording(seed: u64) -> (Recording, Vec<(Vec3, Vec3)>) {
     let mut v = Vec3::new(3.0 * g(), 3.0 * g(), 3.0 * g());
     // exact discretization of white-noise acceleration: [p; v] noise with covariance
     // q [dt^3/3, dt^2/2; dt^2/2, dt], sampled through its Cholesky factor
-    let (a, b, c) = (Q * DT.powi(3) / 3.0, Q * DT * DT / 2.0, Q * DT);
+    let (a, b, c) = (q * DT.powi(3) / 3.0, q * DT * DT / 2.0, q * DT);
     let l11 = a.sqrt();
     let l21 = b / l11;
     let l22 = (c - l21 * l21).sqrt();
@@ -117,7 +123,47 @@ fn gaussian_config() -> RangeFilterConfig {
             ..RangeUpdateConfig::default()
         },
         smoother_passes: 1,
+        q_accel_auto: false,
         ..RangeFilterConfig::default()
+    }
+}
+
+#[test]
+fn maximum_likelihood_process_noise_recovers_the_simulated_one() {
+    for q_true in [0.125, 2.0] {
+        for seed in 0..3 {
+            let (rec, states) = model_recording_with_q(seed, q_true);
+            let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+            let fixes = initial_fix(&grid, states[0].0, seed);
+            let sel = select_q_accel(&rec, &grid, &fixes, &gaussian_config());
+            assert_eq!(sel.scores.len(), Q_ACCEL_CANDIDATES_M2_PER_S3.len());
+            let ratio = sel.q_accel / q_true;
+            assert!(
+                (0.49..=2.01).contains(&ratio),
+                "q {q_true}, seed {seed}: chose {} ({:?})",
+                sel.q_accel,
+                sel.scores
+            );
+            // `auto` in the config gives the same trajectory as the chosen q, fixed
+            let auto = RangeFilterConfig {
+                q_accel_auto: true,
+                ..gaussian_config()
+            };
+            let fixed = RangeFilterConfig {
+                q_accel: sel.q_accel,
+                ..gaussian_config()
+            };
+            let (a, f) = (
+                range_rts(&rec, &grid, &fixes, &auto),
+                range_rts(&rec, &grid, &fixes, &fixed),
+            );
+            assert_eq!(a.estimate.pos_m, f.estimate.pos_m);
+            assert!(a
+                .estimate
+                .info
+                .iter()
+                .any(|(k, v)| k == "q_accel_m2_per_s3" && v.contains("maximum likelihood")));
+        }
     }
 }
 
