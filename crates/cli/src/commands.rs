@@ -22,6 +22,7 @@ use crate::{
 
 /// Runs the parsed command.
 pub fn dispatch(cli: Cli) -> Result<()> {
+    aoifusion_nn::device::select(aoifusion_nn::device::ComputeDevice::parse(&cli.device)?)?;
     match cli.command {
         Command::Validate { dir } => validate(&dir),
         Command::Simulate {
@@ -350,6 +351,11 @@ fn extra_rides(
     cfg: &PipelineConfig,
 ) -> Result<Vec<Prepared>> {
     let count = match (scenario, eval.train_rides) {
+        (_, Some(0)) | (None, None) if eval.val_rides > 0 => bail!(
+            "--val-rides ({}) moves extra rides into validation, but this run has none \
+             (they need a simulated scenario and --train-rides above 0)",
+            eval.val_rides
+        ),
         (_, Some(0)) | (None, None) => return Ok(Vec::new()),
         (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
         (Some(_), Some(k)) => k,

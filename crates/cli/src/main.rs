@@ -11,10 +11,19 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
 
+/// Large tensor buffers are reused between training steps instead of being returned to the
+/// kernel and faulted in again (see `aoifusion_nn::alloc`).
+#[global_allocator]
+static ALLOCATOR: aoifusion_nn::alloc::BlockCache = aoifusion_nn::alloc::BlockCache::new();
+
 /// UWB-IMU trajectory estimation under sparse, intermittent ranging.
 #[derive(Parser, Debug)]
 #[command(name = "aoifusion", version, about, long_about = None)]
 struct Cli {
+    /// Where the learned methods compute: `cpu` (burn's flex backend), or `wgpu` (a GPU) in a
+    /// build with the `wgpu` cargo feature.
+    #[arg(long, global = true, default_value = "cpu")]
+    device: String,
     #[command(subcommand)]
     command: Command,
 }

@@ -231,6 +231,23 @@ fn user_errors_are_clear() {
         "{}",
         text(&o)
     );
+    let o = aoifusion(&[
+        "run",
+        "--methods",
+        "aoi-fusionnet",
+        "--train-rides",
+        "0",
+        "--val-rides",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--val-rides (2) moves extra rides"),
+        "{}",
+        text(&o)
+    );
     assert!(!Path::new(&out).join("metrics.json").exists());
 }
 

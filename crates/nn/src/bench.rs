@@ -86,7 +86,7 @@ pub fn train_step_seconds<C: NetConfig>(
     warmup: usize,
     repeats: usize,
 ) -> Vec<f64> {
-    let device = Device::default().autodiff();
+    let device = crate::device::compute_device().autodiff();
     device.seed(0);
     let mut model = net.build(&device);
     let mut optim = AdamWConfig::new()
@@ -100,8 +100,9 @@ pub fn train_step_seconds<C: NetConfig>(
         let l = loss(dp, b.target, cfg);
         let grads = GradientsParams::from_grads(l.backward(), &model);
         model = optim.step(cfg.lr, model, grads);
-        // reading the updated weights waits for the step to finish
+        // wait for the step to finish (a GPU runs asynchronously)
         let _ = model.clone().into_record();
+        let _ = device.sync();
         if k >= warmup {
             out.push(start.elapsed().as_secs_f64());
         }
@@ -116,7 +117,7 @@ pub fn infer_seconds<C: NetConfig>(
     warmup: usize,
     repeats: usize,
 ) -> Vec<f64> {
-    let device = Device::default();
+    let device = crate::device::compute_device();
     device.seed(0);
     let model = net.build(&device);
     let mut out = Vec::with_capacity(repeats);

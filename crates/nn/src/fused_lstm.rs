@@ -38,6 +38,39 @@ pub fn lstm_recurrence(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
     ))
 }
 
+/// The recurrence on any backend: the fused kernel on `flex`, else
+/// [`lstm_recurrence_stepwise`] (a GPU runs burn's own kernels).
+pub fn lstm_recurrence_on_any_backend(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
+    if crate::device::is_flex(&xw.device()) {
+        lstm_recurrence(xw, w_hh)
+    } else {
+        lstm_recurrence_stepwise(xw, w_hh)
+    }
+}
+
+/// The same recurrence from ordinary burn operations, one time step at a time (any
+/// backend, differentiable by burn's autodiff; the reference the fused kernel is tested
+/// against).
+pub fn lstm_recurrence_stepwise(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
+    let [b, t, g4] = xw.dims();
+    let h = g4 / 4;
+    let device = xw.device();
+    let mut hs = Tensor::<2>::zeros([b, h], &device);
+    let mut cs = Tensor::<2>::zeros([b, h], &device);
+    let mut out = Vec::with_capacity(t);
+    for k in 0..t {
+        let g = xw.clone().narrow(1, k, 1).reshape([b, g4]) + hs.matmul(w_hh.clone());
+        let i = burn::tensor::activation::sigmoid(g.clone().narrow(1, 0, h));
+        let f = burn::tensor::activation::sigmoid(g.clone().narrow(1, h, h));
+        let c_hat = g.clone().narrow(1, 2 * h, h).tanh();
+        let o = burn::tensor::activation::sigmoid(g.narrow(1, 3 * h, h));
+        cs = f * cs + i * c_hat;
+        hs = o * cs.clone().tanh();
+        out.push(hs.clone().unsqueeze_dim::<3>(1));
+    }
+    Tensor::cat(out, 1)
+}
+
 fn to_vec(t: FlexTensor) -> Vec<f32> {
     t.into_data()
         .try_into_vec::<f32>()
@@ -347,27 +380,6 @@ impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
 mod tests {
     use super::*;
 
-    /// The reference: the same LSTM from ordinary burn operations, step by step.
-    fn reference(xw: Tensor<3>, w: Tensor<2>) -> Tensor<3> {
-        let [b, t, g4] = xw.dims();
-        let h = g4 / 4;
-        let device = xw.device();
-        let mut hs = Tensor::<2>::zeros([b, h], &device);
-        let mut cs = Tensor::<2>::zeros([b, h], &device);
-        let mut out = Vec::new();
-        for k in 0..t {
-            let g = xw.clone().narrow(1, k, 1).reshape([b, g4]) + hs.matmul(w.clone());
-            let i = burn::tensor::activation::sigmoid(g.clone().narrow(1, 0, h));
-            let f = burn::tensor::activation::sigmoid(g.clone().narrow(1, h, h));
-            let c_hat = g.clone().narrow(1, 2 * h, h).tanh();
-            let o = burn::tensor::activation::sigmoid(g.narrow(1, 3 * h, h));
-            cs = f * cs + i * c_hat;
-            hs = o * cs.clone().tanh();
-            out.push(hs.clone().unsqueeze_dim::<3>(1));
-        }
-        Tensor::cat(out, 1)
-    }
-
     fn inputs(device: &Device) -> (Tensor<3>, Tensor<2>) {
         let (b, t, h) = (3, 7, 5);
         let xw = Tensor::<1>::from_floats(
@@ -395,15 +407,18 @@ mod tests {
 
     #[test]
     fn forward_equals_the_step_by_step_reference() {
-        let device = Device::default();
+        let device = crate::device::compute_device();
         let (xw, w) = inputs(&device);
-        let diff = max_diff(lstm_recurrence(xw.clone(), w.clone()), reference(xw, w));
+        let diff = max_diff(
+            lstm_recurrence(xw.clone(), w.clone()),
+            lstm_recurrence_stepwise(xw, w),
+        );
         assert!(diff < 1e-5, "forward differs by {diff}");
     }
 
     #[test]
     fn gradients_equal_autodiff_of_the_reference() {
-        let device = Device::default().autodiff();
+        let device = crate::device::compute_device().autodiff();
         let (xw, w) = inputs(&device);
         let weights = |o: Tensor<3>| {
             let [b, t, h] = o.dims();
@@ -420,7 +435,7 @@ mod tests {
         let (xw1, w1) = (xw.clone().require_grad(), w.clone().require_grad());
         let g1 = weights(lstm_recurrence(xw1.clone(), w1.clone())).backward();
         let (xw2, w2) = (xw.require_grad(), w.require_grad());
-        let g2 = weights(reference(xw2.clone(), w2.clone())).backward();
+        let g2 = weights(lstm_recurrence_stepwise(xw2.clone(), w2.clone())).backward();
         let d_xw = max_diff(xw1.grad(&g1).unwrap(), xw2.grad(&g2).unwrap());
         let d_w = max_diff(w1.grad(&g1).unwrap(), w2.grad(&g2).unwrap());
         assert!(d_xw < 1e-5, "d xw differs by {d_xw}");

@@ -56,7 +56,7 @@ pub fn predict<N: WindowNet>(
             alpha,
         });
     }
-    let device = Device::default();
+    let device = crate::device::compute_device();
     let starts: Vec<usize> = (segment.start..segment.end)
         .step_by(window.max(1))
         .collect();

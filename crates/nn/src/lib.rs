@@ -4,9 +4,11 @@
 //! schedule, early stopping on the validation endpoint error, checkpoints) and
 //! [`inference`] (increments chained into a trajectory, gate weights per step).
 
+pub mod alloc;
 pub mod bench;
 pub mod bilstm;
 pub mod data;
+pub mod device;
 pub mod fused_lstm;
 pub mod inference;
 pub mod model;

@@ -9,7 +9,7 @@ use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::Distribution;
 use serde::{Deserialize, Serialize};
 
-use crate::fused_lstm::lstm_recurrence;
+use crate::fused_lstm::lstm_recurrence_on_any_backend;
 
 /// Which availability the AoI decay multiplies in the aggregation weight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -188,7 +188,7 @@ impl FusedLstm {
 
     /// `[B, T, inputs] -> [B, T, H]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        lstm_recurrence(linear_2d(x, |x| self.input.forward(x)), self.w_hh.val())
+        lstm_recurrence_on_any_backend(linear_2d(x, |x| self.input.forward(x)), self.w_hh.val())
     }
 }
 

@@ -333,7 +333,7 @@ pub fn train<C: NetConfig>(
         val_starts.extend(validation_windows(p, cfg.window));
     }
     let mcfg = model_config.fitted(&norm);
-    let device = Device::default().autodiff();
+    let device = crate::device::compute_device().autodiff();
     device.seed(cfg.seed);
     let inner = device.clone().inner();
     let mut model = mcfg.build(&device);
@@ -491,6 +491,8 @@ pub fn load<C: NetConfig>(dir: &Path) -> Result<(C::Net, Normalization, C), NnEr
         .map_err(|e| io_err(&dir.join("normalization.json"), e))?;
     let record =
         ModuleRecord::load(dir.join("model.bpk")).map_err(|e| io_err(&dir.join("model.bpk"), e))?;
-    let model = mcfg.build(&Device::default()).load_record(record);
+    let model = mcfg
+        .build(&crate::device::compute_device())
+        .load_record(record);
     Ok((model, norm, mcfg))
 }

@@ -24,7 +24,7 @@ fn outputs(net: &LcBiLstm, acc: Tensor<3>, pos: Tensor<3>) -> Vec<f32> {
 
 #[test]
 fn an_output_depends_on_past_and_future_inputs() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     device.seed(1);
     let net = tiny().build(&device);
     let (t, k) = (12, 5);
@@ -56,7 +56,7 @@ fn an_output_depends_on_past_and_future_inputs() {
 
 #[test]
 fn wmse_weights_each_axis() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let zero = Tensor::<3>::zeros([1, 2, 3], &device);
     let e = Tensor::<1>::from_floats([1.0, 2.0, 3.0, 1.0, 2.0, 3.0], &device).reshape([1, 2, 3]);
     // per step 1 * 1 + 1 * 4 + 2 * 9 = 23

@@ -31,7 +31,7 @@ fn to_vec(t: Tensor<3>) -> Vec<f32> {
 
 #[test]
 fn output_shapes_and_step_bound() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let model = small(6).init(&device);
     let [imu, range, rate, aoi, mask, avail] = inputs(2, 7, 6, &device);
     let out = model.forward(imu, range, rate, aoi, mask, avail);
@@ -44,7 +44,7 @@ fn output_shapes_and_step_bound() {
 
 #[test]
 fn a_fully_masked_anchor_changes_nothing() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let model = small(4).init(&device);
     let [imu, range, rate, aoi, _, _] = inputs(1, 9, 4, &device);
     // anchor 2 never observed: mask and availability 0
@@ -85,7 +85,7 @@ fn a_fully_masked_anchor_changes_nothing() {
 
 #[test]
 fn aoi_decay_falls_with_age_and_alpha_min_holds_without_ranges() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let cfg = small(3);
     let model = cfg.init(&device);
     let lambda: Vec<f32> = model.lambda().into_data().try_to_vec::<f32>().unwrap();
@@ -169,7 +169,7 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
 #[test]
 fn anchor_pooling_after_the_hidden_layer_equals_pooling_the_encodings() {
     // sum_a w_a MLP(x_a) / (sum_a w_a + eps), computed the direct way
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let mlp = aoifusion_nn::model::Mlp::new(5, 8, 4, &device);
     let x = Tensor::<4>::random([2, 3, 6, 5], Distribution::Normal(0.0, 1.0), &device);
     let w = Tensor::<3>::random([2, 3, 6], Distribution::Uniform(0.0, 1.0), &device);

@@ -18,7 +18,7 @@ use rand_chacha::ChaCha8Rng;
 
 #[test]
 fn the_critics_input_gradient_equals_a_numerical_derivative() {
-    let device = Device::default();
+    let device = aoifusion_nn::device::compute_device();
     let critic = Critic::new(4, 16, &device);
     let x = Tensor::<2>::random([8, 4], Distribution::Normal(0.0, 1.0), &device);
     let (_, grad) = critic.forward_with_input_gradient(x.clone());

@@ -85,7 +85,7 @@ pub(super) fn train(
     bar: &indicatif::ProgressBar,
 ) -> (Mlp3, Schedule) {
     let schedule = Schedule::cosine(cfg.diffusion_steps);
-    let device = Device::default().autodiff();
+    let device = crate::device::compute_device().autodiff();
     device.seed(cfg.seed);
     let width = 1 + feats[0].len() + TIME_EMBED;
     let mut net = Mlp3::new(width, cfg.hidden, &device);
@@ -134,7 +134,7 @@ pub(super) fn sample(
     x0_range: (f32, f32),
     rng: &mut ChaCha8Rng,
 ) -> Vec<f32> {
-    let device = Device::default();
+    let device = crate::device::compute_device();
     let n = feats.len();
     let mut x = normal_vec(rng, n);
     let f: Vec<&[f32]> = feats.iter().map(|v| v.as_slice()).collect();

@@ -91,7 +91,7 @@ pub(super) fn train(
     rng: &mut ChaCha8Rng,
     bar: &indicatif::ProgressBar,
 ) -> Mlp3 {
-    let device = Device::default().autodiff();
+    let device = crate::device::compute_device().autodiff();
     device.seed(cfg.seed);
     let width = feats[0].len();
     let mut g = Mlp3::new(cfg.noise_dim + width, cfg.hidden, &device);
@@ -171,7 +171,7 @@ pub(super) fn sample(
     rng: &mut ChaCha8Rng,
 ) -> Vec<f32> {
     let f: Vec<&[f32]> = feats.iter().map(|v| v.as_slice()).collect();
-    generate(g, &f, noise_dim, rng, &Device::default())
+    generate(g, &f, noise_dim, rng, &crate::device::compute_device())
         .into_data()
         .try_to_vec::<f32>()
         .expect("f32 output")
