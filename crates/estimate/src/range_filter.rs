@@ -172,30 +172,42 @@ pub fn select_q_accel(
             .map(|h| h.join().expect("a q candidate's forward pass panicked"))
             .collect()
     });
+    // `min_by` keeps the first of equal minima, i.e. the smaller q
     let q_accel = scores
         .iter()
         .filter(|(_, nll)| nll.is_finite())
-        .fold(None::<(f64, f64)>, |best, &(q, nll)| match best {
-            Some((_, b)) if b <= nll => best,
-            _ => Some((q, nll)),
-        })
-        .map_or(cfg.q_accel, |(q, _)| q);
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map_or(cfg.q_accel, |&(q, _)| q);
     QSelection { q_accel, scores }
 }
 
-/// `cfg` with q chosen when `q_accel_auto` is set, and the `run.json` lines that say so.
-fn resolve_q_accel(
+/// A range-only configuration with its process noise settled (chosen or fixed), and the
+/// `run.json` lines that say which: what [`range_ekf_resolved`] and [`range_rts_resolved`]
+/// run, so that the filter and the smoother of one run share one choice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedRangeFilter {
+    /// The configuration, `q_accel_auto` off and `q_accel` the value used.
+    pub cfg: RangeFilterConfig,
+    /// `q_accel_m2_per_s3` and, when chosen, every candidate's score.
+    pub info: Vec<(String, String)>,
+}
+
+/// `cfg` with q chosen by [`select_q_accel`] when `q_accel_auto` is set.
+pub fn resolve_q_accel(
     rec: &Recording,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
-) -> (RangeFilterConfig, Vec<(String, String)>) {
+) -> ResolvedRangeFilter {
     if !cfg.q_accel_auto {
         let line = (
             "q_accel_m2_per_s3".to_string(),
             format!("{} (fixed)", cfg.q_accel),
         );
-        return (*cfg, vec![line]);
+        return ResolvedRangeFilter {
+            cfg: *cfg,
+            info: vec![line],
+        };
     }
     let sel = select_q_accel(rec, grid, fixes, cfg);
     let scores = sel
@@ -204,24 +216,23 @@ fn resolve_q_accel(
         .map(|(q, nll)| format!("{q}: {nll:.1}"))
         .collect::<Vec<_>>()
         .join(", ");
-    let info = vec![
-        (
-            "q_accel_m2_per_s3".to_string(),
-            format!(
-                "{} (maximum likelihood of the range innovations)",
-                sel.q_accel
-            ),
-        ),
-        ("q_accel_neg_log_likelihood".to_string(), scores),
-    ];
-    (
-        RangeFilterConfig {
+    ResolvedRangeFilter {
+        cfg: RangeFilterConfig {
             q_accel: sel.q_accel,
             q_accel_auto: false,
             ..*cfg
         },
-        info,
-    )
+        info: vec![
+            (
+                "q_accel_m2_per_s3".to_string(),
+                format!(
+                    "{} (maximum likelihood of the range innovations)",
+                    sel.q_accel
+                ),
+            ),
+            ("q_accel_neg_log_likelihood".to_string(), scores),
+        ],
+    }
 }
 
 /// Method name suffix of the options: `+z` for a height prior, `+bias` / `+bias-anchor` for
@@ -655,8 +666,17 @@ pub fn range_ekf(
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
-    let (cfg, extra) = resolve_q_accel(rec, grid, fixes, cfg);
-    let cfg = &cfg;
+    range_ekf_resolved(rec, grid, fixes, &resolve_q_accel(rec, grid, fixes, cfg))
+}
+
+/// [`range_ekf`] with its process noise already settled.
+pub fn range_ekf_resolved(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    resolved: &ResolvedRangeFilter,
+) -> TightOutput {
+    let cfg = &resolved.cfg;
     let fw = forward(rec, grid, fixes, cfg, None);
     let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw
         .nodes
@@ -671,7 +691,7 @@ pub fn range_ekf(
         &fw,
         &states,
         biases,
-        extra,
+        resolved.info.clone(),
     )
 }
 
@@ -683,8 +703,17 @@ pub fn range_rts(
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
-    let (cfg, extra) = resolve_q_accel(rec, grid, fixes, cfg);
-    let cfg = &cfg;
+    range_rts_resolved(rec, grid, fixes, &resolve_q_accel(rec, grid, fixes, cfg))
+}
+
+/// [`range_rts`] with its process noise already settled.
+pub fn range_rts_resolved(
+    rec: &Recording,
+    grid: &TimeGrid,
+    fixes: &[Option<Fix>],
+    resolved: &ResolvedRangeFilter,
+) -> TightOutput {
+    let cfg = &resolved.cfg;
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);
     for _ in 1..cfg.smoother_passes.max(1) {
@@ -705,6 +734,6 @@ pub fn range_rts(
         &fw,
         &states,
         biases,
-        extra,
+        resolved.info.clone(),
     )
 }

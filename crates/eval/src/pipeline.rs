@@ -8,7 +8,9 @@ use aoifusion_core::{Recording, ScoringHint, TruthSample, Vec3};
 use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
-use aoifusion_estimate::range_filter::{range_ekf, range_rts, RangeFilterConfig};
+use aoifusion_estimate::range_filter::{
+    range_ekf_resolved, range_rts_resolved, resolve_q_accel, RangeFilterConfig,
+};
 use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
 use aoifusion_estimate::{Estimate, EstimateError};
@@ -334,6 +336,10 @@ pub fn run_methods(
     // coupled filters
     let robust = std::cell::OnceCell::new();
     let robust = || robust.get_or_init(|| uwb_robust(&prep.grid, &cfg.robust));
+    // the range-only filter and smoother share one choice of process noise
+    let range = std::cell::OnceCell::new();
+    let range =
+        || range.get_or_init(|| resolve_q_accel(rec, &prep.grid, &robust().fixes, &cfg.range));
     methods
         .iter()
         .map(|m| match m {
@@ -347,10 +353,10 @@ pub fn run_methods(
             Method::UwbRobust => Ok(robust().estimate.clone()),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
             Method::RangeEkf => {
-                Ok(range_ekf(rec, &prep.grid, &robust().fixes, &cfg.range).estimate)
+                Ok(range_ekf_resolved(rec, &prep.grid, &robust().fixes, range()).estimate)
             }
             Method::RangeRts => {
-                Ok(range_rts(rec, &prep.grid, &robust().fixes, &cfg.range).estimate)
+                Ok(range_rts_resolved(rec, &prep.grid, &robust().fixes, range()).estimate)
             }
             Method::TcEskf | Method::TcRts => {
                 let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(

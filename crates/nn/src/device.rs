@@ -1,9 +1,10 @@
 //! Where the learned methods compute: burn's pure-Rust `flex` CPU backend by default, or a
 //! GPU through wgpu (Vulkan, Metal or DX12: NVIDIA, AMD, Intel and Apple GPUs) when the crate
 //! is built with the `wgpu` feature and the user asks for it. (burn's CUDA backend is not
-//! offered: cubecl-cuda 0.11 downloads LLVM while it builds, which a machine without network
-//! access, like this project's CI, cannot do.) One process-wide choice, made once at start-up (like burn's `BURN_DEVICE`),
-//! so that training, inference, benchmarks and the residual generators all agree.
+//! offered: cubecl-cuda 0.11 downloads LLVM from the web while it builds, which failed on the
+//! development machine, where only the crate registry is reachable.) One process-wide
+//! choice, made once at start-up (like burn's `BURN_DEVICE`), so that training, inference,
+//! benchmarks and the residual generators all agree.
 
 use std::sync::OnceLock;
 

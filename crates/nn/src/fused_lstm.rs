@@ -407,7 +407,7 @@ mod tests {
 
     #[test]
     fn forward_equals_the_step_by_step_reference() {
-        let device = crate::device::compute_device();
+        let device = Device::flex();
         let (xw, w) = inputs(&device);
         let diff = max_diff(
             lstm_recurrence(xw.clone(), w.clone()),
@@ -418,7 +418,7 @@ mod tests {
 
     #[test]
     fn gradients_equal_autodiff_of_the_reference() {
-        let device = crate::device::compute_device().autodiff();
+        let device = Device::flex().autodiff();
         let (xw, w) = inputs(&device);
         let weights = |o: Tensor<3>| {
             let [b, t, h] = o.dims();
