@@ -42,7 +42,8 @@ class AoiFusionNet(nn.Module):
         super().__init__()
         h = hidden
         self.imu_encoder = Mlp(3, h, h)
-        self.anchor_encoder = Mlp(2 + embed, h, h)
+        # per anchor: [held range, held range rate, exp(-tau / lambda), embedding]
+        self.anchor_encoder = Mlp(3 + embed, h, h)
         self.embedding = nn.Parameter(torch.randn(anchors, embed) * 0.5)
         self.lambda_raw = nn.Parameter(torch.full((anchors,), 3.0))
         self.lstm = nn.LSTM(2 * h + 2, h, batch_first=True)
@@ -52,13 +53,13 @@ class AoiFusionNet(nn.Module):
         self.pooled = pooled
         self.register_buffer("s", torch.tensor([0.5, 0.5, 0.3]))
 
-    def forward(self, imu, rng, aoi, mask, avail):
+    def forward(self, imu, rng, rate, aoi, mask, avail):
         b, t, a = rng.shape
         h_imu = self.imu_encoder(imu)
         lam = nn.functional.softplus(self.lambda_raw) + 1.0
         decay = torch.exp(-aoi / lam)
         emb = self.embedding.expand(b, t, a, -1)
-        x = torch.cat([rng.unsqueeze(-1), decay.unsqueeze(-1), emb], dim=-1)
+        x = torch.cat([rng.unsqueeze(-1), rate.unsqueeze(-1), decay.unsqueeze(-1), emb], dim=-1)
         w = avail * decay
         den = w.sum(-1, keepdim=True)
         if self.pooled:
@@ -121,6 +122,7 @@ def batch(b, t, a):
     return (
         torch.randn(b, t, 3) * 0.5,
         torch.randn(b, t, a),
+        torch.randn(b, t, a),
         aoi,
         mask,
         torch.ones(b, t, a),
@@ -139,7 +141,7 @@ def time_torch(args, train):
         opt = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=1e-4)
     times = []
     for k in range(2 + args.repeat):
-        imu, rng, aoi, mask, avail, target = batch(args.batch, args.window, args.anchors)
+        imu, rng, rate, aoi, mask, avail, target = batch(args.batch, args.window, args.anchors)
         pos = torch.randn(args.batch, args.window, 3)
         start = time.perf_counter()
         if train and bilstm:
@@ -151,14 +153,14 @@ def time_torch(args, train):
             with torch.no_grad():
                 model(imu, pos)
         elif train:
-            dp, _ = model(imu, rng, aoi, mask, avail)
+            dp, _ = model(imu, rng, rate, aoi, mask, avail)
             loss = composite_loss(dp, target)
             opt.zero_grad()
             loss.backward()
             opt.step()
         else:
             with torch.no_grad():
-                model(imu, rng, aoi, mask, avail)
+                model(imu, rng, rate, aoi, mask, avail)
         if k >= 2:
             times.append(time.perf_counter() - start)
     return statistics.median(times)

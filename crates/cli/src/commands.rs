@@ -556,7 +556,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         ride_speed_spread: 0.1,
         bilstm_preset: "default".into(),
         val_rides: 0,
-        range_rate: false,
+        no_range_rate: false,
         augment: None,
         alpha_gan: 0.5,
         augment_share: 0.1,
@@ -1140,22 +1140,29 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         extra,
     } = learning_setup(source, seed, eval)?;
     let base = crate::learned::aoi_config(rec.anchors.len(), eval);
-    let variants = [
-        ("att-aoi", true, true, AoiWeighting::Held),
-        ("att-noaoi", true, false, AoiWeighting::Held),
-        ("noatt-aoi", false, true, AoiWeighting::Held),
-        ("noatt-noaoi", false, false, AoiWeighting::Held),
-        ("att-aoi-literal", true, true, AoiWeighting::Literal),
+    // (label, gate, AoI decay, weighting, range rate); the rate follows the command line
+    // (on unless --no-range-rate), and one more row shows the paper's inputs without it
+    let rate = base.use_range_rate;
+    let mut variants = vec![
+        ("att-aoi", true, true, AoiWeighting::Held, rate),
+        ("att-noaoi", true, false, AoiWeighting::Held, rate),
+        ("noatt-aoi", false, true, AoiWeighting::Held, rate),
+        ("noatt-noaoi", false, false, AoiWeighting::Held, rate),
+        ("att-aoi-literal", true, true, AoiWeighting::Literal, rate),
     ];
+    if rate {
+        variants.push(("att-aoi-norate", true, true, AoiWeighting::Held, false));
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut md = format!("### Ablation on {name} (test segment; m)\n\n| ATT | AoI | weighting | protocol | RMSE | MAE | P95 | P99 |\n|---|---|---|---|---|---|---|---|\n");
+    let mut md = format!("### Ablation on {name} (test segment; m)\n\n| ATT | AoI | weighting | range rate | protocol | RMSE | MAE | P95 | P99 |\n|---|---|---|---|---|---|---|---|---|\n");
     let mut all = Vec::new();
-    for (label, gate, aoi, weighting) in variants {
+    for (label, gate, aoi, weighting, rate) in variants {
         eprintln!("variant {label}");
         let mcfg = ModelConfig {
             use_gate: gate,
             use_aoi_decay: aoi,
             aoi_weighting: weighting,
+            use_range_rate: rate,
             ..base
         };
         let dir = out.join(label);
@@ -1173,17 +1180,18 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         for (row, _) in evaluate_all(&prep, &[est], &cfg) {
             let mark = |b: bool| if b { "yes" } else { "no" };
             md.push_str(&format!(
-                "| {} | {} | {:?} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                "| {} | {} | {:?} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
                 mark(gate),
                 mark(aoi),
                 weighting,
+                mark(rate),
                 row.protocol,
                 row.rmse_m,
                 row.mae_m,
                 row.p95_m,
                 row.p99_m
             ));
-            all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "row": row }));
+            all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "range_rate": rate, "row": row }));
         }
     }
     write_table(out, "ablation", &md, &all)

@@ -62,7 +62,7 @@ impl Learned {
 /// data-derived scales are filled in by training).
 pub fn aoi_config(anchors: usize, eval: &crate::EvalArgs) -> ModelConfig {
     ModelConfig {
-        use_range_rate: eval.range_rate,
+        use_range_rate: !eval.no_range_rate,
         ..ModelConfig::new(anchors, [1.0; 3], 0.0)
     }
 }

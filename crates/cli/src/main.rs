@@ -379,10 +379,10 @@ struct EvalArgs {
     /// run's validation part) instead of training (default 0: every extra ride trains).
     #[arg(long, default_value_t = 0)]
     val_rides: usize,
-    /// aoi-fusionnet(-dgan): add the held range rate as a per-anchor input (an addition to
-    /// the paper's model; off by default, docs/aoi-fusionnet.md).
+    /// aoi-fusionnet(-dgan): leave out the held range rate input (our addition, on by
+    /// default; docs/aoi-fusionnet.md), i.e. the paper's per-anchor inputs exactly.
     #[arg(long)]
-    range_rate: bool,
+    no_range_rate: bool,
     /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
     /// `wgan-gp`, `crms-gan` or `none` (default: diffusion for aoi-fusionnet-dgan, none for
     /// `train`; aoi-fusionnet in `run` is never augmented).

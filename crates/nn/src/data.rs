@@ -43,7 +43,19 @@ pub struct Normalization {
     /// m per step (0 in folders written before the range rate existed: no rate input).
     #[serde(default)]
     pub range_rate_std_m: f64,
+    /// Baseline of the held range rate, grid steps (1 in folders written before it existed).
+    #[serde(default = "one_step")]
+    pub range_rate_baseline_steps: usize,
 }
+
+fn one_step() -> usize {
+    1
+}
+
+/// Default baseline of the range rate, grid steps (1 s at 20 Hz): over one step the range
+/// noise (about 0.1 m) is as large as the step's range change (about 0.3 m), over twenty
+/// steps it is a fortieth of it.
+pub const RANGE_RATE_BASELINE_STEPS: usize = 20;
 
 /// Replacement ranges of one window, m, by (grid step, anchor column): residual augmentation
 /// replaces measured ranges and the held values and rates follow them.
@@ -57,12 +69,20 @@ fn last_range_step(grid: &TimeGrid, step: usize, anchor: usize) -> Option<usize>
     step.checked_sub(grid.aoi_steps[step][anchor] as usize)
 }
 
-/// Held range rate of `anchor` at `step`, m per grid step: the change between its last two
-/// ranges divided by the steps between them, held until the next range; `None` before its
-/// second range. It gives the network the speed along each anchor's line of sight, which the
-/// held range (standardized by a spread of about 100 m) carries only as a 1e-3 change.
-pub fn range_rate_m_per_step(grid: &TimeGrid, step: usize, anchor: usize) -> Option<f64> {
-    range_rate_with(grid, step, anchor, &|k| grid.held_range_m[k][anchor])
+/// Held range rate of `anchor` at `step`, m per grid step: the change from its last range
+/// at or before `baseline_steps` steps before its latest range to that latest range, divided
+/// by the steps between them, held until the next range; `None` while no such earlier range
+/// exists. It gives the network the speed along each anchor's line of sight, which the held
+/// range (standardized by a spread of about 100 m) carries only as a 1e-3 change per step.
+pub fn range_rate_m_per_step(
+    grid: &TimeGrid,
+    step: usize,
+    anchor: usize,
+    baseline_steps: usize,
+) -> Option<f64> {
+    range_rate_with(grid, step, anchor, baseline_steps, &|k| {
+        grid.held_range_m[k][anchor]
+    })
 }
 
 /// [`range_rate_m_per_step`] with the range measured at step k given by `range_at(k)`.
@@ -70,10 +90,11 @@ fn range_rate_with(
     grid: &TimeGrid,
     step: usize,
     anchor: usize,
+    baseline_steps: usize,
     range_at: &dyn Fn(usize) -> f64,
 ) -> Option<f64> {
     let last = last_range_step(grid, step, anchor)?;
-    let prev = last_range_step(grid, last.checked_sub(1)?, anchor)?;
+    let prev = last_range_step(grid, last.checked_sub(baseline_steps.max(1))?, anchor)?;
     let rate = (range_at(last) - range_at(prev)) / (last - prev) as f64;
     rate.is_finite().then_some(rate)
 }
@@ -102,8 +123,8 @@ pub struct Part<'a> {
 
 impl Normalization {
     /// Fits the statistics on the grid steps of the training `parts` (all with the same
-    /// anchors and grid step as the first).
-    pub fn fit(parts: &[Part]) -> Result<Self, NnError> {
+    /// anchors and grid step as the first), with the range rate over `rate_baseline_steps`.
+    pub fn fit(parts: &[Part], rate_baseline_steps: usize) -> Result<Self, NnError> {
         let Some(first) = parts.first() else {
             return Err(NnError::Input("no training data".into()));
         };
@@ -163,7 +184,9 @@ impl Normalization {
             }
         }
         let rates: Vec<f64> = steps()
-            .flat_map(|(g, k)| (0..na).filter_map(move |a| range_rate_m_per_step(g, k, a)))
+            .flat_map(|(g, k)| {
+                (0..na).filter_map(move |a| range_rate_m_per_step(g, k, a, rate_baseline_steps))
+            })
             .collect();
         let rate_std = if rates.len() > 1 {
             (rates.iter().map(|r| r * r).sum::<f64>() / (rates.len() - 1) as f64)
@@ -195,6 +218,7 @@ impl Normalization {
             uwb_mean_m: uwb_mean,
             uwb_std_m: uwb_std,
             range_rate_std_m: rate_std,
+            range_rate_baseline_steps: rate_baseline_steps.max(1),
         })
     }
 
@@ -283,6 +307,7 @@ pub fn make_batch_with(
     overrides: &[Option<RangeOverrides>],
 ) -> Batch {
     let na = norm.anchor_ids.len();
+    let baseline = norm.range_rate_baseline_steps;
     let b = starts.len();
     let mut uwb = Vec::with_capacity(b * t * 3);
     let mut rate = Vec::with_capacity(b * t * na);
@@ -319,7 +344,7 @@ pub fn make_batch_with(
                     Some(k) => ((range_at(k) - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32,
                     None => 0.0,
                 });
-                rate.push(match range_rate_with(grid, s, j, &range_at) {
+                rate.push(match range_rate_with(grid, s, j, baseline, &range_at) {
                     Some(r) if norm.range_rate_std_m > 0.0 => {
                         (r / norm.range_rate_std_m).clamp(-RATE_CLIP, RATE_CLIP) as f32
                     }

@@ -158,8 +158,33 @@ fn gemm_f32(
     }
 }
 
+/// tanh(x) as Eigen's rational approximation (a degree-13/6 ratio of odd/even polynomials,
+/// exact to a few float32 ulps): unlike libm's `tanhf` it is branch-free, inlines and
+/// vectorizes, and the LSTM's gates spent 10-20 % of a step in `tanhf`. (Plain products, no
+/// `mul_add`: without the FMA target feature that is a libm call.)
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    // the ratio is fitted on [-7.9, 7.9]; beyond, tanh is 1 to float32 precision
+    let x = x.clamp(-7.905_311, 7.905_311);
+    let x2 = x * x;
+    let p = -2.760_768_5e-16f32;
+    let p = p * x2 + 2.000_188e-13;
+    let p = p * x2 - 8.604_672e-11;
+    let p = p * x2 + 5.122_297e-8;
+    let p = p * x2 + 1.485_722_4e-5;
+    let p = p * x2 + 6.372_619_3e-4;
+    let p = p * x2 + 4.893_524_6e-3;
+    let q = 1.198_258_4e-6f32;
+    let q = q * x2 + 1.185_347e-4;
+    let q = q * x2 + 2.268_434_6e-3;
+    let q = q * x2 + 4.893_525e-3;
+    x * p / q
+}
+
+/// The logistic function through [`tanh`]: sigmoid(x) = (1 + tanh(x / 2)) / 2.
+#[inline(always)]
 fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+    0.5 + 0.5 * tanh(0.5 * x)
 }
 
 /// What the backward pass needs from the forward pass (time-major).
@@ -216,10 +241,10 @@ fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Save
             for j in 0..h {
                 let i = sigmoid(g[j]);
                 let f = sigmoid(g[h + j]);
-                let c_hat = g[2 * h + j].tanh();
+                let c_hat = tanh(g[2 * h + j]);
                 let o = sigmoid(g[3 * h + j]);
                 let c = f * c_prev[bi * h + j] + i * c_hat;
-                let hv = o * c.tanh();
+                let hv = o * tanh(c);
                 c_prev[bi * h + j] = c;
                 h_prev[bi * h + j] = hv;
                 out[(bi * t + step) * h + j] = hv;
@@ -268,7 +293,7 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
                     0.0
                 };
                 let dh = dh_out[(bi * t + step) * h + j] + dh_next[bi * h + j];
-                let tc = c.tanh();
+                let tc = tanh(c);
                 let d_o = dh * tc;
                 let dc = dc_next[bi * h + j] + dh * o * (1.0 - tc * tc);
                 dc_next[bi * h + j] = dc * f;
@@ -403,6 +428,21 @@ mod tests {
 
     fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
         (a - b).abs().max().into_scalar::<f32>()
+    }
+
+    #[test]
+    fn rational_tanh_and_sigmoid_match_libm() {
+        let (mut e_tanh, mut e_sig) = (0.0f32, 0.0f32);
+        for k in -200_000..=200_000 {
+            let x = k as f32 * 1e-4; // -20 ..= 20
+            e_tanh = e_tanh.max((tanh(x) - x.tanh()).abs());
+            e_sig = e_sig.max((sigmoid(x) - 1.0 / (1.0 + (-x).exp())).abs());
+        }
+        assert!(e_tanh < 1e-6, "tanh off by {e_tanh}");
+        assert!(e_sig < 1e-6, "sigmoid off by {e_sig}");
+        assert_eq!(tanh(0.0), 0.0);
+        assert!(tanh(f32::INFINITY) <= 1.0 && tanh(f32::NEG_INFINITY) >= -1.0);
+        assert!(tanh(f32::NAN).is_nan());
     }
 
     #[test]

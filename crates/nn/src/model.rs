@@ -35,8 +35,9 @@ pub struct ModelConfig {
     pub use_aoi_decay: bool,
     /// Aggregation weight (default `Held`).
     pub aoi_weighting: AoiWeighting,
-    /// Held range rate as a third per-anchor input (default false; our addition to the paper's
-    /// [range, decay, embedding], docs/aoi-fusionnet.md; false in folders written before it).
+    /// Held range rate as a third per-anchor input (default true; our addition to the paper's
+    /// [range, decay, embedding], docs/aoi-fusionnet.md; false gives the paper's inputs, and
+    /// folders written before it existed).
     #[serde(default)]
     pub use_range_rate: bool,
     /// Lower bound of alpha when no anchor is ranged (default 0.8).
@@ -57,7 +58,7 @@ impl ModelConfig {
             use_gate: true,
             use_aoi_decay: true,
             aoi_weighting: AoiWeighting::Held,
-            use_range_rate: false,
+            use_range_rate: true,
             alpha_min: 0.8,
             step_scale_m,
             q_prior,

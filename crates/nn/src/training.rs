@@ -18,6 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::{
     make_batch, make_batch_with, window_starts, Batch, Normalization, Part, RangeOverrides,
+    RANGE_RATE_BASELINE_STEPS,
 };
 use crate::model::{AoiFusionNet, ModelConfig};
 use crate::residual::augment::WindowAugment;
@@ -52,6 +53,14 @@ pub struct TrainConfig {
     pub loss: LossKind,
     /// Cosine decay after the warm-up (default true); false keeps the learning rate constant.
     pub cosine_decay: bool,
+    /// Baseline of the held range rate input, grid steps (default
+    /// [`RANGE_RATE_BASELINE_STEPS`]; 1 in configs written before it existed).
+    #[serde(default = "one_step")]
+    pub range_rate_baseline_steps: usize,
+}
+
+fn one_step() -> usize {
+    1
 }
 
 /// Which loss a network is trained with.
@@ -79,6 +88,7 @@ impl Default for TrainConfig {
             seed: 0,
             loss: LossKind::Composite,
             cosine_decay: true,
+            range_rate_baseline_steps: RANGE_RATE_BASELINE_STEPS,
         }
     }
 }
@@ -294,7 +304,7 @@ pub fn train<C: NetConfig>(
     cfg: &TrainConfig,
     progress: bool,
 ) -> Result<Trained<C>, NnError> {
-    let norm = Normalization::fit(&data.train)?;
+    let norm = Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?;
     // (part index, window start)
     let train_starts: Vec<(usize, usize)> = data
         .train

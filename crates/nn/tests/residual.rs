@@ -177,29 +177,44 @@ fn augmentation_mixes_real_and_fake_residuals_on_valid_points_only() {
 }
 
 #[test]
-fn the_range_rate_is_the_change_between_the_last_two_ranges_per_step() {
+fn the_range_rate_is_the_change_over_its_baseline_per_step() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 2).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
     let g = &prep.grid;
-    let mut checked = 0;
-    for k in 1..g.len() {
-        for a in 0..g.anchor_ids.len() {
-            let ranged: Vec<usize> = (0..=k).filter(|&j| g.mask[j][a]).collect();
-            let expect = match ranged.as_slice() {
-                [.., p, l] => Some((g.range_m[*l][a] - g.range_m[*p][a]) / (*l - *p) as f64),
-                _ => None,
-            };
-            let got = range_rate_m_per_step(g, k, a);
-            match (expect, got) {
-                (Some(e), Some(r)) => assert!((e - r).abs() < 1e-9, "step {k} anchor {a}"),
-                (None, None) => {}
-                other => panic!("step {k} anchor {a}: {other:?}"),
+    for baseline in [1, 20] {
+        let (mut checked, mut some) = (0, 0);
+        for k in 1..g.len() {
+            for a in 0..g.anchor_ids.len() {
+                // the anchor's last range at or before k, and its last one at least
+                // `baseline` steps before that
+                let last = (0..=k).rev().find(|&j| g.mask[j][a]);
+                let prev =
+                    last.and_then(|l| (0..=l.checked_sub(baseline)?).rev().find(|&j| g.mask[j][a]));
+                let expect = match (last, prev) {
+                    (Some(l), Some(p)) => {
+                        Some((g.range_m[l][a] - g.range_m[p][a]) / (l - p) as f64)
+                    }
+                    _ => None,
+                };
+                let got = range_rate_m_per_step(g, k, a, baseline);
+                match (expect, got) {
+                    (Some(e), Some(r)) => {
+                        assert!(
+                            (e - r).abs() < 1e-9,
+                            "baseline {baseline} step {k} anchor {a}"
+                        );
+                        some += 1;
+                    }
+                    (None, None) => {}
+                    other => panic!("baseline {baseline} step {k} anchor {a}: {other:?}"),
+                }
+                checked += 1;
             }
-            checked += 1;
+            if checked > 3000 {
+                break;
+            }
         }
-        if checked > 3000 {
-            break;
-        }
+        assert!(some > 1000, "baseline {baseline}: only {some} rates");
     }
 }
