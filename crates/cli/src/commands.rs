@@ -338,9 +338,23 @@ fn split_methods(names: &[String]) -> Result<(Vec<Method>, Vec<Learned>)> {
     Ok((out, learned))
 }
 
-/// Training settings from the command line.
-/// Extra training rides of aoi-fusionnet on a simulated scenario unless --train-rides says.
+/// Extra rides of the learned methods on a simulated scenario unless --train-rides says.
 const DEFAULT_TRAIN_RIDES: usize = 8;
+
+/// How many of the extra rides validate unless --val-rides says. The run's own validation
+/// part holds about four overlapping windows of cruise; selecting and stopping on it kept
+/// models from epoch 10-20 that were 2-3 times worse on unseen rides (docs/aoi-fusionnet.md).
+const DEFAULT_VAL_RIDES: usize = 2;
+
+/// The extra rides that validate: --val-rides, or [`DEFAULT_VAL_RIDES`] when at least
+/// twice as many rides train.
+fn validating_rides(eval: &EvalArgs, count: usize) -> usize {
+    eval.val_rides.unwrap_or(if count >= 3 * DEFAULT_VAL_RIDES {
+        DEFAULT_VAL_RIDES
+    } else {
+        0
+    })
+}
 
 /// The extra simulated rides of --train-rides (for a scenario, [`DEFAULT_TRAIN_RIDES`] by
 /// default; none for a recording).
@@ -351,10 +365,10 @@ fn extra_rides(
     cfg: &PipelineConfig,
 ) -> Result<Vec<Prepared>> {
     let count = match (scenario, eval.train_rides) {
-        (_, Some(0)) | (None, None) if eval.val_rides > 0 => bail!(
+        (_, Some(0)) | (None, None) if eval.val_rides.is_some_and(|v| v > 0) => bail!(
             "--val-rides ({}) moves extra rides into validation, but this run has none \
              (they need a simulated scenario and --train-rides above 0)",
-            eval.val_rides
+            eval.val_rides.unwrap_or(0)
         ),
         (_, Some(0)) | (None, None) => return Ok(Vec::new()),
         (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
@@ -369,13 +383,15 @@ fn extra_rides(
         count,
         speed_spread: eval.ride_speed_spread,
     };
-    if eval.val_rides >= count {
-        bail!(
-            "--val-rides ({}) must be fewer than the extra rides ({count})",
-            eval.val_rides
-        );
+    let val_rides = validating_rides(eval, count);
+    if val_rides >= count {
+        bail!("--val-rides ({val_rides}) must be fewer than the extra rides ({count})");
     }
-    eprintln!("      simulating {} extra training rides", rides.count);
+    eprintln!(
+        "      simulating {} extra rides ({} training, {val_rides} validating)",
+        rides.count,
+        rides.count - val_rides
+    );
     Ok(crate::learned::simulate_rides(scenario, seed, &rides, cfg)?
         .into_iter()
         .enumerate()
@@ -383,7 +399,7 @@ fn extra_rides(
             // a ride trains whole, or (the last --val-rides of them) validates whole; it is
             // never tested on
             let n = p.grid.len();
-            let validates = i >= count - eval.val_rides;
+            let validates = i >= count - val_rides;
             p.split = aoifusion_preprocess::SequenceSplit {
                 train: if validates { 0..0 } else { 0..n },
                 val: if validates { 0..n } else { n..n },
@@ -555,7 +571,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         train_rides: None,
         ride_speed_spread: 0.1,
         bilstm_preset: "default".into(),
-        val_rides: 0,
+        val_rides: None,
         no_range_rate: false,
         augment: None,
         alpha_gan: 0.5,
@@ -636,19 +652,19 @@ fn run(
             seed,
         )?;
         for &l in &learned {
-            eprintln!(
-                "      training {} on the training part{} (validation: the next 15 %{})",
-                l.name(),
-                if extra.len() > eval.val_rides {
-                    format!(" and {} extra rides", extra.len() - eval.val_rides)
-                } else {
-                    String::new()
-                },
-                if eval.val_rides > 0 {
-                    format!(" and {} extra rides", eval.val_rides)
+            let validating = extra.iter().filter(|p| p.split.train.is_empty()).count();
+            let with = |k: usize| {
+                if k > 0 {
+                    format!(" and {k} extra rides")
                 } else {
                     String::new()
                 }
+            };
+            eprintln!(
+                "      training {} on the training part{} (validation: the next 15 %{})",
+                l.name(),
+                with(extra.len() - validating),
+                with(validating)
             );
             estimates.push(crate::learned::run_learned(
                 l,

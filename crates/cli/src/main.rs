@@ -376,9 +376,10 @@ struct EvalArgs {
     #[arg(long, default_value = "default")]
     bilstm_preset: String,
     /// Learned methods with extra rides: this many of them validate (whole, pooled with the
-    /// run's validation part) instead of training (default 0: every extra ride trains).
-    #[arg(long, default_value_t = 0)]
-    val_rides: usize,
+    /// run's validation part) instead of training (default: 2 when at least 6 extra rides,
+    /// else 0; 0: every extra ride trains).
+    #[arg(long)]
+    val_rides: Option<usize>,
     /// aoi-fusionnet(-dgan): leave out the held range rate input (our addition, on by
     /// default; docs/aoi-fusionnet.md), i.e. the paper's per-anchor inputs exactly.
     #[arg(long)]

@@ -60,6 +60,7 @@ impl BiLstmConfig {
             cosine_decay: false,
             patience: 30,
             loss: crate::training::LossKind::Wmse(VERTICAL_WEIGHTED),
+            weight_average_decay: 0.0, // the paper's baseline keeps its raw weights
             seed,
             ..Default::default()
         }

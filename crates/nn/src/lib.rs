@@ -5,6 +5,7 @@
 //! [`inference`] (increments chained into a trajectory, gate weights per step).
 
 pub mod alloc;
+pub mod averaging;
 pub mod bench;
 pub mod bilstm;
 pub mod data;

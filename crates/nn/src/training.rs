@@ -57,7 +57,16 @@ pub struct TrainConfig {
     /// [`RANGE_RATE_BASELINE_STEPS`]; 1 in configs written before it existed).
     #[serde(default = "one_step")]
     pub range_rate_baseline_steps: usize,
+    /// Decay per optimizer step of the moving average of the weights that is validated and
+    /// kept ([`crate::averaging`]; default [`WEIGHT_AVERAGE_DECAY`]); 0 validates and keeps the
+    /// raw weights (and is what configs written before it existed did).
+    #[serde(default)]
+    pub weight_average_decay: f64,
 }
+
+/// Default decay of the weight average per optimizer step: a half-life of about 34 steps,
+/// three epochs of the default scenario with its 8 extra rides.
+pub const WEIGHT_AVERAGE_DECAY: f64 = 0.98;
 
 fn one_step() -> usize {
     1
@@ -89,6 +98,7 @@ impl Default for TrainConfig {
             loss: LossKind::Composite,
             cosine_decay: true,
             range_rate_baseline_steps: RANGE_RATE_BASELINE_STEPS,
+            weight_average_decay: WEIGHT_AVERAGE_DECAY,
         }
     }
 }
@@ -358,6 +368,9 @@ pub fn train<C: NetConfig>(
     let mut aug_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA06_0000);
     let mut log = Vec::new();
     let mut best: Option<(f64, C::Net, usize)> = None;
+    let averaging = cfg.weight_average_decay > 0.0;
+    let mut average = averaging.then(|| model.valid());
+    let mut updates = 0;
     let start = Instant::now();
     let bar = crate::progress_bar(
         progress,
@@ -386,8 +399,21 @@ pub fn train<C: NetConfig>(
             n += chunk.len() as f64;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
+            if let Some(avg) = average.take() {
+                let current = model.valid();
+                average = Some(crate::averaging::update(
+                    avg,
+                    &current,
+                    cfg.weight_average_decay,
+                    updates,
+                ));
+            }
+            updates += 1;
         }
-        let valid = model.valid();
+        let valid = match &average {
+            Some(avg) => avg.clone(),
+            None => model.valid(),
+        };
         let (val_loss, val_end) = validate(&valid, &norm, &val_starts, cfg, &inner);
         log.push(EpochLog {
             epoch: epoch + 1,
