@@ -565,7 +565,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         q_accel: "auto".into(),
         sigma_range: 0.15,
         passes: 1,
-        epochs: 200,
+        epochs: 100,
         stride: 20,
         batch: 64,
         train_rides: None,

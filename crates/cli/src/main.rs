@@ -354,8 +354,9 @@ struct EvalArgs {
     /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
     #[arg(long, default_value_t = 1)]
     passes: usize,
-    /// aoi-fusionnet: most training epochs (early stopping may end sooner).
-    #[arg(long, default_value_t = 200)]
+    /// aoi-fusionnet: most training epochs (early stopping may end sooner; the cosine
+    /// schedule ends here).
+    #[arg(long, default_value_t = 100)]
     epochs: usize,
     /// aoi-fusionnet: stride between training windows, steps.
     #[arg(long, default_value_t = 20)]

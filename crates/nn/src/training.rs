@@ -33,7 +33,7 @@ pub struct TrainConfig {
     pub stride: usize,
     /// Batch size (default 64).
     pub batch: usize,
-    /// Most epochs (default 200).
+    /// Most epochs (default 100; an epoch takes about 6 s on 2 cores with 6 training rides).
     pub max_epochs: usize,
     /// Early-stopping patience on the validation endpoint error, epochs (default 20).
     pub patience: usize,
@@ -87,7 +87,7 @@ impl Default for TrainConfig {
             window: 200,
             stride: 20,
             batch: 64,
-            max_epochs: 200,
+            max_epochs: 100,
             patience: 20,
             lr: 3e-4,
             weight_decay: 1e-4,
