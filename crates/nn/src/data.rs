@@ -48,7 +48,8 @@ pub struct Normalization {
     pub range_rate_baseline_steps: usize,
 }
 
-fn one_step() -> usize {
+/// Serde default of fields added after model folders existed: one step.
+pub(crate) fn one_step() -> usize {
     1
 }
 

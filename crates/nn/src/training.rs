@@ -55,7 +55,7 @@ pub struct TrainConfig {
     pub cosine_decay: bool,
     /// Baseline of the held range rate input, grid steps (default
     /// [`RANGE_RATE_BASELINE_STEPS`]; 1 in configs written before it existed).
-    #[serde(default = "one_step")]
+    #[serde(default = "crate::data::one_step")]
     pub range_rate_baseline_steps: usize,
     /// Decay per optimizer step of the moving average of the weights that is validated and
     /// kept ([`crate::averaging`]; default [`WEIGHT_AVERAGE_DECAY`]); 0 validates and keeps the
@@ -67,10 +67,6 @@ pub struct TrainConfig {
 /// Default decay of the weight average per optimizer step: a half-life of about 34 steps,
 /// three epochs of the default scenario with its 8 extra rides.
 pub const WEIGHT_AVERAGE_DECAY: f64 = 0.98;
-
-fn one_step() -> usize {
-    1
-}
 
 /// Which loss a network is trained with.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
