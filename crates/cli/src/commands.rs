@@ -343,7 +343,7 @@ const DEFAULT_TRAIN_RIDES: usize = 8;
 
 /// How many of the extra rides validate unless --val-rides says. The run's own validation
 /// part holds about four overlapping windows of cruise; selecting and stopping on it kept
-/// models from epoch 10-20 that were 2-3 times worse on unseen rides (docs/aoi-fusionnet.md).
+/// models from epochs 9-28 that were 2-3 times worse on unseen rides (docs/aoi-fusionnet.md).
 const DEFAULT_VAL_RIDES: usize = 2;
 
 /// The extra rides that validate: --val-rides, or [`DEFAULT_VAL_RIDES`] when at least

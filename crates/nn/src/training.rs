@@ -364,8 +364,7 @@ pub fn train<C: NetConfig>(
     let mut aug_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA06_0000);
     let mut log = Vec::new();
     let mut best: Option<(f64, C::Net, usize)> = None;
-    let averaging = cfg.weight_average_decay > 0.0;
-    let mut average = averaging.then(|| model.valid());
+    let mut average = (cfg.weight_average_decay > 0.0).then(|| model.valid());
     let mut updates = 0;
     let start = Instant::now();
     let bar = crate::progress_bar(
@@ -395,15 +394,9 @@ pub fn train<C: NetConfig>(
             n += chunk.len() as f64;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
-            if let Some(avg) = average.take() {
-                let current = model.valid();
-                average = Some(crate::averaging::update(
-                    avg,
-                    &current,
-                    cfg.weight_average_decay,
-                    updates,
-                ));
-            }
+            average = average.map(|avg| {
+                crate::averaging::update(avg, &model.valid(), cfg.weight_average_decay, updates)
+            });
             updates += 1;
         }
         let valid = match &average {
