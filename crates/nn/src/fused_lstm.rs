@@ -22,6 +22,8 @@ use burn::backend::{backend_extension, Autodiff, Dispatch, Flex, TensorMetadata}
 use burn::prelude::*;
 use burn::tensor::TensorData;
 
+use crate::simd::on_widest_simd;
+
 /// Backend operation: the LSTM recurrence over gate pre-activations.
 #[backend_extension(Flex, Autodiff)]
 pub trait LstmBackend: burn::backend::Backend {
@@ -71,13 +73,15 @@ pub fn lstm_recurrence_stepwise(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
     Tensor::cat(out, 1)
 }
 
-fn to_vec(t: FlexTensor) -> Vec<f32> {
+/// The float32 elements of a `flex` tensor, row-major.
+pub(crate) fn to_vec(t: FlexTensor) -> Vec<f32> {
     t.into_data()
         .try_into_vec::<f32>()
         .expect("the fused LSTM runs in float32")
 }
 
-fn from_vec(v: Vec<f32>, shape: [usize; 3]) -> FlexTensor {
+/// A `flex` tensor of `shape` from its row-major float32 elements.
+pub(crate) fn from_vec<const D: usize>(v: Vec<f32>, shape: [usize; D]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(v, shape))
 }
 
@@ -126,11 +130,8 @@ fn gemm_f32(
     assert!((m - 1) * dst_rs + (n - 1) * dst_cs < dst.len());
     assert!(k == 0 || (m - 1) * lhs_rs + (k - 1) * lhs_cs < lhs.len());
     assert!(k == 0 || (k - 1) * rhs_rs + (n - 1) * rhs_cs < rhs.len());
-    let parallelism = if m * n * k >= 1 << 21 {
-        gemm::Parallelism::Rayon(0)
-    } else {
-        gemm::Parallelism::None
-    };
+    // the callers run in parallel over batch chunks already
+    let parallelism = gemm::Parallelism::None;
     // SAFETY: the asserts above keep every access inside the three slices, and `dst` is
     // borrowed mutably, so it aliases neither input.
     unsafe {
@@ -187,26 +188,65 @@ fn sigmoid(x: f32) -> f32 {
     0.5 + 0.5 * tanh(0.5 * x)
 }
 
-/// What the backward pass needs from the forward pass (time-major).
+/// Batch rows per parallel task: the recurrence of each chunk runs on its own thread, with
+/// its own per-step GEMMs, and its results do not depend on the number of threads.
+const ROWS_PER_CHUNK: usize = 32;
+
+/// What the backward pass needs from the forward pass of one batch chunk (time-major).
+#[derive(Debug)]
+struct ChunkSaved {
+    /// Rows in the chunk.
+    rows: usize,
+    /// Gate activations [i, f, g, o] per step: `[T, rows, 4H]`.
+    acts: Vec<f32>,
+    /// Cell states: `[T, rows, H]`.
+    cells: Vec<f32>,
+    /// Hidden states: `[T, rows, H]`.
+    hidden: Vec<f32>,
+}
+
+/// What the backward pass needs from the forward pass.
 #[derive(Debug)]
 struct Saved {
     dims: Dims,
-    /// Gate activations [i, f, g, o] per step: `[T, B, 4H]`.
-    acts: Vec<f32>,
-    /// Cell states: `[T, B, H]`.
-    cells: Vec<f32>,
-    /// Hidden states: `[T, B, H]`.
-    hidden: Vec<f32>,
+    /// One entry per chunk of [`ROWS_PER_CHUNK`] batch rows, in batch order.
+    chunks: Vec<ChunkSaved>,
     /// Recurrent weights `[H, 4H]`.
     w_hh: Vec<f32>,
 }
 
 /// The forward recurrence; returns the batch-major hidden states and, when asked, the saved
-/// activations.
+/// activations. Chunks of batch rows run in parallel.
 fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Saved>) {
+    use rayon::prelude::*;
     let Dims { b, t, h } = d;
-    let g4 = 4 * h;
     let mut out = vec![0.0f32; b * t * h];
+    let chunks: Vec<Option<ChunkSaved>> = out
+        .par_chunks_mut(ROWS_PER_CHUNK * t * h)
+        .zip(xw.par_chunks(ROWS_PER_CHUNK * t * 4 * h))
+        .map(|(out, xw)| forward_chunk(xw, w, t, h, out, save))
+        .collect();
+    let saved = save.then(|| Saved {
+        dims: d,
+        chunks: chunks.into_iter().flatten().collect(),
+        w_hh: w.to_vec(),
+    });
+    (out, saved)
+}
+
+on_widest_simd! {
+/// The recurrence of one chunk of batch rows: `xw` `[rows, T, 4H]` in, hidden states
+/// `[rows, T, H]` written to `out`.
+fn forward_chunk(
+    xw: &[f32],
+    w: &[f32],
+    t: usize,
+    h: usize,
+    out: &mut [f32],
+    save: bool,
+) -> Option<ChunkSaved> {
+    let g4 = 4 * h;
+    let b = out.len() / (t * h);
     let mut h_prev = vec![0.0f32; b * h];
     let mut c_prev = vec![0.0f32; b * h];
     let mut gates = vec![0.0f32; b * g4];
@@ -260,48 +300,83 @@ fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Save
             hidden.extend_from_slice(&h_prev);
         }
     }
-    let saved = save.then(|| Saved {
-        dims: d,
+    save.then_some(ChunkSaved {
+        rows: b,
         acts,
         cells,
         hidden,
-        w_hh: w.to_vec(),
-    });
-    (out, saved)
+    })
+}
 }
 
 /// Back-propagation through time: gradients of the pre-activations `[B, T, 4H]` and of the
-/// recurrent weights `[H, 4H]` from the gradient of the hidden states `[B, T, H]`.
+/// recurrent weights `[H, 4H]` from the gradient of the hidden states `[B, T, H]`. Chunks of
+/// batch rows run in parallel; their weight gradients are summed in batch order.
 fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
+    use rayon::prelude::*;
     let Dims { b, t, h } = s.dims;
+    let g4 = 4 * h;
+    let mut dxw = vec![0.0f32; b * t * g4];
+    let dws: Vec<Vec<f32>> = dxw
+        .par_chunks_mut(ROWS_PER_CHUNK * t * g4)
+        .zip(dh_out.par_chunks(ROWS_PER_CHUNK * t * h))
+        .zip(s.chunks.par_iter())
+        .map(|((dxw, dh), saved)| backward_chunk(saved, &s.w_hh, t, h, dh, dxw))
+        .collect();
+    let mut dw = vec![0.0f32; h * g4];
+    for part in dws {
+        dw.iter_mut().zip(part).for_each(|(a, p)| *a += p);
+    }
+    (dxw, dw)
+}
+
+on_widest_simd! {
+/// Back-propagation through time for one chunk: `dh_out` `[rows, T, H]` in, pre-activation
+/// gradients `[rows, T, 4H]` written to `dxw`; returns the chunk's `[H, 4H]` weight gradient.
+fn backward_chunk(
+    s: &ChunkSaved,
+    w_hh: &[f32],
+    t: usize,
+    h: usize,
+    dh_out: &[f32],
+    dxw: &mut [f32],
+) -> Vec<f32> {
+    let b = s.rows;
     let g4 = 4 * h;
     let mut dgates = vec![0.0f32; t * b * g4]; // time-major
     let mut dh_next = vec![0.0f32; b * h];
     let mut dc_next = vec![0.0f32; b * h];
+    let zeros = vec![0.0f32; h]; // the cell state before the first step
     for step in (0..t).rev() {
         let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
         let cells = &s.cells[step * b * h..(step + 1) * b * h];
         let dg = &mut dgates[step * b * g4..(step + 1) * b * g4];
         for bi in 0..b {
+            // slices of exactly H elements, so that the loop has no bounds checks and vectorizes
+            let a = &acts[bi * g4..(bi + 1) * g4];
+            let (a_i, a_f, a_g, a_o) = (&a[..h], &a[h..2 * h], &a[2 * h..3 * h], &a[3 * h..]);
+            let c = &cells[bi * h..(bi + 1) * h];
+            let c_prev = if step > 0 {
+                &s.cells[(step - 1) * b * h + bi * h..][..h]
+            } else {
+                &zeros[..]
+            };
+            let dh_o = &dh_out[(bi * t + step) * h..][..h];
+            let dh_n = &dh_next[bi * h..(bi + 1) * h];
+            let dc_n = &mut dc_next[bi * h..(bi + 1) * h];
+            let (d_i, rest) = dg[bi * g4..(bi + 1) * g4].split_at_mut(h);
+            let (d_f, rest) = rest.split_at_mut(h);
+            let (d_g, d_o) = rest.split_at_mut(h);
             for j in 0..h {
-                let a = &acts[bi * g4..];
-                let (i, f, c_hat, o) = (a[j], a[h + j], a[2 * h + j], a[3 * h + j]);
-                let c = cells[bi * h + j];
-                let c_prev = if step > 0 {
-                    s.cells[(step - 1) * b * h + bi * h + j]
-                } else {
-                    0.0
-                };
-                let dh = dh_out[(bi * t + step) * h + j] + dh_next[bi * h + j];
-                let tc = tanh(c);
-                let d_o = dh * tc;
-                let dc = dc_next[bi * h + j] + dh * o * (1.0 - tc * tc);
-                dc_next[bi * h + j] = dc * f;
-                let row = &mut dg[bi * g4..];
-                row[j] = dc * c_hat * i * (1.0 - i);
-                row[h + j] = dc * c_prev * f * (1.0 - f);
-                row[2 * h + j] = dc * i * (1.0 - c_hat * c_hat);
-                row[3 * h + j] = d_o * o * (1.0 - o);
+                let (i, f, c_hat, o) = (a_i[j], a_f[j], a_g[j], a_o[j]);
+                let dh = dh_o[j] + dh_n[j];
+                let tc = tanh(c[j]);
+                let dc = dc_n[j] + dh * o * (1.0 - tc * tc);
+                dc_n[j] = dc * f;
+                d_i[j] = dc * c_hat * i * (1.0 - i);
+                d_f[j] = dc * c_prev[j] * f * (1.0 - f);
+                d_g[j] = dc * i * (1.0 - c_hat * c_hat);
+                d_o[j] = dh * tc * o * (1.0 - o);
             }
         }
         // dh_{t-1} = dG_t W_hh^T: [B, 4H] x [4H, H]
@@ -314,7 +389,7 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
             false,
             dg,
             (g4, 1),
-            &s.w_hh,
+            w_hh,
             (1, g4),
         );
     }
@@ -336,7 +411,6 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
         );
     }
     // batch-major pre-activation gradients
-    let mut dxw = vec![0.0f32; b * t * g4];
     for step in 0..t {
         for bi in 0..b {
             let src = (step * b + bi) * g4;
@@ -344,7 +418,8 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
             dxw[dst..dst + g4].copy_from_slice(&dgates[src..src + g4]);
         }
     }
-    (dxw, dw)
+    dw
+}
 }
 
 impl LstmBackend for Flex {
@@ -372,8 +447,7 @@ impl Backward<Flex, 2> for LstmRecurrenceBackward {
             grads.register::<Flex>(node.id, from_vec(dxw, [d.b, d.t, 4 * d.h]));
         }
         if let Some(node) = node_w {
-            let dw = FlexTensor::from_data(TensorData::new(dw, [d.h, 4 * d.h]));
-            grads.register::<Flex>(node.id, dw);
+            grads.register::<Flex>(node.id, from_vec(dw, [d.h, 4 * d.h]));
         }
     }
 }
@@ -406,7 +480,7 @@ mod tests {
     use super::*;
 
     fn inputs(device: &Device) -> (Tensor<3>, Tensor<2>) {
-        let (b, t, h) = (3, 7, 5);
+        let (b, t, h) = (19, 7, 5); // two batch chunks, the second partial
         let xw = Tensor::<1>::from_floats(
             (0..b * t * 4 * h)
                 .map(|k| ((k as f32) * 0.37).sin())

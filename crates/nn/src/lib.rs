@@ -11,9 +11,11 @@ pub mod bilstm;
 pub mod data;
 pub mod device;
 pub mod fused_lstm;
+pub mod fused_pooling;
 pub mod inference;
 pub mod model;
 pub mod residual;
+mod simd;
 pub mod training;
 
 /// A progress bar of `len` steps drawn with `template` on stderr, or a hidden one.

@@ -10,6 +10,7 @@ use burn::tensor::Distribution;
 use serde::{Deserialize, Serialize};
 
 use crate::fused_lstm::lstm_recurrence_on_any_backend;
+use crate::fused_pooling::relu_weighted_sum;
 
 /// Which availability the AoI decay multiplies in the aggregation weight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -118,19 +119,22 @@ impl Mlp {
     /// activations instead of once per anchor (the same function, A times fewer GEMM rows):
     /// sum_a w_a (W r_a + c) = W (sum_a w_a r_a) + c sum_a w_a.
     pub fn weighted_mean(&self, x: Tensor<4>, w: Tensor<3>) -> Tensor<3> {
-        let [b, t, _, _] = x.dims();
-        let r = linear_2d(x, |x| relu(self.a.forward(x))); // [B, T, A, H]
-        let hidden = r.dims()[3];
-        let pooled = (r * w.clone().unsqueeze_dim::<4>(3))
-            .sum_dim(2)
-            .reshape([b, t, hidden]);
+        let [b, t, a, i] = x.dims();
+        let bias = self.a.bias.as_ref().map_or_else(
+            || Tensor::zeros([self.a.weight.val().dims()[1]], &x.device()),
+            |bias| bias.val(),
+        );
+        // sum_a w_a relu(x_a W + c) as one fused kernel (crate::fused_pooling): [B T, H]
+        let pooled = relu_weighted_sum(
+            x.reshape([b * t, a, i]),
+            w.clone().reshape([b * t, a]),
+            self.a.weight.val(),
+            bias,
+        );
         let w_sum = w.sum_dim(2); // [B, T, 1]
         let weight = self.b.weight.val(); // [in, out]
         let out = weight.dims()[1];
-        let mut y = pooled
-            .reshape([b * t, hidden])
-            .matmul(weight)
-            .reshape([b, t, out]);
+        let mut y = pooled.matmul(weight).reshape([b, t, out]);
         if let Some(bias) = &self.b.bias {
             y = y + bias.val().reshape([1, 1, out]) * w_sum.clone();
         }
