@@ -565,7 +565,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         q_accel: "auto".into(),
         sigma_range: 0.15,
         passes: 1,
-        epochs: 100,
+        epochs: aoifusion_nn::training::DEFAULT_MAX_EPOCHS,
         stride: 20,
         batch: 64,
         train_rides: None,

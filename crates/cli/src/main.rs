@@ -356,7 +356,7 @@ struct EvalArgs {
     passes: usize,
     /// aoi-fusionnet: most training epochs (early stopping may end sooner; the cosine
     /// schedule ends here).
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = aoifusion_nn::training::DEFAULT_MAX_EPOCHS)]
     epochs: usize,
     /// aoi-fusionnet: stride between training windows, steps.
     #[arg(long, default_value_t = 20)]

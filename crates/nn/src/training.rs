@@ -33,7 +33,7 @@ pub struct TrainConfig {
     pub stride: usize,
     /// Batch size (default 64).
     pub batch: usize,
-    /// Most epochs (default 100; an epoch takes about 6 s on 2 cores with 6 training rides).
+    /// Most epochs (default [`DEFAULT_MAX_EPOCHS`]).
     pub max_epochs: usize,
     /// Early-stopping patience on the validation endpoint error, epochs (default 20).
     pub patience: usize,
@@ -64,6 +64,10 @@ pub struct TrainConfig {
     pub weight_average_decay: f64,
 }
 
+/// Default most epochs: an epoch of the default scenario (6 training rides) takes about 4.4 s
+/// on 2 cores, so that a run with every method fits in 15 minutes there.
+pub const DEFAULT_MAX_EPOCHS: usize = 150;
+
 /// Default decay of the weight average per optimizer step: a half-life of about 34 steps,
 /// three epochs of the default scenario with its 8 extra rides.
 pub const WEIGHT_AVERAGE_DECAY: f64 = 0.98;
@@ -83,7 +87,7 @@ impl Default for TrainConfig {
             window: 200,
             stride: 20,
             batch: 64,
-            max_epochs: 100,
+            max_epochs: DEFAULT_MAX_EPOCHS,
             patience: 20,
             lr: 3e-4,
             weight_decay: 1e-4,
