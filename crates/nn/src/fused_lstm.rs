@@ -235,78 +235,78 @@ fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Save
 }
 
 on_widest_simd! {
-/// The recurrence of one chunk of batch rows: `xw` `[rows, T, 4H]` in, hidden states
-/// `[rows, T, H]` written to `out`.
-fn forward_chunk(
-    xw: &[f32],
-    w: &[f32],
-    t: usize,
-    h: usize,
-    out: &mut [f32],
-    save: bool,
-) -> Option<ChunkSaved> {
-    let g4 = 4 * h;
-    let b = out.len() / (t * h);
-    let mut h_prev = vec![0.0f32; b * h];
-    let mut c_prev = vec![0.0f32; b * h];
-    let mut gates = vec![0.0f32; b * g4];
-    let (mut acts, mut cells, mut hidden) = if save {
-        (
-            Vec::with_capacity(t * b * g4),
-            Vec::with_capacity(t * b * h),
-            Vec::with_capacity(t * b * h),
-        )
-    } else {
-        (Vec::new(), Vec::new(), Vec::new())
-    };
-    for step in 0..t {
-        for bi in 0..b {
-            let src = (bi * t + step) * g4;
-            gates[bi * g4..(bi + 1) * g4].copy_from_slice(&xw[src..src + g4]);
-        }
-        gemm_f32(
-            b,
-            g4,
-            h,
-            &mut gates,
-            (g4, 1),
-            true,
-            &h_prev,
-            (h, 1),
-            w,
-            (g4, 1),
-        );
-        for bi in 0..b {
-            let g = &mut gates[bi * g4..(bi + 1) * g4];
-            for j in 0..h {
-                let i = sigmoid(g[j]);
-                let f = sigmoid(g[h + j]);
-                let c_hat = tanh(g[2 * h + j]);
-                let o = sigmoid(g[3 * h + j]);
-                let c = f * c_prev[bi * h + j] + i * c_hat;
-                let hv = o * tanh(c);
-                c_prev[bi * h + j] = c;
-                h_prev[bi * h + j] = hv;
-                out[(bi * t + step) * h + j] = hv;
-                g[j] = i;
-                g[h + j] = f;
-                g[2 * h + j] = c_hat;
-                g[3 * h + j] = o;
+    /// The recurrence of one chunk of batch rows: `xw` `[rows, T, 4H]` in, hidden states
+    /// `[rows, T, H]` written to `out`.
+    fn forward_chunk(
+        xw: &[f32],
+        w: &[f32],
+        t: usize,
+        h: usize,
+        out: &mut [f32],
+        save: bool,
+    ) -> Option<ChunkSaved> {
+        let g4 = 4 * h;
+        let b = out.len() / (t * h);
+        let mut h_prev = vec![0.0f32; b * h];
+        let mut c_prev = vec![0.0f32; b * h];
+        let mut gates = vec![0.0f32; b * g4];
+        let (mut acts, mut cells, mut hidden) = if save {
+            (
+                Vec::with_capacity(t * b * g4),
+                Vec::with_capacity(t * b * h),
+                Vec::with_capacity(t * b * h),
+            )
+        } else {
+            (Vec::new(), Vec::new(), Vec::new())
+        };
+        for step in 0..t {
+            for bi in 0..b {
+                let src = (bi * t + step) * g4;
+                gates[bi * g4..(bi + 1) * g4].copy_from_slice(&xw[src..src + g4]);
+            }
+            gemm_f32(
+                b,
+                g4,
+                h,
+                &mut gates,
+                (g4, 1),
+                true,
+                &h_prev,
+                (h, 1),
+                w,
+                (g4, 1),
+            );
+            for bi in 0..b {
+                let g = &mut gates[bi * g4..(bi + 1) * g4];
+                for j in 0..h {
+                    let i = sigmoid(g[j]);
+                    let f = sigmoid(g[h + j]);
+                    let c_hat = tanh(g[2 * h + j]);
+                    let o = sigmoid(g[3 * h + j]);
+                    let c = f * c_prev[bi * h + j] + i * c_hat;
+                    let hv = o * tanh(c);
+                    c_prev[bi * h + j] = c;
+                    h_prev[bi * h + j] = hv;
+                    out[(bi * t + step) * h + j] = hv;
+                    g[j] = i;
+                    g[h + j] = f;
+                    g[2 * h + j] = c_hat;
+                    g[3 * h + j] = o;
+                }
+            }
+            if save {
+                acts.extend_from_slice(&gates);
+                cells.extend_from_slice(&c_prev);
+                hidden.extend_from_slice(&h_prev);
             }
         }
-        if save {
-            acts.extend_from_slice(&gates);
-            cells.extend_from_slice(&c_prev);
-            hidden.extend_from_slice(&h_prev);
-        }
+        save.then_some(ChunkSaved {
+            rows: b,
+            acts,
+            cells,
+            hidden,
+        })
     }
-    save.then_some(ChunkSaved {
-        rows: b,
-        acts,
-        cells,
-        hidden,
-    })
-}
 }
 
 /// Back-propagation through time: gradients of the pre-activations `[B, T, 4H]` and of the
@@ -331,95 +331,95 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
 }
 
 on_widest_simd! {
-/// Back-propagation through time for one chunk: `dh_out` `[rows, T, H]` in, pre-activation
-/// gradients `[rows, T, 4H]` written to `dxw`; returns the chunk's `[H, 4H]` weight gradient.
-fn backward_chunk(
-    s: &ChunkSaved,
-    w_hh: &[f32],
-    t: usize,
-    h: usize,
-    dh_out: &[f32],
-    dxw: &mut [f32],
-) -> Vec<f32> {
-    let b = s.rows;
-    let g4 = 4 * h;
-    let mut dgates = vec![0.0f32; t * b * g4]; // time-major
-    let mut dh_next = vec![0.0f32; b * h];
-    let mut dc_next = vec![0.0f32; b * h];
-    let zeros = vec![0.0f32; h]; // the cell state before the first step
-    for step in (0..t).rev() {
-        let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
-        let cells = &s.cells[step * b * h..(step + 1) * b * h];
-        let dg = &mut dgates[step * b * g4..(step + 1) * b * g4];
-        for bi in 0..b {
-            // slices of exactly H elements, so that the loop has no bounds checks and vectorizes
-            let a = &acts[bi * g4..(bi + 1) * g4];
-            let (a_i, a_f, a_g, a_o) = (&a[..h], &a[h..2 * h], &a[2 * h..3 * h], &a[3 * h..]);
-            let c = &cells[bi * h..(bi + 1) * h];
-            let c_prev = if step > 0 {
-                &s.cells[(step - 1) * b * h + bi * h..][..h]
-            } else {
-                &zeros[..]
-            };
-            let dh_o = &dh_out[(bi * t + step) * h..][..h];
-            let dh_n = &dh_next[bi * h..(bi + 1) * h];
-            let dc_n = &mut dc_next[bi * h..(bi + 1) * h];
-            let (d_i, rest) = dg[bi * g4..(bi + 1) * g4].split_at_mut(h);
-            let (d_f, rest) = rest.split_at_mut(h);
-            let (d_g, d_o) = rest.split_at_mut(h);
-            for j in 0..h {
-                let (i, f, c_hat, o) = (a_i[j], a_f[j], a_g[j], a_o[j]);
-                let dh = dh_o[j] + dh_n[j];
-                let tc = tanh(c[j]);
-                let dc = dc_n[j] + dh * o * (1.0 - tc * tc);
-                dc_n[j] = dc * f;
-                d_i[j] = dc * c_hat * i * (1.0 - i);
-                d_f[j] = dc * c_prev[j] * f * (1.0 - f);
-                d_g[j] = dc * i * (1.0 - c_hat * c_hat);
-                d_o[j] = dh * tc * o * (1.0 - o);
+    /// Back-propagation through time for one chunk: `dh_out` `[rows, T, H]` in, pre-activation
+    /// gradients `[rows, T, 4H]` written to `dxw`; returns the chunk's `[H, 4H]` weight gradient.
+    fn backward_chunk(
+        s: &ChunkSaved,
+        w_hh: &[f32],
+        t: usize,
+        h: usize,
+        dh_out: &[f32],
+        dxw: &mut [f32],
+    ) -> Vec<f32> {
+        let b = s.rows;
+        let g4 = 4 * h;
+        let mut dgates = vec![0.0f32; t * b * g4]; // time-major
+        let mut dh_next = vec![0.0f32; b * h];
+        let mut dc_next = vec![0.0f32; b * h];
+        let zeros = vec![0.0f32; h]; // the cell state before the first step
+        for step in (0..t).rev() {
+            let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
+            let cells = &s.cells[step * b * h..(step + 1) * b * h];
+            let dg = &mut dgates[step * b * g4..(step + 1) * b * g4];
+            for bi in 0..b {
+                // slices of exactly H elements, so that the loop has no bounds checks and vectorizes
+                let a = &acts[bi * g4..(bi + 1) * g4];
+                let (a_i, a_f, a_g, a_o) = (&a[..h], &a[h..2 * h], &a[2 * h..3 * h], &a[3 * h..]);
+                let c = &cells[bi * h..(bi + 1) * h];
+                let c_prev = if step > 0 {
+                    &s.cells[(step - 1) * b * h + bi * h..][..h]
+                } else {
+                    &zeros[..]
+                };
+                let dh_o = &dh_out[(bi * t + step) * h..][..h];
+                let dh_n = &dh_next[bi * h..(bi + 1) * h];
+                let dc_n = &mut dc_next[bi * h..(bi + 1) * h];
+                let (d_i, rest) = dg[bi * g4..(bi + 1) * g4].split_at_mut(h);
+                let (d_f, rest) = rest.split_at_mut(h);
+                let (d_g, d_o) = rest.split_at_mut(h);
+                for j in 0..h {
+                    let (i, f, c_hat, o) = (a_i[j], a_f[j], a_g[j], a_o[j]);
+                    let dh = dh_o[j] + dh_n[j];
+                    let tc = tanh(c[j]);
+                    let dc = dc_n[j] + dh * o * (1.0 - tc * tc);
+                    dc_n[j] = dc * f;
+                    d_i[j] = dc * c_hat * i * (1.0 - i);
+                    d_f[j] = dc * c_prev[j] * f * (1.0 - f);
+                    d_g[j] = dc * i * (1.0 - c_hat * c_hat);
+                    d_o[j] = dh * tc * o * (1.0 - o);
+                }
+            }
+            // dh_{t-1} = dG_t W_hh^T: [B, 4H] x [4H, H]
+            gemm_f32(
+                b,
+                h,
+                g4,
+                &mut dh_next,
+                (h, 1),
+                false,
+                dg,
+                (g4, 1),
+                w_hh,
+                (1, g4),
+            );
+        }
+        // dW_hh = sum_t h_{t-1}^T dG_t: [H, (T-1) B] x [(T-1) B, 4H] (h_{-1} = 0 adds nothing)
+        let mut dw = vec![0.0f32; h * g4];
+        if t > 1 {
+            let rows = (t - 1) * b;
+            gemm_f32(
+                h,
+                g4,
+                rows,
+                &mut dw,
+                (g4, 1),
+                false,
+                &s.hidden[..rows * h],
+                (1, h),
+                &dgates[b * g4..],
+                (g4, 1),
+            );
+        }
+        // batch-major pre-activation gradients
+        for step in 0..t {
+            for bi in 0..b {
+                let src = (step * b + bi) * g4;
+                let dst = (bi * t + step) * g4;
+                dxw[dst..dst + g4].copy_from_slice(&dgates[src..src + g4]);
             }
         }
-        // dh_{t-1} = dG_t W_hh^T: [B, 4H] x [4H, H]
-        gemm_f32(
-            b,
-            h,
-            g4,
-            &mut dh_next,
-            (h, 1),
-            false,
-            dg,
-            (g4, 1),
-            w_hh,
-            (1, g4),
-        );
+        dw
     }
-    // dW_hh = sum_t h_{t-1}^T dG_t: [H, (T-1) B] x [(T-1) B, 4H] (h_{-1} = 0 adds nothing)
-    let mut dw = vec![0.0f32; h * g4];
-    if t > 1 {
-        let rows = (t - 1) * b;
-        gemm_f32(
-            h,
-            g4,
-            rows,
-            &mut dw,
-            (g4, 1),
-            false,
-            &s.hidden[..rows * h],
-            (1, h),
-            &dgates[b * g4..],
-            (g4, 1),
-        );
-    }
-    // batch-major pre-activation gradients
-    for step in 0..t {
-        for bi in 0..b {
-            let src = (step * b + bi) * g4;
-            let dst = (bi * t + step) * g4;
-            dxw[dst..dst + g4].copy_from_slice(&dgates[src..src + g4]);
-        }
-    }
-    dw
-}
 }
 
 impl LstmBackend for Flex {
@@ -480,7 +480,7 @@ mod tests {
     use super::*;
 
     fn inputs(device: &Device) -> (Tensor<3>, Tensor<2>) {
-        let (b, t, h) = (19, 7, 5); // two batch chunks, the second partial
+        let (b, t, h) = (37, 7, 5); // two batch chunks, the second partial
         let xw = Tensor::<1>::from_floats(
             (0..b * t * 4 * h)
                 .map(|k| ((k as f32) * 0.37).sin())

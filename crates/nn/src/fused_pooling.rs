@@ -276,6 +276,11 @@ fn operands(x: FlexTensor, w: FlexTensor, weight: FlexTensor, bias: FlexTensor) 
     }
 }
 
+/// The forward pass as a `[N, H]` tensor.
+fn pooled_tensor(o: &Operands) -> FlexTensor {
+    from_vec(forward(o), [o.rows(), o.dims.h])
+}
+
 impl AnchorPoolingBackend for Flex {
     fn relu_weighted_sum(
         x: FloatTensor<Self>,
@@ -283,8 +288,7 @@ impl AnchorPoolingBackend for Flex {
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let o = operands(x, w, weight, bias);
-        from_vec(forward(&o), [o.rows(), o.dims.h])
+        pooled_tensor(&operands(x, w, weight, bias))
     }
 }
 
@@ -329,7 +333,7 @@ impl<C: CheckpointStrategy> AnchorPoolingBackend for Autodiff<Flex, C> {
         let (m_p, m_node) = weight.into_parts();
         let (b_p, b_node) = bias.into_parts();
         let o = operands(x_p, w_p, m_p, b_p);
-        let out = from_vec(forward(&o), [o.rows(), o.dims.h]);
+        let out = pooled_tensor(&o);
         match ReluWeightedSumBackward
             .prepare::<C>([x_node, w_node, m_node, b_node])
             .compute_bound()
