@@ -131,6 +131,11 @@ impl Normalization {
         };
         let grid = first.grid;
         let na = grid.anchor_ids.len();
+        if na == 0 {
+            return Err(NnError::Input(
+                "the learned methods need at least one anchor".into(),
+            ));
+        }
         for p in parts {
             if p.grid.imu.is_none() {
                 return Err(NnError::Input("aoi-fusionnet needs an IMU".into()));

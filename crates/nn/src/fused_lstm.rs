@@ -222,8 +222,8 @@ fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Save
     let Dims { b, t, h } = d;
     let mut out = vec![0.0f32; b * t * h];
     let chunks: Vec<Option<ChunkSaved>> = out
-        .par_chunks_mut(ROWS_PER_CHUNK * t * h)
-        .zip(xw.par_chunks(ROWS_PER_CHUNK * t * 4 * h))
+        .par_chunks_mut((ROWS_PER_CHUNK * t * h).max(1))
+        .zip(xw.par_chunks((ROWS_PER_CHUNK * t * 4 * h).max(1)))
         .map(|(out, xw)| forward_chunk(xw, w, t, h, out, save))
         .collect();
     let saved = save.then(|| Saved {
@@ -318,8 +318,8 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let g4 = 4 * h;
     let mut dxw = vec![0.0f32; b * t * g4];
     let dws: Vec<Vec<f32>> = dxw
-        .par_chunks_mut(ROWS_PER_CHUNK * t * g4)
-        .zip(dh_out.par_chunks(ROWS_PER_CHUNK * t * h))
+        .par_chunks_mut((ROWS_PER_CHUNK * t * g4).max(1))
+        .zip(dh_out.par_chunks((ROWS_PER_CHUNK * t * h).max(1)))
         .zip(s.chunks.par_iter())
         .map(|((dxw, dh), saved)| backward_chunk(saved, &s.w_hh, t, h, dh, dxw))
         .collect();

@@ -79,6 +79,8 @@ const ROWS_PER_TASK: usize = 256;
 /// Sizes of one call.
 #[derive(Debug, Clone, Copy)]
 struct Dims {
+    /// Rows N.
+    n: usize,
     /// Anchors A.
     a: usize,
     /// Inputs per anchor I.
@@ -103,6 +105,7 @@ impl Dims {
              {sw:?}, {sm:?}, {sb:?}"
         );
         Self {
+            n: sx[0],
             a: sx[1],
             i: sx[2],
             h: sm[1],
@@ -122,7 +125,7 @@ struct Operands {
 
 impl Operands {
     fn rows(&self) -> usize {
-        self.w.len() / self.dims.a
+        self.dims.n
     }
 
     /// `pre = x_row W + b` for one anchor's inputs `x_row` `[I]`.
@@ -141,7 +144,7 @@ impl Operands {
 fn forward(o: &Operands) -> Vec<f32> {
     let mut pooled = vec![0.0f32; o.rows() * o.dims.h];
     pooled
-        .par_chunks_mut(ROWS_PER_TASK * o.dims.h)
+        .par_chunks_mut((ROWS_PER_TASK * o.dims.h).max(1))
         .enumerate()
         .for_each(|(task, out)| forward_task(o, task * ROWS_PER_TASK, out));
     pooled
@@ -150,7 +153,7 @@ fn forward(o: &Operands) -> Vec<f32> {
 on_widest_simd! {
     /// The forward pass of the rows from `first` on, into `out` `[rows, H]`.
     fn forward_task(o: &Operands, first: usize, out: &mut [f32]) -> () {
-        let Dims { a, i, h } = o.dims;
+        let Dims { a, i, h, .. } = o.dims;
         let mut pre = vec![0.0f32; h];
         for (r, out_row) in out.chunks_mut(h).enumerate() {
             let n = first + r;
@@ -201,9 +204,18 @@ struct Grads {
 
 /// The backward pass from the gradient of the output `[N, H]`.
 fn backward(o: &Operands, grad: &[f32]) -> Grads {
-    let Dims { a, i, h } = o.dims;
+    let Dims { a, i, h, .. } = o.dims;
     let mut dx = vec![0.0f32; o.rows() * a * i];
     let mut dw = vec![0.0f32; o.rows() * a];
+    if dx.is_empty() {
+        // no anchors or no inputs: nothing to pool (A I = 0 does not come from a model)
+        return Grads {
+            dx,
+            dw,
+            d_weight: vec![0.0; i * h],
+            d_bias: vec![0.0; h],
+        };
+    }
     let partials: Vec<(Vec<f32>, Vec<f32>)> = dx
         .par_chunks_mut(ROWS_PER_TASK * a * i)
         .zip(dw.par_chunks_mut(ROWS_PER_TASK * a))
@@ -234,7 +246,7 @@ on_widest_simd! {
         dx: &mut [f32],
         dw: &mut [f32],
     ) -> (Vec<f32>, Vec<f32>) {
-        let Dims { a, i, h } = o.dims;
+        let Dims { a, i, h, .. } = o.dims;
         let mut d_weight = vec![0.0f32; i * h];
         let mut d_bias = vec![0.0f32; h];
         let mut act = vec![0.0f32; h];
@@ -304,7 +316,7 @@ impl Backward<Flex, 4> for ReluWeightedSumBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let o = ops.state;
         let g = backward(&o, &to_vec(grad));
-        let Dims { a, i, h } = o.dims;
+        let Dims { a, i, h, .. } = o.dims;
         let n = o.rows();
         if let Some(node) = node_x {
             grads.register::<Flex>(node.id, from_vec(g.dx, [n, a, i]));
