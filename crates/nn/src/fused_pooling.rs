@@ -5,8 +5,9 @@
 //! b `[H]` (N = B T rows, I = 6 inputs, H = 128). Through burn's operations this
 //! materializes `[N, A, H]` tensors (39 MB at batch 64, T 200, 6 anchors) about ten times
 //! per training step (product, bias, ReLU, weighting, sum and their gradients), which took
-//! a quarter of a step; the kernel keeps each row's `[A, H]` activations in registers and
-//! recomputes them in the backward pass (I = 6, so that is cheap) instead of saving them.
+//! about a quarter of a step. The kernel computes one anchor's H activations at a time into
+//! a small buffer, and recomputes them in the backward pass instead of saving them (I = 6,
+//! so that is cheap).
 
 use std::sync::Arc;
 
