@@ -77,7 +77,17 @@ pub fn lstm_recurrence_stepwise(xw: Tensor<3>, w_hh: Tensor<2>) -> Tensor<3> {
 pub(crate) fn to_vec(t: FlexTensor) -> Vec<f32> {
     t.into_data()
         .try_into_vec::<f32>()
-        .expect("the fused LSTM runs in float32")
+        .expect("the fused kernels run in float32")
+}
+
+/// The element-wise sum of equal-length partial results, added in the order given (so that a
+/// sum over parallel tasks does not depend on which thread finished first).
+pub(crate) fn sum_in_order(parts: impl IntoIterator<Item = Vec<f32>>, len: usize) -> Vec<f32> {
+    let mut sum = vec![0.0f32; len];
+    for part in parts {
+        sum.iter_mut().zip(part).for_each(|(s, p)| *s += p);
+    }
+    sum
 }
 
 /// A `flex` tensor of `shape` from its row-major float32 elements.
@@ -323,11 +333,7 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
         .zip(s.chunks.par_iter())
         .map(|((dxw, dh), saved)| backward_chunk(saved, &s.w_hh, t, h, dh, dxw))
         .collect();
-    let mut dw = vec![0.0f32; h * g4];
-    for part in dws {
-        dw.iter_mut().zip(part).for_each(|(a, p)| *a += p);
-    }
-    (dxw, dw)
+    (dxw, sum_in_order(dws, h * g4))
 }
 
 on_widest_simd! {

@@ -21,7 +21,7 @@ use burn::backend::{backend_extension, Autodiff, Dispatch, Flex, TensorMetadata}
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use crate::fused_lstm::{from_vec, to_vec};
+use crate::fused_lstm::{from_vec, sum_in_order, to_vec};
 use crate::simd::on_widest_simd;
 
 /// Backend operation: the ReLU layer of every anchor, weighted and summed over anchors.
@@ -208,32 +208,18 @@ fn backward(o: &Operands, grad: &[f32]) -> Grads {
     let Dims { a, i, h, .. } = o.dims;
     let mut dx = vec![0.0f32; o.rows() * a * i];
     let mut dw = vec![0.0f32; o.rows() * a];
-    if dx.is_empty() {
-        // no anchors or no inputs: nothing to pool (A I = 0 does not come from a model)
-        return Grads {
-            dx,
-            dw,
-            d_weight: vec![0.0; i * h],
-            d_bias: vec![0.0; h],
-        };
-    }
-    let partials: Vec<(Vec<f32>, Vec<f32>)> = dx
-        .par_chunks_mut(ROWS_PER_TASK * a * i)
-        .zip(dw.par_chunks_mut(ROWS_PER_TASK * a))
+    // (with A I = 0, which no model has, there are no tasks and the gradients stay zero)
+    let (d_weights, d_biases): (Vec<Vec<f32>>, Vec<Vec<f32>>) = dx
+        .par_chunks_mut((ROWS_PER_TASK * a * i).max(1))
+        .zip(dw.par_chunks_mut((ROWS_PER_TASK * a).max(1)))
         .enumerate()
         .map(|(task, (dx, dw))| backward_task(o, grad, task * ROWS_PER_TASK, dx, dw))
-        .collect();
-    let mut d_weight = vec![0.0f32; i * h];
-    let mut d_bias = vec![0.0f32; h];
-    for (dwt, db) in partials {
-        d_weight.iter_mut().zip(dwt).for_each(|(s, p)| *s += p);
-        d_bias.iter_mut().zip(db).for_each(|(s, p)| *s += p);
-    }
+        .unzip();
     Grads {
         dx,
         dw,
-        d_weight,
-        d_bias,
+        d_weight: sum_in_order(d_weights, i * h),
+        d_bias: sum_in_order(d_biases, h),
     }
 }
 
