@@ -12,6 +12,9 @@ Rust benchmark once (which reports its own median); the medians over rounds of b
 ratio (burn / PyTorch: below 1 means burn is faster) are printed for a training step and for
 inference. PyTorch timings vary between runs, hence the alternation and the medians.
 
+--context-steps C gives every window C steps of input before it that the LSTM runs over
+(aoifusion's `--context-steps`, default 40 there, 0 here: the issue's shapes).
+
 --pooled applies the anchor encoder's second (linear) layer after the weighted mean over
 anchors, as crates/nn does (the same function); without it the reference encodes every anchor
 fully, as a direct transcription of the paper would.
@@ -53,7 +56,7 @@ class AoiFusionNet(nn.Module):
         self.pooled = pooled
         self.register_buffer("s", torch.tensor([0.5, 0.5, 0.3]))
 
-    def forward(self, imu, rng, rate, aoi, mask, avail):
+    def forward(self, imu, rng, rate, aoi, mask, avail, context=0):
         b, t, a = rng.shape
         h_imu = self.imu_encoder(imu)
         lam = nn.functional.softplus(self.lambda_raw) + 1.0
@@ -75,6 +78,8 @@ class AoiFusionNet(nn.Module):
         q_prior = torch.full_like(q, 0.6)
         z = torch.cat([h_imu, h_uwb, q, q_prior], dim=-1)
         h_rnn, _ = self.lstm(z)
+        # the gate and the head only for the window steps, after the context steps
+        h_rnn, h_imu, h_uwb, q, q_raw = (x[:, context:] for x in (h_rnn, h_imu, h_uwb, q, q_raw))
         alpha = torch.sigmoid(self.gate(torch.cat([h_imu, h_uwb, q], dim=-1)))
         alpha = torch.where(q_raw < 1e-6, alpha.clamp_min(self.alpha_min), alpha)
         h_att = h_imu * alpha + h_uwb * (1.0 - alpha)
@@ -112,7 +117,9 @@ def composite_loss(dp, target):
     return inc + 0.1 * cum + 0.1 * huber(end, 1.0).mean()
 
 
-def batch(b, t, a):
+def batch(b, t, a, context=0):
+    target = torch.randn(b, t, 3) * 0.1
+    t += context
     mask = (torch.rand(b, t, a) < 0.6).float()
     aoi = torch.zeros(b, t, a)
     age = torch.full((b, a), 50.0)
@@ -126,7 +133,7 @@ def batch(b, t, a):
         aoi,
         mask,
         torch.ones(b, t, a),
-        torch.randn(b, t, 3) * 0.1,
+        target,
     )
 
 
@@ -141,7 +148,8 @@ def time_torch(args, train):
         opt = torch.optim.AdamW(model.parameters(), lr=3e-4, weight_decay=1e-4)
     times = []
     for k in range(2 + args.repeat):
-        imu, rng, rate, aoi, mask, avail, target = batch(args.batch, args.window, args.anchors)
+        imu, rng, rate, aoi, mask, avail, target = batch(
+            args.batch, args.window, args.anchors, 0 if bilstm else args.context_steps)
         pos = torch.randn(args.batch, args.window, 3)
         start = time.perf_counter()
         if train and bilstm:
@@ -153,14 +161,14 @@ def time_torch(args, train):
             with torch.no_grad():
                 model(imu, pos)
         elif train:
-            dp, _ = model(imu, rng, rate, aoi, mask, avail)
+            dp, _ = model(imu, rng, rate, aoi, mask, avail, args.context_steps)
             loss = composite_loss(dp, target)
             opt.zero_grad()
             loss.backward()
             opt.step()
         else:
             with torch.no_grad():
-                model(imu, rng, rate, aoi, mask, avail)
+                model(imu, rng, rate, aoi, mask, avail, args.context_steps)
         if k >= 2:
             times.append(time.perf_counter() - start)
     return statistics.median(times)
@@ -170,7 +178,8 @@ def time_burn(args, target):
     out = subprocess.run(
         [args.bin, "bench", target, "--net", args.net, "--batch", str(args.batch),
          "--window", str(args.window), "--anchors", str(args.anchors),
-         "--hidden", str(args.hidden), "--repeat", str(args.repeat)],
+         "--hidden", str(args.hidden), "--repeat", str(args.repeat),
+         "--context-steps", str(0 if args.net == "lc-bilstm" else args.context_steps)],
         check=True, capture_output=True, text=True,
         env={"RAYON_NUM_THREADS": str(args.threads), "PATH": "/usr/bin:/bin"},
     ).stdout
@@ -189,13 +198,16 @@ def main():
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--pooled", action="store_true")
+    p.add_argument("--context-steps", type=int, default=0,
+                   help="aoi-fusionnet: steps the LSTM runs over before each window (0: the "
+                        "paper's windows; aoifusion's default is 40)")
     p.add_argument("--bin", default="target/release/aoifusion")
     args = p.parse_args()
     if args.hidden is None:
         args.hidden = 512 if args.net == "lc-bilstm" else 128
     torch.set_num_threads(args.threads)
     print(f"{args.net}: torch {torch.__version__}, {args.threads} threads, batch {args.batch}, "
-          f"window {args.window}, anchors {args.anchors}, hidden {args.hidden}, "
+          f"window {args.window}, context {args.context_steps}, anchors {args.anchors}, hidden {args.hidden}, "
           f"{'pooled' if args.pooled else 'per-anchor'} anchor encoder in the reference")
     for what, train in (("train-step", True), ("infer", False)):
         tt, tb = [], []

@@ -122,6 +122,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                     window: eval.window,
                     anchors,
                     hidden,
+                    context: eval.context_steps,
                 },
                 repeat,
             )
@@ -419,6 +420,7 @@ fn train_config(eval: &EvalArgs, seed: u64) -> Result<aoifusion_nn::training::Tr
         stride: eval.stride,
         batch: eval.batch,
         max_epochs: eval.epochs,
+        context_steps: eval.context_steps,
         seed,
         ..Default::default()
     })
@@ -567,6 +569,7 @@ fn reproduce(seed: u64, methods: Option<Vec<String>>, quick: bool, out: &Path) -
         passes: 1,
         epochs: aoifusion_nn::training::DEFAULT_MAX_EPOCHS,
         stride: 20,
+        context_steps: aoifusion_nn::training::DEFAULT_CONTEXT_STEPS,
         batch: 64,
         train_rides: None,
         ride_speed_spread: 0.1,

@@ -361,6 +361,11 @@ struct EvalArgs {
     /// aoi-fusionnet: stride between training windows, steps.
     #[arg(long, default_value_t = 20)]
     stride: usize,
+    /// aoi-fusionnet(-dgan): steps of sensor input the LSTM runs over before each window
+    /// (training and inference; our addition, docs/aoi-fusionnet.md). 0: the paper's windows,
+    /// each from a zero state.
+    #[arg(long, default_value_t = aoifusion_nn::training::DEFAULT_CONTEXT_STEPS)]
+    context_steps: usize,
     /// aoi-fusionnet: mini-batch size.
     #[arg(long, default_value_t = 64)]
     batch: usize,

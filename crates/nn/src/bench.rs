@@ -22,6 +22,8 @@ pub struct BenchShape {
     pub anchors: usize,
     /// Hidden size H.
     pub hidden: usize,
+    /// Context steps C before each window (inputs of C + T steps, targets of T).
+    pub context: usize,
 }
 
 impl Default for BenchShape {
@@ -31,13 +33,15 @@ impl Default for BenchShape {
             window: 200,
             anchors: 6,
             hidden: 128,
+            context: 0,
         }
     }
 }
 
 /// A synthetic batch: random acceleration, ranges and targets, a sparse mask with its AoI.
 pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
-    let (b, t, a) = (s.batch, s.window, s.anchors);
+    let (b, a) = (s.batch, s.anchors);
+    let t = s.window + s.context;
     let mut mask = vec![0.0f32; b * t * a];
     let mut aoi = vec![0.0f32; b * t * a];
     for bi in 0..b {
@@ -58,6 +62,7 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
     }
     let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, t, c]), device);
     Batch {
+        context: s.context,
         imu: Tensor::random([b, t, 3], Distribution::Normal(0.0, 0.5), device),
         range: Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device),
         rate: Tensor::random([b, t, a], Distribution::Normal(0.0, 1.0), device),
@@ -65,7 +70,7 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
         avail: Tensor::ones([b, t, a], device),
         mask: t3(mask, a),
         uwb_pos: Tensor::random([b, t, 3], Distribution::Normal(0.0, 1.0), device),
-        target: Tensor::random([b, t, 3], Distribution::Normal(0.0, 0.1), device),
+        target: Tensor::random([b, s.window, 3], Distribution::Normal(0.0, 0.1), device),
     }
 }
 

@@ -61,6 +61,7 @@ impl BiLstmConfig {
             patience: 30,
             loss: crate::training::LossKind::Wmse(VERTICAL_WEIGHTED),
             weight_average_decay: 0.0, // the paper's baseline keeps its raw weights
+            context_steps: 0,          // and its windows
             seed,
             ..Default::default()
         }
@@ -109,7 +110,9 @@ impl LcBiLstm {
 
 impl WindowNet for LcBiLstm {
     fn increments(&self, b: &Batch) -> (Tensor<3>, Option<Tensor<3>>) {
-        (self.forward(b.imu.clone(), b.uwb_pos.clone()), None)
+        let dp = self.forward(b.imu.clone(), b.uwb_pos.clone());
+        let t = dp.dims()[1] - b.context;
+        (dp.narrow(1, b.context, t), None)
     }
 }
 

@@ -4,7 +4,9 @@
 //! A window starting at grid step t0 holds the inputs of steps t0+1 ..= t0+T and the target
 //! increments dp_k = p(t0+k+1) - p(t0+k), k = 0..T: the increment into step t0+k+1 is
 //! predicted from data known at that step (causal), and the trajectory is the true p(t0)
-//! plus the cumulative sum.
+//! plus the cumulative sum. With C context steps (`Normalization::context_steps`) the
+//! inputs of steps t0+1-C ..= t0 come first: the network runs over them, so that its state
+//! at the window's first step has seen the recent past, and predicts nothing for them.
 
 use std::collections::HashMap;
 use std::ops::Range;
@@ -46,6 +48,11 @@ pub struct Normalization {
     /// Baseline of the held range rate, grid steps (1 in folders written before it existed).
     #[serde(default = "one_step")]
     pub range_rate_baseline_steps: usize,
+    /// Context steps: the network runs over this many steps of sensor input before each
+    /// window's first step and predicts no increments for them (0 in folders written before
+    /// it existed).
+    #[serde(default)]
+    pub context_steps: usize,
 }
 
 /// Serde default of fields added after model folders existed: one step.
@@ -225,6 +232,7 @@ impl Normalization {
             uwb_std_m: uwb_std,
             range_rate_std_m: rate_std,
             range_rate_baseline_steps: rate_baseline_steps.max(1),
+            context_steps: 0,
         })
     }
 
@@ -251,9 +259,12 @@ impl Normalization {
     }
 }
 
-/// One batch: inputs `[batch, time, ...]` and, for training, target increments.
+/// One batch: inputs `[batch, C + T, ...]` (C context steps, then the T window steps) and,
+/// for training, the target increments of the window steps.
 #[derive(Debug, Clone)]
 pub struct Batch {
+    /// Context steps C before each window's first step (inputs only, no targets).
+    pub context: usize,
     /// Gravity-compensated acceleration, local frame, m/s^2: `[B, T, 3]`.
     pub imu: Tensor<3>,
     /// Normalized held range (0 where no value is held yet): `[B, T, A]`.
@@ -269,7 +280,8 @@ pub struct Batch {
     pub avail: Tensor<3>,
     /// Held UWB-only fix, standardized per axis (0 before the first fix): `[B, T, 3]`.
     pub uwb_pos: Tensor<3>,
-    /// Target increments, m: `[B, T, 3]` (zeros where unknown at inference).
+    /// Target increments of the window steps, m: `[B, T, 3]` (zeros where unknown at
+    /// inference).
     pub target: Tensor<3>,
 }
 
@@ -291,9 +303,19 @@ pub fn window_starts(
     out
 }
 
+/// The context steps a batch of windows starting at `starts` gets: the normalization's,
+/// or fewer where a window starts too close to its grid's start to have them all.
+pub fn batch_context(norm: &Normalization, starts: &[(&Part, usize)]) -> usize {
+    starts
+        .iter()
+        .map(|&(_, t0)| t0 + 1)
+        .fold(norm.context_steps, usize::min)
+}
+
 /// Builds a batch of windows of length `t` starting at the steps `starts` of their parts'
-/// grids (inputs from steps t0+1 ..). Steps past a grid's end are padded with its last step
-/// (only for inference).
+/// grids: the inputs of [`batch_context`] steps before t0+1 and of steps t0+1 ..= t0+t, the
+/// targets of the latter. Steps past a grid's end are padded with its last step (only for
+/// inference).
 pub fn make_batch(
     starts: &[(&Part, usize)],
     norm: &Normalization,
@@ -315,14 +337,16 @@ pub fn make_batch_with(
     let na = norm.anchor_ids.len();
     let baseline = norm.range_rate_baseline_steps;
     let b = starts.len();
-    let mut uwb = Vec::with_capacity(b * t * 3);
-    let mut rate = Vec::with_capacity(b * t * na);
+    let context = batch_context(norm, starts);
+    let steps = context + t;
+    let mut uwb = Vec::with_capacity(b * steps * 3);
+    let mut rate = Vec::with_capacity(b * steps * na);
     let (mut imu, mut range, mut aoi, mut mask, mut avail, mut target) = (
-        Vec::with_capacity(b * t * 3),
-        Vec::with_capacity(b * t * na),
-        Vec::with_capacity(b * t * na),
-        Vec::with_capacity(b * t * na),
-        Vec::with_capacity(b * t * na),
+        Vec::with_capacity(b * steps * 3),
+        Vec::with_capacity(b * steps * na),
+        Vec::with_capacity(b * steps * na),
+        Vec::with_capacity(b * steps * na),
+        Vec::with_capacity(b * steps * na),
         Vec::with_capacity(b * t * 3),
     );
     for (w, &(part, t0)) in starts.iter().enumerate() {
@@ -330,8 +354,9 @@ pub fn make_batch_with(
         let over = overrides.get(w).and_then(|o| o.as_ref());
         let imu_steps = grid.imu.as_ref().expect("checked by Normalization::check");
         let n = grid.len();
-        for k in 0..t {
-            let s = (t0 + k + 1).min(n - 1);
+        // k counts from the first context step; batch_context keeps t0 + 1 >= context
+        for k in 0..steps {
+            let s = (t0 + k + 1 - context).min(n - 1);
             let a = imu_steps[s].acc_n_mps2;
             imu.extend([a.x as f32, a.y as f32, a.z as f32]);
             match part.uwb_fix_m.get(s).copied().flatten() {
@@ -365,6 +390,9 @@ pub fn make_batch_with(
                 mask.push(if grid.mask[s][j] { 1.0 } else { 0.0 });
                 avail.push(if held { 1.0 } else { 0.0 });
             }
+            let Some(k) = k.checked_sub(context) else {
+                continue; // a context step: no target
+            };
             let dp = match (
                 grid.truth_m.get(t0 + k + 1).copied().flatten(),
                 grid.truth_m.get(t0 + k).copied().flatten(),
@@ -375,15 +403,18 @@ pub fn make_batch_with(
             target.extend([dp.x as f32, dp.y as f32, dp.z as f32]);
         }
     }
-    let t3 = |v: Vec<f32>, c: usize| Tensor::<3>::from_data(TensorData::new(v, [b, t, c]), device);
+    let t3 = |v: Vec<f32>, c: usize, len: usize| {
+        Tensor::<3>::from_data(TensorData::new(v, [b, len, c]), device)
+    };
     Batch {
-        imu: t3(imu, 3),
-        range: t3(range, na),
-        rate: t3(rate, na),
-        aoi: t3(aoi, na),
-        mask: t3(mask, na),
-        avail: t3(avail, na),
-        uwb_pos: t3(uwb, 3),
-        target: t3(target, 3),
+        context,
+        imu: t3(imu, 3, steps),
+        range: t3(range, na, steps),
+        rate: t3(rate, na, steps),
+        aoi: t3(aoi, na, steps),
+        mask: t3(mask, na, steps),
+        avail: t3(avail, na, steps),
+        uwb_pos: t3(uwb, 3, steps),
+        target: t3(target, 3, t),
     }
 }

@@ -22,8 +22,8 @@ pub struct Prediction {
     pub alpha: Vec<Option<f64>>,
 }
 
-/// Predicts over `segment`: windows of `window` steps tiled from its start (the LSTM state is
-/// reset per window, as in training), positions chained from the reference at the segment's
+/// Predicts over `segment`: windows of `window` steps tiled from its start (each from a zero
+/// LSTM state before its context steps, as in training), positions chained from the reference at the segment's
 /// first step (or the origin when it has none).
 pub fn predict<N: WindowNet>(
     model: &N,
@@ -60,21 +60,44 @@ pub fn predict<N: WindowNet>(
     let starts: Vec<usize> = (segment.start..segment.end)
         .step_by(window.max(1))
         .collect();
-    let part = Part {
-        grid,
-        uwb_fix_m,
-        steps: segment.clone(),
-    };
-    let items: Vec<(&Part, usize)> = starts.iter().map(|&t0| (&part, t0)).collect();
-    let batch = make_batch(&items, norm, window, &device);
-    let (dp, alpha_t) = model.increments(&batch);
     let to_vec = |t: Tensor<3>| {
         t.into_data()
             .try_to_vec::<f32>()
             .map_err(|e| NnError::Input(format!("{e:?}")))
     };
-    let dp = to_vec(dp)?;
-    let al = alpha_t.map(to_vec).transpose()?;
+    let part = Part {
+        grid,
+        uwb_fix_m,
+        steps: segment.clone(),
+    };
+    // windows with all their context steps run as one batch; one too close to the grid's
+    // start for them (at most the first few) runs alone with the context it has
+    let (full, short): (Vec<_>, Vec<_>) = starts
+        .iter()
+        .copied()
+        .enumerate()
+        .partition(|&(_, t0)| t0 + 1 >= norm.context_steps);
+    let groups = std::iter::once(full).chain(short.into_iter().map(|w| vec![w]));
+    let mut dp = vec![0.0f32; starts.len() * window * 3];
+    let mut al = vec![f32::NAN; starts.len() * window];
+    let mut has_alpha = false;
+    for group in groups.filter(|g| !g.is_empty()) {
+        let items: Vec<(&Part, usize)> = group.iter().map(|&(_, t0)| (&part, t0)).collect();
+        let batch = make_batch(&items, norm, window, &device);
+        let (dp_g, alpha_g) = model.increments(&batch);
+        let dp_g = to_vec(dp_g)?;
+        let al_g = alpha_g.map(to_vec).transpose()?;
+        for (j, &(w, _)) in group.iter().enumerate() {
+            dp[w * window * 3..(w + 1) * window * 3]
+                .copy_from_slice(&dp_g[j * window * 3..(j + 1) * window * 3]);
+            if let Some(al_g) = &al_g {
+                has_alpha = true;
+                al[w * window..(w + 1) * window]
+                    .copy_from_slice(&al_g[j * window..(j + 1) * window]);
+            }
+        }
+    }
+    let al = has_alpha.then_some(al);
     let mut p = grid.truth_m[segment.start].unwrap_or_else(Vec3::zeros);
     pos[segment.start] = Some(p);
     for (w, &t0) in starts.iter().enumerate() {

@@ -245,6 +245,22 @@ impl AoiFusionNet {
         mask: Tensor<3>,
         avail: Tensor<3>,
     ) -> Output {
+        self.forward_after_context(0, imu, range, rate, aoi, mask, avail)
+    }
+
+    /// [`AoiFusionNet::forward`] over `[B, C + T, ...]` inputs whose first `context` (C)
+    /// steps only run the encoders and the LSTM: outputs `[B, T, ...]` for the steps after them.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_after_context(
+        &self,
+        context: usize,
+        imu: Tensor<3>,
+        range: Tensor<3>,
+        rate: Tensor<3>,
+        aoi: Tensor<3>,
+        mask: Tensor<3>,
+        avail: Tensor<3>,
+    ) -> Output {
         let [b, t, a] = range.dims();
         let device = range.device();
         let h_imu = self.imu_encoder.forward(imu); // [B, T, H]
@@ -276,7 +292,11 @@ impl AoiFusionNet {
         let q = (q_raw.clone() + weight.mean_dim(2)) * 0.5;
         let q_prior = Tensor::<3>::ones([b, t, 1], &device) * self.q_prior;
         let z = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q.clone(), q_prior], 2); // [B, T, 2H + 2]
-        let h_rnn = self.lstm.forward(z); // [B, T, H]
+        let h_rnn = self.lstm.forward(z); // [B, C + T, H]
+                                          // the gate and the head only for the window steps
+        let window = |x: Tensor<3>| x.narrow(1, context, t - context);
+        let (h_rnn, h_imu, h_uwb) = (window(h_rnn), window(h_imu), window(h_uwb));
+        let (q, q_raw, t) = (window(q), window(q_raw), t - context);
         let alpha = if self.use_gate {
             let g = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q], 2);
             let alpha = sigmoid(self.gate.forward(g)); // [B, T, 1]

@@ -62,7 +62,16 @@ pub struct TrainConfig {
     /// raw weights (and is what configs written before it existed did).
     #[serde(default)]
     pub weight_average_decay: f64,
+    /// Context steps before every window (default [`DEFAULT_CONTEXT_STEPS`] for AoI-FusionNet;
+    /// 0, the paper's windows, for LC-Bi-LSTM and in configs written before it existed):
+    /// windows start from an LSTM state that has run over them ([`crate::data`]).
+    #[serde(default)]
+    pub context_steps: usize,
 }
+
+/// Default context steps before a window (2 s at 20 Hz): from a zero LSTM state a window's
+/// first second held its largest errors (docs/aoi-fusionnet.md).
+pub const DEFAULT_CONTEXT_STEPS: usize = 40;
 
 /// Default most epochs: an epoch of the default scenario (6 training rides) takes about 4.4 s
 /// on 2 cores, so that a run with every method fits in 15 minutes there.
@@ -99,6 +108,7 @@ impl Default for TrainConfig {
             cosine_decay: true,
             range_rate_baseline_steps: RANGE_RATE_BASELINE_STEPS,
             weight_average_decay: WEIGHT_AVERAGE_DECAY,
+            context_steps: DEFAULT_CONTEXT_STEPS,
         }
     }
 }
@@ -122,7 +132,8 @@ pub struct EpochLog {
 
 /// A network trained by [`train`]: windows in, increments out.
 pub trait WindowNet: Module {
-    /// Predicted increments `[B, T, 3]`, m, and the IMU gate weight `[B, T, 1]` if it has one.
+    /// Predicted increments of the window steps `[B, T, 3]`, m, and the IMU gate weight
+    /// `[B, T, 1]` if it has one (none for the batch's context steps).
     fn increments(&self, batch: &Batch) -> (Tensor<3>, Option<Tensor<3>>);
 }
 
@@ -140,7 +151,8 @@ pub trait NetConfig: Clone + Serialize + serde::de::DeserializeOwned {
 
 impl WindowNet for AoiFusionNet {
     fn increments(&self, b: &Batch) -> (Tensor<3>, Option<Tensor<3>>) {
-        let out = self.forward(
+        let out = self.forward_after_context(
+            b.context,
             b.imu.clone(),
             b.range.clone(),
             b.rate.clone(),
@@ -299,9 +311,17 @@ impl<'a> TrainingData<'a> {
     }
 }
 
+/// Window starts in a part every `stride` steps that have all `context` steps before them.
+fn windows_with_context(p: &Part, window: usize, stride: usize, context: usize) -> Vec<usize> {
+    window_starts(p.grid, p.steps.clone(), window, stride)
+        .into_iter()
+        .filter(|&t0| t0 + 1 >= context)
+        .collect()
+}
+
 /// Validation windows of a part: every quarter window.
-fn validation_windows<'b, 'a>(p: &'b Part<'a>, window: usize) -> Vec<(&'b Part<'a>, usize)> {
-    window_starts(p.grid, p.steps.clone(), window, (window / 4).max(1))
+fn validation_windows<'b, 'a>(p: &'b Part<'a>, cfg: &TrainConfig) -> Vec<(&'b Part<'a>, usize)> {
+    windows_with_context(p, cfg.window, (cfg.window / 4).max(1), cfg.context_steps)
         .into_iter()
         .map(|t0| (p, t0))
         .collect()
@@ -314,21 +334,24 @@ pub fn train<C: NetConfig>(
     cfg: &TrainConfig,
     progress: bool,
 ) -> Result<Trained<C>, NnError> {
-    let norm = Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?;
+    let norm = Normalization {
+        context_steps: cfg.context_steps,
+        ..Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?
+    };
     // (part index, window start)
     let train_starts: Vec<(usize, usize)> = data
         .train
         .iter()
         .enumerate()
         .flat_map(|(i, p)| {
-            window_starts(p.grid, p.steps.clone(), cfg.window, cfg.stride)
+            windows_with_context(p, cfg.window, cfg.stride, cfg.context_steps)
                 .into_iter()
                 .map(move |t0| (i, t0))
         })
         .collect();
     let (vpart, vgrid, vsteps) = (&data.val, data.val.grid, data.val.steps.clone());
     norm.check(vgrid)?;
-    let mut val_starts = validation_windows(vpart, cfg.window);
+    let mut val_starts = validation_windows(vpart, cfg);
     if train_starts.is_empty() {
         return Err(NnError::Input(format!(
             "the training parts ({} steps) hold no window of {} steps with a reference",
@@ -350,7 +373,7 @@ pub fn train<C: NetConfig>(
     }
     for p in &data.extra_val {
         norm.check(p.grid)?;
-        val_starts.extend(validation_windows(p, cfg.window));
+        val_starts.extend(validation_windows(p, cfg));
     }
     let mcfg = model_config.fitted(&norm);
     let device = crate::device::compute_device().autodiff();

@@ -12,6 +12,7 @@ use burn::prelude::*;
 fn moved(b: &Batch, device: &Device) -> Batch {
     let m = |t: &Tensor<3>| t.clone().to_device(device);
     Batch {
+        context: b.context,
         imu: m(&b.imu),
         range: m(&b.range),
         rate: m(&b.rate),

@@ -1,10 +1,11 @@
 //! Model properties: shapes, masking, AoI decay, the alpha_min constraint, save-load round
-//! trip, and a tiny training run whose validation loss falls.
+//! trip, context steps, and a tiny training run whose validation loss falls.
 
 use aoifusion_eval::pipeline::{prepare, PipelineConfig};
+use aoifusion_nn::data::{make_batch, Normalization, Part};
 use aoifusion_nn::inference::predict;
 use aoifusion_nn::model::ModelConfig;
-use aoifusion_nn::training::{load, save, train, TrainConfig, TrainingData};
+use aoifusion_nn::training::{load, save, train, TrainConfig, TrainingData, WindowNet};
 use burn::prelude::*;
 use burn::tensor::{Distribution, TensorData};
 
@@ -180,4 +181,75 @@ fn anchor_pooling_after_the_hidden_layer_equals_pooling_the_encodings() {
     let pooled = mlp.weighted_mean(x, w);
     let diff = (direct - pooled).abs().max().into_scalar::<f32>();
     assert!(diff < 1e-5, "{diff}");
+}
+
+#[test]
+fn context_steps_are_the_inputs_before_a_window_and_carry_no_targets() {
+    let device = aoifusion_nn::device::compute_device();
+    let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let rec = aoifusion_sim::simulate(&scenario, 3).unwrap();
+    let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let part = Part {
+        grid: &prep.grid,
+        uwb_fix_m: &prep.uwb.estimate.pos_m,
+        steps: 0..prep.grid.len(),
+    };
+    let plain = Normalization::fit(std::slice::from_ref(&part), 20).unwrap();
+    let norm = Normalization {
+        context_steps: 10,
+        ..plain.clone()
+    };
+    let (t0, t) = (300, 30);
+    let with = make_batch(&[(&part, t0)], &norm, t, &device);
+    let earlier = make_batch(&[(&part, t0 - 10)], &plain, t + 10, &device);
+    let alone = make_batch(&[(&part, t0)], &plain, t, &device);
+    assert_eq!((with.context, alone.context), (10, 0));
+    // the inputs are those of the T + C steps from t0 + 1 - C, the targets the window's
+    for (a, b) in [
+        (&with.imu, &earlier.imu),
+        (&with.range, &earlier.range),
+        (&with.rate, &earlier.rate),
+        (&with.aoi, &earlier.aoi),
+        (&with.mask, &earlier.mask),
+        (&with.avail, &earlier.avail),
+    ] {
+        assert_eq!(to_vec(a.clone()), to_vec(b.clone()));
+    }
+    assert_eq!(to_vec(with.target.clone()), to_vec(alone.target.clone()));
+    // a window too close to the grid's start gets the context there is, and so does its batch
+    let near = make_batch(&[(&part, t0), (&part, 4)], &norm, t, &device);
+    assert_eq!(near.context, 5);
+    // the network predicts the window's steps only, as it does for them without cutting off
+    // its outputs for the context steps, and the context changes them
+    let model = small(rec.anchors.len()).init(&device);
+    let (window, alpha) = model.increments(&with);
+    assert_eq!(window.dims(), [1, t, 3]);
+    assert_eq!(alpha.unwrap().dims(), [1, t, 1]);
+    let all = model.forward(
+        with.imu.clone(),
+        with.range.clone(),
+        with.rate.clone(),
+        with.aoi.clone(),
+        with.mask.clone(),
+        with.avail.clone(),
+    );
+    let diff = (window.clone() - all.dp.narrow(1, 10, t))
+        .abs()
+        .max()
+        .into_scalar::<f32>();
+    assert!(diff < 1e-6, "{diff}");
+    let (from_zero, _) = model.increments(&alone);
+    assert_ne!(to_vec(window), to_vec(from_zero));
+    // a prediction from the grid's start (first window short of context) places every
+    // window's increments where a prediction of the later windows alone does
+    let fixes = &prep.uwb.estimate.pos_m;
+    let whole = predict(&model, &norm, &prep.grid, fixes, 0..120, 40, "m").unwrap();
+    let later = predict(&model, &norm, &prep.grid, fixes, 40..120, 40, "m").unwrap();
+    let inc = |p: &[Option<aoifusion_core::Vec3>], k: usize| p[k + 1].unwrap() - p[k].unwrap();
+    for k in 40..119 {
+        let d = inc(&whole.estimate.pos_m, k) - inc(&later.estimate.pos_m, k);
+        assert!(d.norm() < 1e-9, "step {k}: {d}");
+        assert_eq!(whole.alpha[k + 1], later.alpha[k + 1]);
+    }
+    assert!(whole.estimate.pos_m[1..120].iter().all(Option::is_some));
 }
