@@ -136,7 +136,9 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             out,
             eval,
         } => predict_command(&model, &recording, &out, &eval),
-        Command::Ablation { job } => ablation(&job.source, job.seed, &job.eval, &job.out),
+        Command::Ablation { job, variants } => {
+            ablation(&job.source, job.seed, &job.eval, &job.out, &variants)
+        }
         Command::AugmentAblation { job } => {
             crate::residual_models::augment_ablation(&job.source, job.seed, &job.eval, &job.out)
         }
@@ -1148,8 +1150,67 @@ fn predict_command(model: &Path, recording: &Path, out: &Path, eval: &EvalArgs) 
     Ok(())
 }
 
-fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
-    use aoifusion_nn::model::{AoiWeighting, ModelConfig};
+/// One row of the ablation: which parts of the model are on.
+struct AblationVariant {
+    label: &'static str,
+    gate: bool,
+    aoi: bool,
+    weighting: aoifusion_nn::model::AoiWeighting,
+    rate: bool,
+    context_steps: usize,
+}
+
+/// The ablation's variants: ATT x AoI, the literal weighting, and our two additions left out
+/// one at a time where the command line has them on (`--no-range-rate`, `--context-steps 0`).
+fn ablation_variants(rate: bool, context_steps: usize) -> Vec<AblationVariant> {
+    use aoifusion_nn::model::AoiWeighting::{Held, Literal};
+    let v = |label, gate, aoi, weighting, rate, context_steps| AblationVariant {
+        label,
+        gate,
+        aoi,
+        weighting,
+        rate,
+        context_steps,
+    };
+    let c = context_steps;
+    let mut out = vec![
+        v("att-aoi", true, true, Held, rate, c),
+        v("att-noaoi", true, false, Held, rate, c),
+        v("noatt-aoi", false, true, Held, rate, c),
+        v("noatt-noaoi", false, false, Held, rate, c),
+        v("att-aoi-literal", true, true, Literal, rate, c),
+    ];
+    if rate {
+        out.push(v("att-aoi-norate", true, true, Held, false, c));
+    }
+    if c > 0 {
+        out.push(v("att-aoi-nocontext", true, true, Held, rate, 0));
+    }
+    out
+}
+
+fn ablation(
+    source: &SourceArgs,
+    seed: u64,
+    eval: &EvalArgs,
+    out: &Path,
+    only: &[String],
+) -> Result<()> {
+    use aoifusion_nn::model::ModelConfig;
+    let mut variants = ablation_variants(!eval.no_range_rate, eval.context_steps);
+    if let Some(unknown) = only
+        .iter()
+        .find(|name| !variants.iter().any(|v| v.label == name.as_str()))
+    {
+        let known: Vec<&str> = variants.iter().map(|v| v.label).collect();
+        bail!(
+            "unknown ablation variant `{unknown}` (with these settings: {})",
+            known.join(", ")
+        );
+    }
+    if !only.is_empty() {
+        variants.retain(|v| only.iter().any(|name| name == v.label));
+    }
     let LearningSetup {
         rec,
         name,
@@ -1159,32 +1220,23 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         extra,
     } = learning_setup(source, seed, eval)?;
     let base = crate::learned::aoi_config(rec.anchors.len(), eval);
-    // (label, gate, AoI decay, weighting, range rate); the rate follows the command line
-    // (on unless --no-range-rate), and one more row shows the paper's inputs without it
-    let rate = base.use_range_rate;
-    let mut variants = vec![
-        ("att-aoi", true, true, AoiWeighting::Held, rate),
-        ("att-noaoi", true, false, AoiWeighting::Held, rate),
-        ("noatt-aoi", false, true, AoiWeighting::Held, rate),
-        ("noatt-noaoi", false, false, AoiWeighting::Held, rate),
-        ("att-aoi-literal", true, true, AoiWeighting::Literal, rate),
-    ];
-    if rate {
-        variants.push(("att-aoi-norate", true, true, AoiWeighting::Held, false));
-    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut md = format!("### Ablation on {name} (test segment; m)\n\n| ATT | AoI | weighting | range rate | protocol | RMSE | MAE | P95 | P99 |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut md = format!("### Ablation on {name} (test segment; m)\n\n| ATT | AoI | weighting | range rate | context steps | protocol | RMSE | MAE | P95 | P99 |\n|---|---|---|---|---|---|---|---|---|---|\n");
     let mut all = Vec::new();
-    for (label, gate, aoi, weighting, rate) in variants {
-        eprintln!("variant {label}");
+    for v in variants {
+        eprintln!("variant {}", v.label);
         let mcfg = ModelConfig {
-            use_gate: gate,
-            use_aoi_decay: aoi,
-            aoi_weighting: weighting,
-            use_range_rate: rate,
+            use_gate: v.gate,
+            use_aoi_decay: v.aoi,
+            aoi_weighting: v.weighting,
+            use_range_rate: v.rate,
             ..base
         };
-        let dir = out.join(label);
+        let tcfg = aoifusion_nn::training::TrainConfig {
+            context_steps: v.context_steps,
+            ..tcfg
+        };
+        let dir = out.join(v.label);
         std::fs::create_dir_all(&dir)?;
         let (est, _) = crate::learned::train_and_predict(
             &prep,
@@ -1199,18 +1251,19 @@ fn ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Resu
         for (row, _) in evaluate_all(&prep, &[est], &cfg) {
             let mark = |b: bool| if b { "yes" } else { "no" };
             md.push_str(&format!(
-                "| {} | {} | {:?} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
-                mark(gate),
-                mark(aoi),
-                weighting,
-                mark(rate),
+                "| {} | {} | {:?} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} |\n",
+                mark(v.gate),
+                mark(v.aoi),
+                v.weighting,
+                mark(v.rate),
+                v.context_steps,
                 row.protocol,
                 row.rmse_m,
                 row.mae_m,
                 row.p95_m,
                 row.p99_m
             ));
-            all.push(serde_json::json!({ "variant": label, "att": gate, "aoi": aoi, "weighting": format!("{weighting:?}"), "range_rate": rate, "row": row }));
+            all.push(serde_json::json!({ "variant": v.label, "att": v.gate, "aoi": v.aoi, "weighting": format!("{:?}", v.weighting), "range_rate": v.rate, "context_steps": v.context_steps, "row": row }));
         }
     }
     write_table(out, "ablation", &md, &all)

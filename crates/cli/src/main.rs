@@ -174,6 +174,10 @@ enum Command {
     Ablation {
         #[command(flatten)]
         job: LearnArgs,
+        /// Comma-separated variants to train (default: all of att-aoi, att-noaoi, noatt-aoi,
+        /// noatt-noaoi, att-aoi-literal, att-aoi-norate, att-aoi-nocontext).
+        #[arg(long, value_delimiter = ',')]
+        variants: Vec<String>,
     },
     /// The augmentation ablation: AoI-FusionNet trained without residual augmentation and
     /// with each generator (diffusion, WGAN-GP, CRMS-GAN), test segment in both protocols.

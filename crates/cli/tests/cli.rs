@@ -248,6 +248,25 @@ fn user_errors_are_clear() {
         "{}",
         text(&o)
     );
+    // an ablation variant that does not exist is named, with the ones that do, before any work
+    let o = aoifusion(&[
+        "ablation",
+        "--variants",
+        "att-aoi,no-lstm",
+        "--context-steps",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("unknown ablation variant `no-lstm`")
+            && err.contains("att-aoi-norate)")
+            && !err.contains("nocontext"),
+        "{}",
+        text(&o)
+    );
     assert!(!Path::new(&out).join("metrics.json").exists());
 }
 

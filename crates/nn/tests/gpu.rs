@@ -26,8 +26,8 @@ fn moved(b: &Batch, device: &Device) -> Batch {
 
 fn max_diff(a: Tensor<3>, b: Tensor<3>) -> f32 {
     let (a, b) = (
-        a.into_data().to_vec::<f32>().unwrap(),
-        b.into_data().to_vec::<f32>().unwrap(),
+        a.into_data().try_to_vec::<f32>().unwrap(),
+        b.into_data().try_to_vec::<f32>().unwrap(),
     );
     assert_eq!(a.len(), b.len());
     a.iter()
@@ -47,6 +47,7 @@ fn the_wgpu_backend_gives_the_cpus_increments_and_gates() {
         window: 16,
         anchors: 4,
         hidden: 8,
+        context: 4,
     };
     cpu.seed(3);
     let model = aoi_config(&s).build(&cpu);
