@@ -303,18 +303,18 @@ pub fn window_starts(
     out
 }
 
-/// The context steps a batch of windows starting at `starts` gets: the normalization's,
-/// or fewer where a window starts too close to its grid's start to have them all.
-pub fn batch_context(norm: &Normalization, starts: &[(&Part, usize)]) -> usize {
+/// The context steps a batch of windows starting at `starts` gets: `context`, or fewer where
+/// a window starts too close to its grid's start to have them all.
+pub fn batch_context(context: usize, starts: &[(&Part, usize)]) -> usize {
     starts
         .iter()
         .map(|&(_, t0)| t0 + 1)
-        .fold(norm.context_steps, usize::min)
+        .fold(context, usize::min)
 }
 
 /// Builds a batch of windows of length `t` starting at the steps `starts` of their parts'
-/// grids: the inputs of [`batch_context`] steps before t0+1 and of steps t0+1 ..= t0+t, the
-/// targets of the latter. Steps past a grid's end are padded with its last step (only for
+/// grids: the inputs of the normalization's context steps before t0+1 (or as many as every
+/// window has, [`batch_context`]) and of steps t0+1 ..= t0+t, the targets of the latter. Steps past a grid's end are padded with its last step (only for
 /// inference).
 pub fn make_batch(
     starts: &[(&Part, usize)],
@@ -322,22 +322,23 @@ pub fn make_batch(
     t: usize,
     device: &Device,
 ) -> Batch {
-    make_batch_with(starts, norm, t, device, &[])
+    make_batch_with(starts, norm, t, norm.context_steps, device, &[])
 }
 
-/// [`make_batch`] with replacement ranges for some windows (`overrides[i]` for window i;
-/// missing entries leave a window as measured).
+/// [`make_batch`] with at most `context` context steps and replacement ranges for some
+/// windows (`overrides[i]` for window i; missing entries leave a window as measured).
 pub fn make_batch_with(
     starts: &[(&Part, usize)],
     norm: &Normalization,
     t: usize,
+    context: usize,
     device: &Device,
     overrides: &[Option<RangeOverrides>],
 ) -> Batch {
     let na = norm.anchor_ids.len();
     let baseline = norm.range_rate_baseline_steps;
     let b = starts.len();
-    let context = batch_context(norm, starts);
+    let context = batch_context(context, starts);
     let steps = context + t;
     let mut uwb = Vec::with_capacity(b * steps * 3);
     let mut rate = Vec::with_capacity(b * steps * na);

@@ -12,7 +12,7 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
 use burn::store::ModuleRecord;
 use rand::seq::SliceRandom;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -62,9 +62,12 @@ pub struct TrainConfig {
     /// raw weights (and is what configs written before it existed did).
     #[serde(default)]
     pub weight_average_decay: f64,
-    /// Context steps before every window (default [`DEFAULT_CONTEXT_STEPS`] for AoI-FusionNet;
-    /// 0, the paper's windows, for LC-Bi-LSTM and in configs written before it existed):
-    /// windows start from an LSTM state that has run over them ([`crate::data`]).
+    /// Context steps before every window at inference and validation (default
+    /// [`DEFAULT_CONTEXT_STEPS`] for AoI-FusionNet; 0, the paper's windows, for LC-Bi-LSTM and
+    /// in configs written before it existed): windows start from an LSTM state that has run
+    /// over them ([`crate::data`]). Each training batch draws its own number of context steps,
+    /// uniform in 0 ..= this, so that the network also works with fewer (a window at a
+    /// recording's start has none).
     #[serde(default)]
     pub context_steps: usize,
 }
@@ -387,8 +390,10 @@ pub fn train<C: NetConfig>(
         .with_grad_clipping(Some(GradientClippingConfig::Norm(1.0)))
         .init();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    // its own stream, so that a run without augmentation shuffles exactly as before
+    // their own streams, so that a run without augmentation or context shuffles exactly as
+    // before
     let mut aug_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xA06_0000);
+    let mut context_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xC0_0000);
     let mut log = Vec::new();
     let mut best: Option<(f64, C::Net, usize)> = None;
     let mut average = (cfg.weight_average_decay > 0.0).then(|| model.valid());
@@ -414,7 +419,11 @@ pub fn train<C: NetConfig>(
                     .collect(),
                 None => Vec::new(),
             };
-            let batch = make_batch_with(&windows, &norm, cfg.window, &device, &overrides);
+            let context = match cfg.context_steps {
+                0 => 0,
+                c => context_rng.random_range(0..=c),
+            };
+            let batch = make_batch_with(&windows, &norm, cfg.window, context, &device, &overrides);
             let (dp, target) = forward_batch(&model, batch);
             let loss = loss(dp, target, cfg);
             sum += loss.clone().into_scalar::<f32>() as f64 * chunk.len() as f64;

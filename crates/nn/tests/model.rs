@@ -2,7 +2,7 @@
 //! trip, context steps, and a tiny training run whose validation loss falls.
 
 use aoifusion_eval::pipeline::{prepare, PipelineConfig};
-use aoifusion_nn::data::{make_batch, Normalization, Part};
+use aoifusion_nn::data::{make_batch, make_batch_with, Normalization, Part};
 use aoifusion_nn::inference::predict;
 use aoifusion_nn::model::ModelConfig;
 use aoifusion_nn::training::{load, save, train, TrainConfig, TrainingData, WindowNet};
@@ -219,6 +219,13 @@ fn context_steps_are_the_inputs_before_a_window_and_carry_no_targets() {
     // a window too close to the grid's start gets the context there is, and so does its batch
     let near = make_batch(&[(&part, t0), (&part, 4)], &norm, t, &device);
     assert_eq!(near.context, 5);
+    // fewer context steps (a training batch draws its number): the last ones of the window's
+    let fewer = make_batch_with(&[(&part, t0)], &norm, t, 3, &device, &[]);
+    assert_eq!(fewer.context, 3);
+    assert_eq!(
+        to_vec(fewer.imu.clone()),
+        to_vec(with.imu.clone().narrow(1, 7, t + 3))
+    );
     // the network predicts the window's steps only, as it does for them without cutting off
     // its outputs for the context steps, and the context changes them
     let model = small(rec.anchors.len()).init(&device);
