@@ -265,20 +265,21 @@ impl Normalization {
 pub struct Batch {
     /// Context steps C before each window's first step (inputs only, no targets).
     pub context: usize,
-    /// Gravity-compensated acceleration, local frame, m/s^2: `[B, T, 3]`.
+    /// Gravity-compensated acceleration, local frame, m/s^2: `[B, C + T, 3]`.
     pub imu: Tensor<3>,
-    /// Normalized held range (0 where no value is held yet): `[B, T, A]`.
+    /// Normalized held range (0 where no value is held yet): `[B, C + T, A]`.
     pub range: Tensor<3>,
     /// Held range rate over its training standard deviation, clipped to +-5 (0 before an
-    /// anchor's second range, and everywhere for models without the rate input): `[B, T, A]`.
+    /// anchor's second range, and everywhere for models without the rate input):
+    /// `[B, C + T, A]`.
     pub rate: Tensor<3>,
-    /// AoI in steps (clipped): `[B, T, A]`.
+    /// AoI in steps (clipped): `[B, C + T, A]`.
     pub aoi: Tensor<3>,
-    /// 1 where the anchor was ranged in the step: `[B, T, A]`.
+    /// 1 where the anchor was ranged in the step: `[B, C + T, A]`.
     pub mask: Tensor<3>,
-    /// 1 where a held value exists: `[B, T, A]`.
+    /// 1 where a held value exists: `[B, C + T, A]`.
     pub avail: Tensor<3>,
-    /// Held UWB-only fix, standardized per axis (0 before the first fix): `[B, T, 3]`.
+    /// Held UWB-only fix, standardized per axis (0 before the first fix): `[B, C + T, 3]`.
     pub uwb_pos: Tensor<3>,
     /// Target increments of the window steps, m: `[B, T, 3]` (zeros where unknown at
     /// inference).
@@ -314,8 +315,8 @@ pub fn batch_context(context: usize, starts: &[(&Part, usize)]) -> usize {
 
 /// Builds a batch of windows of length `t` starting at the steps `starts` of their parts'
 /// grids: the inputs of the normalization's context steps before t0+1 (or as many as every
-/// window has, [`batch_context`]) and of steps t0+1 ..= t0+t, the targets of the latter. Steps past a grid's end are padded with its last step (only for
-/// inference).
+/// window has, [`batch_context`]) and of steps t0+1 ..= t0+t, the targets of the latter.
+/// Steps past a grid's end are padded with its last step (only for inference).
 pub fn make_batch(
     starts: &[(&Part, usize)],
     norm: &Normalization,

@@ -23,8 +23,8 @@ pub struct Prediction {
 }
 
 /// Predicts over `segment`: windows of `window` steps tiled from its start (each from a zero
-/// LSTM state before its context steps, as in training), positions chained from the reference at the segment's
-/// first step (or the origin when it has none).
+/// LSTM state before its context steps, as in training), positions chained from the
+/// reference at the segment's first step (or the origin when it has none).
 pub fn predict<N: WindowNet>(
     model: &N,
     norm: &Normalization,

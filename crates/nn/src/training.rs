@@ -76,8 +76,9 @@ pub struct TrainConfig {
 /// first second held its largest errors (docs/aoi-fusionnet.md).
 pub const DEFAULT_CONTEXT_STEPS: usize = 40;
 
-/// Default most epochs: an epoch of the default scenario (6 training rides) takes about 4.4 s
-/// on 2 cores, so that a run with every method fits in 15 minutes there.
+/// Default most epochs: an epoch of the default scenario (6 training rides, context steps
+/// drawn up to 40) takes about 5.3 s on 2 cores, so that a run with every method fits in
+/// 15 minutes there.
 pub const DEFAULT_MAX_EPOCHS: usize = 150;
 
 /// Default decay of the weight average per optimizer step: a half-life of about 34 steps,
