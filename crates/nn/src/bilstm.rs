@@ -11,7 +11,7 @@ use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{Batch, Normalization};
+use crate::data::{window_steps, Batch, Normalization};
 use crate::model::FusedLstm;
 use crate::training::{NetConfig, WindowNet};
 
@@ -111,8 +111,7 @@ impl LcBiLstm {
 impl WindowNet for LcBiLstm {
     fn increments(&self, b: &Batch) -> (Tensor<3>, Option<Tensor<3>>) {
         let dp = self.forward(b.imu.clone(), b.uwb_pos.clone());
-        let t = dp.dims()[1] - b.context;
-        (dp.narrow(1, b.context, t), None)
+        (window_steps(dp, b.context), None)
     }
 }
 

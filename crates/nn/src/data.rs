@@ -304,6 +304,12 @@ pub fn window_starts(
     out
 }
 
+/// The window steps of a `[B, C + T, ...]` tensor: the T steps after its `context` (C) steps.
+pub fn window_steps(x: Tensor<3>, context: usize) -> Tensor<3> {
+    let steps = x.dims()[1];
+    x.narrow(1, context, steps - context)
+}
+
 /// The context steps a batch of windows starting at `starts` gets: `context`, or fewer where
 /// a window starts too close to its grid's start to have them all.
 pub fn batch_context(context: usize, starts: &[(&Part, usize)]) -> usize {

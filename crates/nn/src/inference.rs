@@ -79,8 +79,8 @@ pub fn predict<N: WindowNet>(
         .partition(|&(_, t0)| t0 + 1 >= norm.context_steps);
     let groups = std::iter::once(full).chain(short.into_iter().map(|w| vec![w]));
     let mut dp = vec![0.0f32; starts.len() * window * 3];
-    let mut al = vec![f32::NAN; starts.len() * window];
-    let mut has_alpha = false;
+    // the gate weights, for a network that has a gate
+    let mut al: Option<Vec<f32>> = None;
     for group in groups.filter(|g| !g.is_empty()) {
         let items: Vec<(&Part, usize)> = group.iter().map(|&(_, t0)| (&part, t0)).collect();
         let batch = make_batch(&items, norm, window, &device);
@@ -91,13 +91,12 @@ pub fn predict<N: WindowNet>(
             dp[w * window * 3..(w + 1) * window * 3]
                 .copy_from_slice(&dp_g[j * window * 3..(j + 1) * window * 3]);
             if let Some(al_g) = &al_g {
-                has_alpha = true;
-                al[w * window..(w + 1) * window]
+                al.get_or_insert_with(|| vec![f32::NAN; starts.len() * window])
+                    [w * window..(w + 1) * window]
                     .copy_from_slice(&al_g[j * window..(j + 1) * window]);
             }
         }
     }
-    let al = has_alpha.then_some(al);
     let mut p = grid.truth_m[segment.start].unwrap_or_else(Vec3::zeros);
     pos[segment.start] = Some(p);
     for (w, &t0) in starts.iter().enumerate() {

@@ -9,6 +9,7 @@ use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::Distribution;
 use serde::{Deserialize, Serialize};
 
+use crate::data::window_steps;
 use crate::fused_lstm::lstm_recurrence_on_any_backend;
 use crate::fused_pooling::relu_weighted_sum;
 
@@ -294,7 +295,7 @@ impl AoiFusionNet {
         let z = Tensor::cat(vec![h_imu.clone(), h_uwb.clone(), q.clone(), q_prior], 2); // [B, T, 2H + 2]
         let h_rnn = self.lstm.forward(z); // [B, C + T, H]
                                           // the gate and the head only for the window steps
-        let window = |x: Tensor<3>| x.narrow(1, context, t - context);
+        let window = |x: Tensor<3>| window_steps(x, context);
         let (h_rnn, h_imu, h_uwb) = (window(h_rnn), window(h_imu), window(h_uwb));
         let (q, q_raw, t) = (window(q), window(q_raw), t - context);
         let alpha = if self.use_gate {
