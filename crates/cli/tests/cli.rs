@@ -224,10 +224,11 @@ fn user_errors_are_clear() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(1));
+    // a typed flag: clap refuses the value as a usage error (exit code 2), with its reason
+    assert_eq!(o.status.code(), Some(2));
     assert!(
         String::from_utf8_lossy(&o.stderr)
-            .contains("--q-accel `fast` is neither `auto` nor a positive number"),
+            .contains("q_accel `fast` is neither `auto` nor a positive number"),
         "{}",
         text(&o)
     );
@@ -610,9 +611,9 @@ fn aoi_fusionnet_dgan_trains_with_augmentation_and_residual_models_compare() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(
-        text(&o).contains("unknown --augment `magic`"),
+        text(&o).contains("augmentation `magic` is not one of default, none, diffusion"),
         "{}",
         text(&o)
     );

@@ -40,6 +40,44 @@ impl Protocol {
     }
 }
 
+/// A protocol by name, as `--protocol` reads it (the window length comes from the settings).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProtocolName {
+    /// `absolute`.
+    Absolute,
+    /// `window-relative`.
+    WindowRelative,
+}
+
+impl ProtocolName {
+    /// Name used in outputs.
+    pub fn name(self) -> &'static str {
+        match self {
+            ProtocolName::Absolute => "absolute",
+            ProtocolName::WindowRelative => "window-relative",
+        }
+    }
+}
+
+impl std::fmt::Display for ProtocolName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for ProtocolName {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "absolute" => Ok(ProtocolName::Absolute),
+            "window-relative" => Ok(ProtocolName::WindowRelative),
+            other => Err(format!(
+                "protocol `{other}` is not one of absolute, window-relative"
+            )),
+        }
+    }
+}
+
 /// One evaluated step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepError {

@@ -21,6 +21,13 @@ pub enum ComputeDevice {
     Wgpu,
 }
 
+impl std::str::FromStr for ComputeDevice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s).map_err(|e| e.to_string())
+    }
+}
+
 impl ComputeDevice {
     /// Parses `cpu` or `wgpu`.
     pub fn parse(name: &str) -> Result<Self, NnError> {

@@ -36,6 +36,14 @@ pub enum GeneratorKind {
     CrmsGan,
 }
 
+impl std::str::FromStr for GeneratorKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::parse(s.trim())
+            .ok_or_else(|| format!("unknown generator `{s}` (diffusion, wgan-gp or crms-gan)"))
+    }
+}
+
 impl GeneratorKind {
     /// All generators, in report order.
     pub const ALL: [GeneratorKind; 3] = [Self::Diffusion, Self::WganGp, Self::CrmsGan];

@@ -1,5 +1,5 @@
-//! `residual-models` (the residual generators against held-out real residuals) and
-//! `augment-ablation` (AoI-FusionNet without augmentation and with each generator).
+//! `residual-models`: the residual generators trained on training residuals and compared with
+//! held-out real residuals (table, samples and two figures).
 
 use std::io::Write;
 use std::path::Path;
@@ -7,15 +7,15 @@ use std::path::Path;
 use anyhow::{bail, Context, Result};
 use aoifusion_eval::fidelity::{compare, ecdf, Fidelity};
 use aoifusion_eval::metrics::percentile;
-use aoifusion_eval::pipeline::evaluate_all;
 use aoifusion_eval::residuals::static_residuals;
 use aoifusion_nn::residual::augment::training_residuals;
 use aoifusion_nn::residual::context::{ResidualContext, ResidualSet};
 use aoifusion_nn::residual::{GeneratorKind, ResidualGenerator};
 
-use crate::commands::{learning_setup, write_table, LearningSetup};
-use crate::learned::{augment_settings, generator_config, train_and_predict, training_data};
-use crate::{EvalArgs, SourceArgs};
+use crate::config::RunConfig;
+use crate::learned::{generator_config, training_data};
+use crate::setup::{learning_setup, LearningSetup};
+use crate::source::Source;
 
 /// Share of each static file's samples (in file order) that trains the generators.
 pub const STATIC_TRAIN_SHARE: f64 = 0.8;
@@ -71,13 +71,13 @@ fn static_sets(dir: &Path) -> Result<(ResidualSet, ResidualSet, String)> {
 /// Training residuals (the training parts, extra rides included) and held-out residuals (the
 /// validation part) of a scenario or recording.
 fn run_sets(
-    source: &SourceArgs,
+    source: &Source,
     seed: u64,
-    eval: &EvalArgs,
+    cfg: &RunConfig,
 ) -> Result<(ResidualSet, ResidualSet, String)> {
     let LearningSetup {
         name, prep, extra, ..
-    } = learning_setup(source, seed, eval)?;
+    } = learning_setup(source, seed, cfg)?;
     let data = training_data(&prep, &extra);
     let train = training_residuals(&data.train);
     let held = ResidualSet::from_grid(&prep.grid, prep.split.val.clone());
@@ -86,32 +86,26 @@ fn run_sets(
 
 /// Trains each generator, samples it on the held-out contexts and compares: writes
 /// `fidelity.md`, `fidelity.json`, `residual_samples.csv` and the two figures into `out`.
+/// Returns the table.
 pub fn residual_models(
-    source: &SourceArgs,
+    source: &Source,
     static_dir: Option<&Path>,
     seed: u64,
-    generators: &[String],
-    eval: &EvalArgs,
+    kinds: &[GeneratorKind],
+    cfg: &RunConfig,
     out: &Path,
-) -> Result<()> {
-    let kinds = generators
-        .iter()
-        .map(|n| {
-            GeneratorKind::parse(n.trim()).with_context(|| {
-                format!("unknown generator `{n}` (diffusion, wgan-gp or crms-gan)")
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+) -> Result<String> {
+    cfg.validate()?;
     if kinds.is_empty() {
         bail!("--generators names no generator");
     }
-    let configs = kinds
+    let configs: Vec<_> = kinds
         .iter()
-        .map(|&k| generator_config(k, eval, seed))
-        .collect::<Result<Vec<_>>>()?;
+        .map(|&k| generator_config(k, cfg, seed))
+        .collect();
     let (train, held, label) = match static_dir {
         Some(dir) => static_sets(dir)?,
-        None => run_sets(source, seed, eval)?,
+        None => run_sets(source, seed, cfg)?,
     };
     if train.len() < 2 || held.is_empty() {
         bail!(
@@ -136,10 +130,9 @@ pub fn residual_models(
         samples.push(fake);
     }
     let md = write_tables(out, &label, &train, &rows)?;
-    write_samples(out, &held, &kinds, &samples)?;
-    write_figures(out, &label, real, &kinds, &samples, &rows)?;
-    print!("{md}");
-    Ok(())
+    write_samples(out, &held, kinds, &samples)?;
+    write_figures(out, &label, real, kinds, &samples, &rows)?;
+    Ok(md)
 }
 
 /// Writes `fidelity.md` and `fidelity.json`; returns the markdown table.
@@ -234,54 +227,4 @@ fn write_figures(
         aoifusion_report::figures::render(f, out)?;
     }
     Ok(())
-}
-
-/// Trains AoI-FusionNet without augmentation and with each generator on the same data and
-/// seed; writes `augment_ablation.md` / `.json` and one folder per variant into `out`.
-pub fn augment_ablation(source: &SourceArgs, seed: u64, eval: &EvalArgs, out: &Path) -> Result<()> {
-    let LearningSetup {
-        rec,
-        name,
-        cfg,
-        tcfg,
-        prep,
-        extra,
-    } = learning_setup(source, seed, eval)?;
-    let base = crate::learned::aoi_config(rec.anchors.len(), eval);
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut md = format!("### Augmentation ablation on {name} (test segment; m)\n\n| augmentation | protocol | RMSE | MAE | P50 | P95 | P99 | generator s | training s |\n|---|---|---|---|---|---|---|---|---|\n");
-    let mut all = Vec::new();
-    let variants = std::iter::once("none").chain(GeneratorKind::ALL.iter().map(|k| k.name()));
-    for variant in variants {
-        eprintln!("augmentation {variant}");
-        let augment = augment_settings(Some(variant), None, eval, seed)?;
-        let dir = out.join(variant);
-        std::fs::create_dir_all(&dir)?;
-        let (est, trained) = train_and_predict(
-            &prep,
-            &extra,
-            &tcfg,
-            base,
-            crate::learned::AOI_FUSIONNET,
-            &dir,
-            true,
-            augment.as_ref(),
-        )?;
-        let info = |k: &str| {
-            est.info
-                .iter()
-                .find(|(n, _)| n == k)
-                .map_or(String::from("-"), |(_, v)| v.clone())
-        };
-        let gen_s = info("generator_fit_s");
-        let train_s = trained.log.last().map_or(0.0, |l| l.elapsed_s);
-        for (row, _) in evaluate_all(&prep, std::slice::from_ref(&est), &cfg) {
-            md.push_str(&format!(
-                "| {variant} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {gen_s} | {train_s:.1} |\n",
-                row.protocol, row.rmse_m, row.mae_m, row.p50_m, row.p95_m, row.p99_m
-            ));
-            all.push(serde_json::json!({ "augmentation": variant, "row": row, "generator_fit_s": gen_s, "training_s": train_s, "best_epoch": trained.best_epoch }));
-        }
-    }
-    write_table(out, "augment_ablation", &md, &all)
 }

@@ -1,5 +1,5 @@
-//! The learned methods `aoi-fusionnet` and `lc-bilstm` inside `run`, `train`, `predict` and
-//! `ablation`.
+//! The learned methods (`aoi-fusionnet`, `aoi-fusionnet-dgan`, `lc-bilstm`): their settings,
+//! training data, extra rides, training, inference and gate weights.
 
 use std::io::Write;
 use std::path::Path;
@@ -9,6 +9,9 @@ use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::Prepared;
 use aoifusion_eval::pipeline::{prepare, PipelineConfig};
 use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
+
+use crate::config::{Augmentation, RunConfig};
+use crate::method::MethodId;
 use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::{predict, Prediction};
 use aoifusion_nn::model::ModelConfig;
@@ -18,61 +21,12 @@ use aoifusion_nn::training::{save, train, NetConfig, TrainConfig, Trained, Train
 use aoifusion_sim::Scenario;
 use rand::{Rng, SeedableRng};
 
-/// Method name of AoI-FusionNet.
-pub const AOI_FUSIONNET: &str = "aoi-fusionnet";
-/// Method name of LC-Bi-LSTM.
-pub const LC_BILSTM: &str = "lc-bilstm";
-/// Method name of AoI-FusionNet trained with residual augmentation.
-pub const AOI_FUSIONNET_DGAN: &str = "aoi-fusionnet-dgan";
-
-/// A learned method of `--methods`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Learned {
-    /// The paper's network.
-    AoiFusionNet,
-    /// The paper's loosely coupled Bi-LSTM baseline.
-    LcBiLstm,
-    /// AoI-FusionNet trained with residual augmentation (AoI-FusionNet-DGAN).
-    AoiFusionNetDgan,
-}
-
-impl Learned {
-    /// The method name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Learned::AoiFusionNet => AOI_FUSIONNET,
-            Learned::LcBiLstm => LC_BILSTM,
-            Learned::AoiFusionNetDgan => AOI_FUSIONNET_DGAN,
-        }
-    }
-
-    /// The learned method called `name`, if it is one.
-    pub fn parse(name: &str) -> Option<Self> {
-        [
-            Learned::AoiFusionNet,
-            Learned::LcBiLstm,
-            Learned::AoiFusionNetDgan,
-        ]
-        .into_iter()
-        .find(|m| m.name() == name)
-    }
-}
-
-/// AoI-FusionNet's config for `anchors` anchors with the command line's switches (the
+/// AoI-FusionNet's config for `anchors` anchors with the configuration's switches (the
 /// data-derived scales are filled in by training).
-pub fn aoi_config(anchors: usize, eval: &crate::EvalArgs) -> ModelConfig {
+pub fn aoi_config(anchors: usize, cfg: &RunConfig) -> ModelConfig {
     ModelConfig {
-        use_range_rate: !eval.no_range_rate,
+        use_range_rate: cfg.aoi_fusionnet.range_rate,
         ..ModelConfig::new(anchors, [1.0; 3], 0.0)
-    }
-}
-
-/// The LC-Bi-LSTM preset named on the command line.
-pub fn bilstm_preset(name: &str) -> Result<BiLstmPreset> {
-    match name {
-        "default" => Ok(BiLstmPreset::Default),
-        "paper" => Ok(BiLstmPreset::Paper),
-        other => anyhow::bail!("unknown --bilstm-preset `{other}` (default or paper)"),
     }
 }
 
@@ -101,53 +55,39 @@ pub struct AugmentSettings {
     pub generator: GeneratorConfig,
 }
 
-/// The settings of generator `kind` from the command line (`--gen-iterations`).
-pub fn generator_config(
-    kind: GeneratorKind,
-    eval: &crate::EvalArgs,
-    seed: u64,
-) -> Result<GeneratorConfig> {
-    if eval.gen_iterations == 0 {
-        anyhow::bail!("--gen-iterations must be at least 1");
-    }
-    Ok(GeneratorConfig {
-        iterations: eval.gen_iterations,
+/// The settings of generator `kind` (`[augment] generator_iterations`).
+pub fn generator_config(kind: GeneratorKind, cfg: &RunConfig, seed: u64) -> GeneratorConfig {
+    GeneratorConfig {
+        iterations: cfg.augment.generator_iterations,
         ..GeneratorConfig::new(kind, seed)
-    })
+    }
 }
 
-/// The augmentation named by `name` (`--augment`, or `default` when it is not given; `None`
-/// for `none`) with the command line's `--alpha-gan`, `--augment-share` and
-/// `--gen-iterations`.
+/// The augmentation `choice` resolves to (`default` is `default`; `None` for `none`) with the
+/// configuration's `alpha_gan`, `share` and `generator_iterations`.
 pub fn augment_settings(
-    name: Option<&str>,
+    choice: Augmentation,
     default: Option<GeneratorKind>,
-    eval: &crate::EvalArgs,
+    cfg: &RunConfig,
     seed: u64,
-) -> Result<Option<AugmentSettings>> {
-    let kind = match name {
-        None => default,
-        Some("none") => None,
-        Some(n) => Some(GeneratorKind::parse(n).with_context(|| {
-            format!("unknown --augment `{n}` (diffusion, wgan-gp, crms-gan or none)")
-        })?),
+) -> Option<AugmentSettings> {
+    let kind = match choice {
+        Augmentation::Default => default,
+        Augmentation::None => None,
+        Augmentation::Generator(k) => Some(k),
     };
-    let (alpha_gan, share) = (eval.alpha_gan, eval.augment_share);
-    if !(0.0..=1.0).contains(&alpha_gan) || !(0.0..=1.0).contains(&share) {
-        anyhow::bail!("--alpha-gan and --augment-share must lie in [0, 1]");
-    }
-    let generator = generator_config(GeneratorKind::Diffusion, eval, seed)?;
-    Ok(kind.map(|k| AugmentSettings {
+    let generator = generator_config(GeneratorKind::Diffusion, cfg, seed);
+    kind.map(|k| AugmentSettings {
         augment: AugmentConfig {
-            alpha_gan,
-            point_share: share,
+            alpha_gan: cfg.augment.alpha_gan,
+            point_share: cfg.augment.share,
             ..AugmentConfig::new(k)
         },
         generator: GeneratorConfig {
             kind: k,
             ..generator
         },
-    }))
+    })
 }
 
 /// Fits the generator on the residuals of the training parts and draws the fake residuals
@@ -243,7 +183,7 @@ pub fn simulate_rides(
 /// trains, predicts the test segment, writes the model folder.
 #[allow(clippy::too_many_arguments)]
 pub fn run_learned(
-    m: Learned,
+    m: MethodId,
     prep: &Prepared,
     extra: &[Prepared],
     cfg: &TrainConfig,
@@ -254,16 +194,14 @@ pub fn run_learned(
     progress: bool,
 ) -> Result<Estimate> {
     Ok(match m {
-        Learned::AoiFusionNet => {
-            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, None)?.0
-        }
-        Learned::AoiFusionNetDgan => {
+        MethodId::AoiFusionNetDgan => {
             train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, augment)?.0
         }
-        Learned::LcBiLstm => {
+        MethodId::LcBiLstm => {
             let (mcfg, tcfg) = bilstm_settings(preset, cfg);
             train_and_predict(prep, extra, &tcfg, mcfg, m.name(), out, progress, None)?.0
         }
+        _ => train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, None)?.0,
     })
 }
 

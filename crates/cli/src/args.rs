@@ -1,0 +1,507 @@
+//! The command line: subcommands and their arguments. Every setting of a run is an optional
+//! override of [`RunConfig`] (whose defaults `aoifusion config show` prints).
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use aoifusion_eval::protocol::ProtocolName;
+use aoifusion_nn::device::ComputeDevice;
+use aoifusion_nn::residual::GeneratorKind;
+use aoifusion_pipeline::config::{Augmentation, HeightPrior, Preset, QAccel, RangeBias};
+use aoifusion_pipeline::{MethodId, RunConfig, Source};
+use clap::{Args, Parser, Subcommand};
+
+/// UWB-IMU trajectory estimation under sparse, intermittent ranging.
+#[derive(Parser, Debug)]
+#[command(name = "aoifusion", version, about, long_about = None)]
+pub struct Cli {
+    /// Where the learned methods compute: `cpu` (burn's flex backend), or `wgpu` (a GPU) in a
+    /// build with the `wgpu` cargo feature.
+    #[arg(long, global = true, default_value = "cpu")]
+    pub device: ComputeDevice,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Check a recording folder; print a summary, or every error found.
+    Validate {
+        /// Recording folder.
+        dir: PathBuf,
+    },
+    /// Simulate a scenario and write a recording.
+    Simulate {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Seed of every random process.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output recording folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Range residuals (range minus reference distance) with statistics per anchor or
+    /// condition and by distance.
+    Residuals {
+        /// A recording (residuals against its reference).
+        #[arg(long, conflicts_with = "static_dir")]
+        recording: Option<PathBuf>,
+        /// The Hanyang `Static_measurements` folder (true range from folder and file names).
+        #[arg(long = "static")]
+        static_dir: Option<PathBuf>,
+        /// Shift range times by this much before comparing, s (recordings only).
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        lag_s: f64,
+        /// Width of the distance bins, m.
+        #[arg(long, default_value_t = 10.0)]
+        bin_m: f64,
+        /// Also write the statistics as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+    /// Measure throughput: the estimators (default), or an AoI-FusionNet training step or
+    /// inference on synthetic inputs of the model's shapes.
+    Bench {
+        /// What to time: `estimators`, `train-step` or `infer`.
+        #[arg(value_enum, default_value_t = BenchTarget::Estimators)]
+        target: BenchTarget,
+        /// train-step / infer: anchors (batch and window come from --batch and --window).
+        #[arg(long, default_value_t = 6)]
+        anchors: usize,
+        /// train-step / infer: the network, aoi-fusionnet or lc-bilstm (its size from
+        /// --bilstm-preset).
+        #[arg(long, default_value = "aoi-fusionnet")]
+        net: MethodId,
+        /// train-step / infer: LSTM hidden size (default 128 for aoi-fusionnet, the preset's
+        /// for lc-bilstm).
+        #[arg(long)]
+        hidden: Option<usize>,
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Seed of the simulation (ignored with --recording).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated methods to time.
+        #[arg(
+            long,
+            default_value = "uwb-only,uwb-robust,lc-akf,range-ekf,range-rts,tc-eskf,tc-rts",
+            value_delimiter = ','
+        )]
+        methods: Vec<MethodId>,
+        /// Timed repetitions per method (the best is reported).
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+        #[command(flatten)]
+        settings: SettingsArgs,
+    },
+    /// Import a public dataset into the recording format.
+    Import {
+        #[command(subcommand)]
+        dataset: ImportDataset,
+    },
+    /// Built-in scenarios.
+    Scenario {
+        #[command(subcommand)]
+        action: ScenarioAction,
+    },
+    /// The run configuration (every setting of run, train, predict and the other jobs).
+    Config {
+        #[command(subcommand)]
+        action: ConfigAction,
+    },
+    /// Simulate (or read) a recording, preprocess, estimate and evaluate: the main job.
+    Run {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// Seed of the simulation (ignored with --recording).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts,
+        /// tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan), or `all`: every
+        /// method the recording can run.
+        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        methods: Vec<String>,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not write the HTML report at the end.
+        #[arg(long)]
+        no_report: bool,
+    },
+    /// The whole paper pipeline on the embedded default scenario: simulate, every available
+    /// method, evaluate, report, into ./aoifusion-out/.
+    Reproduce {
+        /// Seed of the simulation.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated methods (default: every available one).
+        #[arg(long, value_delimiter = ',')]
+        methods: Option<Vec<MethodId>>,
+        /// Quick mode: the classical methods only (no training).
+        #[arg(long)]
+        quick: bool,
+        /// Output folder.
+        #[arg(long, default_value = "aoifusion-out")]
+        out: PathBuf,
+    },
+    /// Train AoI-FusionNet (or LC-Bi-LSTM) on a recording's training part (selection on
+    /// validation) and save it.
+    Train {
+        /// The network: aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm.
+        #[arg(long, default_value = "aoi-fusionnet")]
+        net: MethodId,
+        #[command(flatten)]
+        job: LearnArgs,
+    },
+    /// Apply a trained network to a recording: trajectory (and, for AoI-FusionNet, the gate
+    /// weights) per step.
+    Predict {
+        /// Model folder written by `aoifusion train`.
+        #[arg(long)]
+        model: PathBuf,
+        /// Recording folder (same anchors and grid rate as the training recording).
+        #[arg(long)]
+        recording: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        #[command(flatten)]
+        settings: SettingsArgs,
+    },
+    /// The ablation of the attention gate (ATT) and the AoI decay, plus the literal AoI
+    /// weighting, in the paper's table format (test segment, absolute and window-relative).
+    Ablation {
+        #[command(flatten)]
+        job: LearnArgs,
+        /// Comma-separated variants to train (default: all of att-aoi, att-noaoi, noatt-aoi,
+        /// noatt-noaoi, att-aoi-literal, att-aoi-norate, att-aoi-nocontext).
+        #[arg(long, value_delimiter = ',')]
+        variants: Vec<String>,
+    },
+    /// The augmentation ablation: AoI-FusionNet trained without residual augmentation and
+    /// with each generator (diffusion, WGAN-GP, CRMS-GAN), test segment in both protocols.
+    AugmentAblation {
+        #[command(flatten)]
+        job: LearnArgs,
+    },
+    /// Train the residual generators (diffusion, WGAN-GP, CRMS-GAN) on training residuals and
+    /// compare their samples with held-out real residuals: table and figures.
+    ResidualModels {
+        #[command(flatten)]
+        source: SourceArgs,
+        /// The Hanyang `Static_measurements` folder instead (per file: the first 80 % of the
+        /// samples train, the rest is held out).
+        #[arg(long = "static", conflicts_with_all = ["scenario", "scenario_file", "recording"])]
+        static_dir: Option<PathBuf>,
+        /// Seed of the simulation, the generators and their samples.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Comma-separated generators to compare.
+        #[arg(
+            long,
+            default_value = "diffusion,wgan-gp,crms-gan",
+            value_delimiter = ','
+        )]
+        generators: Vec<GeneratorKind>,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Write the HTML report (and every figure as PNG and SVG) of a run folder.
+    Report {
+        /// A folder written by `aoifusion run`.
+        #[arg(long)]
+        run: PathBuf,
+    },
+    /// Run the pipeline on many seeds of a scenario and print each seed's rows with mean and
+    /// spread (used for the simulator's calibration).
+    Sweep {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Seeds as `A..B` (B excluded) or a comma-separated list.
+        #[arg(long, default_value = "0..5")]
+        seeds: String,
+        /// Comma-separated methods.
+        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        methods: Vec<MethodId>,
+        /// Protocol whose rows are summarized: absolute or window-relative.
+        #[arg(long, default_value = "absolute")]
+        protocol: ProtocolName,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Also write the rows as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+/// What `bench` times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchTarget {
+    /// The classical estimators on a recording.
+    Estimators,
+    /// One AoI-FusionNet training step (forward, loss, backward, AdamW).
+    TrainStep,
+    /// AoI-FusionNet inference on one batch.
+    Infer,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ImportDataset {
+    /// One dynamic run of the Hanyang outdoor UWB dataset (ranges and RTK reference, no IMU).
+    Hanyang {
+        /// The run folder, e.g. ../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_A/Case_1.
+        #[arg(long)]
+        run: PathBuf,
+        /// Trajectory letter for the authors' scoring (A or B); read from the path by default.
+        #[arg(long)]
+        trajectory: Option<String>,
+        /// Output recording folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ScenarioAction {
+    /// Print a built-in scenario as TOML (a starting point for --scenario-file).
+    Show {
+        /// Scenario name.
+        #[arg(default_value = "nordkette")]
+        name: String,
+    },
+    /// List the built-in scenarios.
+    List,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ConfigAction {
+    /// Print the default run configuration as TOML (a starting point for --config), or the
+    /// configuration a file and flags give.
+    Show {
+        #[command(flatten)]
+        settings: SettingsArgs,
+    },
+}
+
+/// A training job: data source, seed, settings and output folder (a model folder for
+/// `train`; for `ablation` one subfolder per variant plus ablation.md and ablation.json).
+#[derive(Args, Debug, Clone)]
+pub struct LearnArgs {
+    #[command(flatten)]
+    pub source: SourceArgs,
+    /// Seed of the simulation and of the training.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Which scenario to simulate.
+#[derive(Args, Debug, Clone)]
+pub struct ScenarioArgs {
+    /// Built-in scenario name.
+    #[arg(long, default_value = "nordkette", conflicts_with = "scenario_file")]
+    pub scenario: String,
+    /// A scenario TOML file (see `aoifusion scenario show`).
+    #[arg(long)]
+    pub scenario_file: Option<PathBuf>,
+}
+
+impl ScenarioArgs {
+    /// The scenario as a source.
+    pub fn source(&self) -> Source {
+        match &self.scenario_file {
+            Some(f) => Source::ScenarioFile(f.clone()),
+            None => Source::Builtin(self.scenario.clone()),
+        }
+    }
+}
+
+/// A scenario to simulate, or a recording to read.
+#[derive(Args, Debug, Clone)]
+pub struct SourceArgs {
+    /// Built-in scenario name (default nordkette).
+    #[arg(long, conflicts_with_all = ["scenario_file", "recording"])]
+    pub scenario: Option<String>,
+    /// A scenario TOML file.
+    #[arg(long, conflicts_with = "recording")]
+    pub scenario_file: Option<PathBuf>,
+    /// A recording folder instead of a simulation.
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+}
+
+impl SourceArgs {
+    /// The source these arguments name (the default scenario when none).
+    pub fn source(&self) -> Source {
+        match (&self.recording, &self.scenario_file, &self.scenario) {
+            (Some(dir), _, _) => Source::Recording(dir.clone()),
+            (None, Some(f), _) => Source::ScenarioFile(f.clone()),
+            (None, None, Some(name)) => Source::Builtin(name.clone()),
+            (None, None, None) => Source::default(),
+        }
+    }
+}
+
+/// The settings of a run: a configuration file, then single fields overridden by flags.
+/// Defaults live in [`RunConfig`] (`aoifusion config show`).
+#[derive(Args, Debug, Clone)]
+pub struct SettingsArgs {
+    /// A run configuration in TOML (see `aoifusion config show`); the flags below override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Window length of the window-relative protocol, grid steps [default 200].
+    #[arg(long)]
+    pub window: Option<usize>,
+    /// Time-grid rate, Hz [default: the recording's UWB rate, 20 Hz if it has none].
+    #[arg(long)]
+    pub grid_hz: Option<f64>,
+    /// uwb-robust and range-ekf/rts: height prior `Z,SIGMA` in m (known tag height of a
+    /// ground vehicle; off by default; the methods are then named with `+z`).
+    #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
+    pub height_prior: Option<Vec<f64>>,
+    /// uwb-robust: oldest held range used, grid steps [default 1].
+    #[arg(long)]
+    pub range_age: Option<u32>,
+    /// uwb-robust, range-ekf/rts, tc-eskf/rts: turn the innovation gate off (Huber only).
+    #[arg(long)]
+    pub no_gate: bool,
+    /// uwb-robust: turn the Huber loss off.
+    #[arg(long)]
+    pub no_huber: bool,
+    /// uwb-robust: with --height-prior, allow three-anchor fixes while tracking.
+    #[arg(long)]
+    pub three_anchor: bool,
+    /// range-ekf/rts: estimate range biases: none, common (one for all anchors) or anchor
+    /// (one per anchor); the methods are then named with `+bias` / `+bias-anchor`.
+    #[arg(long)]
+    pub range_bias: Option<RangeBias>,
+    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3, or `auto` [default]: the
+    /// candidate (1/64 to 16 by factors of two) whose range innovations are most likely
+    /// (from the ranges alone; the choice is in run.json).
+    #[arg(long)]
+    pub q_accel: Option<QAccel>,
+    /// range-ekf/rts, tc-eskf/rts: range noise sigma, m [default 0.15].
+    #[arg(long)]
+    pub sigma_range: Option<f64>,
+    /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory)
+    /// [default 1].
+    #[arg(long)]
+    pub passes: Option<usize>,
+    /// Learned methods: most training epochs (early stopping may end sooner; the cosine
+    /// schedule ends here) [default 150].
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Learned methods: stride between training windows, steps [default 20].
+    #[arg(long)]
+    pub stride: Option<usize>,
+    /// aoi-fusionnet(-dgan): steps of sensor input the LSTM runs over before each window
+    /// (training and inference; our addition, docs/aoi-fusionnet.md). 0: the paper's windows,
+    /// each from a zero state [default 40].
+    #[arg(long)]
+    pub context_steps: Option<usize>,
+    /// Learned methods: mini-batch size [default 64].
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Learned methods on a simulated scenario: also train on this many extra rides of the
+    /// scenario (other seeds, cruise speeds and station rests; the evaluated run is never
+    /// among them). 0: the paper's single-trajectory protocol [default: 8 for a scenario, 0
+    /// for a recording].
+    #[arg(long)]
+    pub train_rides: Option<usize>,
+    /// Learned methods: relative cruise-speed spread of the extra rides (0.1: +-10 %).
+    #[arg(long)]
+    pub ride_speed_spread: Option<f64>,
+    /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
+    #[arg(long)]
+    pub bilstm_preset: Option<Preset>,
+    /// Learned methods with extra rides: this many of them validate (whole, pooled with the
+    /// run's validation part) instead of training [default: 2 when at least 6 extra rides,
+    /// else 0; 0: every extra ride trains].
+    #[arg(long)]
+    pub val_rides: Option<usize>,
+    /// aoi-fusionnet(-dgan): leave out the held range rate input (our addition, on by
+    /// default; docs/aoi-fusionnet.md), i.e. the paper's per-anchor inputs exactly.
+    #[arg(long)]
+    pub no_range_rate: bool,
+    /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
+    /// `wgan-gp`, `crms-gan`, or `none` [default: diffusion for aoi-fusionnet-dgan, none
+    /// otherwise].
+    #[arg(long)]
+    pub augment: Option<Augmentation>,
+    /// Augmentation: alpha_gan, the weight of the generated residual in the mixture
+    /// [default 0.5].
+    #[arg(long)]
+    pub alpha_gan: Option<f64>,
+    /// Augmentation: share of a selected window's valid points that are perturbed
+    /// [default 0.1].
+    #[arg(long)]
+    pub augment_share: Option<f64>,
+    /// Residual generators: training iterations (generator steps) [default 3000].
+    #[arg(long)]
+    pub gen_iterations: Option<usize>,
+}
+
+/// Sets `*field` to `value` when the flag was given.
+fn set<T>(field: &mut T, value: Option<T>) {
+    if let Some(v) = value {
+        *field = v;
+    }
+}
+
+impl SettingsArgs {
+    /// The configuration file (or the defaults) with the flags applied, checked.
+    pub fn resolve(&self) -> Result<RunConfig> {
+        let mut c = match &self.config {
+            Some(path) => RunConfig::from_path(path)?,
+            None => RunConfig::default(),
+        };
+        set(&mut c.evaluation.window_steps, self.window);
+        if self.grid_hz.is_some() {
+            c.grid.rate_hz = self.grid_hz;
+        }
+        if let Some(v) = &self.height_prior {
+            c.ranges.height_prior = Some(HeightPrior {
+                z_m: v[0],
+                sigma_m: v[1],
+            });
+        }
+        set(&mut c.uwb_robust.range_age_steps, self.range_age);
+        c.ranges.gate &= !self.no_gate;
+        c.uwb_robust.huber &= !self.no_huber;
+        c.uwb_robust.three_anchor_fixes |= self.three_anchor;
+        set(&mut c.range_filter.bias, self.range_bias);
+        set(&mut c.range_filter.q_accel, self.q_accel);
+        set(&mut c.ranges.sigma_m, self.sigma_range);
+        set(&mut c.range_filter.passes, self.passes);
+        let l = &mut c.learning;
+        set(&mut l.epochs, self.epochs);
+        set(&mut l.stride, self.stride);
+        set(&mut l.batch, self.batch);
+        set(&mut l.ride_speed_spread, self.ride_speed_spread);
+        if self.train_rides.is_some() {
+            l.train_rides = self.train_rides;
+        }
+        if self.val_rides.is_some() {
+            l.val_rides = self.val_rides;
+        }
+        set(&mut c.aoi_fusionnet.context_steps, self.context_steps);
+        c.aoi_fusionnet.range_rate &= !self.no_range_rate;
+        set(&mut c.lc_bilstm.preset, self.bilstm_preset);
+        set(&mut c.augment.generator, self.augment);
+        set(&mut c.augment.alpha_gan, self.alpha_gan);
+        set(&mut c.augment.share, self.augment_share);
+        set(&mut c.augment.generator_iterations, self.gen_iterations);
+        c.validate()?;
+        Ok(c)
+    }
+}

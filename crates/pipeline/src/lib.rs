@@ -1,0 +1,24 @@
+//! A run as a library: where the recording comes from ([`source`]), the typed settings
+//! ([`config`]), the method registry ([`method`]), the learned methods' setup and training
+//! ([`setup`], [`learned`], [`train`]), the main job ([`run`]), and the other jobs of the
+//! `aoifusion` program ([`ablation`], [`residual_models`], [`residuals`], [`sweep`],
+//! [`bench`], [`import`]). The binary parses arguments, calls these and prints.
+
+pub mod ablation;
+pub mod bench;
+pub mod config;
+pub mod import;
+pub mod learned;
+pub mod method;
+pub mod residual_models;
+pub mod residuals;
+pub mod run;
+pub mod setup;
+pub mod source;
+pub mod sweep;
+pub mod train;
+
+pub use config::RunConfig;
+pub use method::{MethodId, MethodSelection};
+pub use run::{run, RunOutcome, RunRequest};
+pub use source::Source;

@@ -1,0 +1,374 @@
+//! One run: load or simulate, preprocess, estimate every method (classical and learned),
+//! evaluate, and write the run folder (docs/outputs.md).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use aoifusion_core::Recording;
+use aoifusion_eval::pipeline::{evaluate_all, prepare, run_methods, Method, Prepared};
+use aoifusion_eval::protocol::MetricsRow;
+use aoifusion_eval::tables;
+use aoifusion_io::write_recording;
+use aoifusion_nn::residual::GeneratorKind;
+use serde::Serialize;
+
+use crate::config::RunConfig;
+use crate::learned::{aoi_config, augment_settings, run_learned};
+use crate::method::{MethodId, MethodSelection};
+use crate::setup::{extra_rides, train_config};
+use crate::source::Source;
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct RunRequest {
+    /// Where the recording comes from.
+    pub source: Source,
+    /// Seed of the simulation and of the learned methods.
+    pub seed: u64,
+    /// The methods, in the order given, or every method that can run.
+    pub methods: MethodSelection,
+    /// Every setting.
+    pub config: RunConfig,
+    /// The run folder.
+    pub out: PathBuf,
+    /// Write the HTML report at the end.
+    pub report: bool,
+    /// The command line, for run.json.
+    pub command: String,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// The metrics table as Markdown (also in metrics.md).
+    pub metrics_markdown: String,
+    /// The report's index.html, when one was written.
+    pub report_index: Option<PathBuf>,
+    /// Seconds from start to end.
+    pub wall_time_s: f64,
+}
+
+/// Where `run` got its recording and what it found, written as run.json.
+#[derive(Serialize)]
+struct Provenance {
+    command: String,
+    version: String,
+    config: String,
+    source: String,
+    seed: Option<u64>,
+    methods: Vec<String>,
+    grid_hz: f64,
+    window_steps: usize,
+    grid_steps: usize,
+    split_steps: [usize; 3],
+    test_start_s: f64,
+    test_end_s: f64,
+    share_steps_below_4_anchors: f64,
+    ranges_merged_into_one_step: usize,
+    imu: Option<ImuReport>,
+    #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    skipped_methods: std::collections::BTreeMap<String, String>,
+    method_info: std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+    wall_time_s: f64,
+}
+
+#[derive(Serialize)]
+struct ImuReport {
+    rest_end_s: f64,
+    gyro_bias_b_radps: [f64; 3],
+    accel_bias_b_mps2: [f64; 3],
+    yaw0_rad: f64,
+    yaw0_declared: bool,
+    bias_a0_mps2: Option<[f64; 3]>,
+    bias_a1_mps3: Option<[f64; 3]>,
+    bias_skipped: Option<String>,
+}
+
+fn stage(n: usize, total: usize, what: &str, start: &Instant) {
+    eprintln!(
+        "[{n}/{total}] {what} ({:.1} s)",
+        start.elapsed().as_secs_f64()
+    );
+}
+
+/// Runs the main job: estimates every requested method and writes the run folder.
+pub fn run(req: &RunRequest) -> Result<RunOutcome> {
+    let start = Instant::now();
+    let (out, seed, cfg) = (req.out.as_path(), req.seed, &req.config);
+    cfg.validate()?;
+    let tcfg = train_config(cfg, seed);
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let loaded = req.source.load(seed, |what| stage(1, 5, what, &start))?;
+    let rec = loaded.recording;
+    // a recording is read as is; a simulation is also written into the output folder
+    let (source_name, seed_used) = match &loaded.scenario {
+        None => (loaded.name, None),
+        Some(scenario) => {
+            let dir = out.join("recording");
+            write_recording(&dir, &rec)
+                .with_context(|| format!("cannot write {}", dir.display()))?;
+            std::fs::write(out.join("scenario.toml"), scenario.to_toml())?;
+            (format!("scenario {}", scenario.name), Some(seed))
+        }
+    };
+    let pcfg = cfg.pipeline(Some(&rec));
+    stage(
+        2,
+        5,
+        "preprocessing (grid, multilateration, IMU calibration, bias optimization)",
+        &start,
+    );
+    let prep = prepare(&rec, &pcfg)?;
+    if let Some(why) = &prep.imu_unusable {
+        eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
+    }
+    if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
+        eprintln!("warning: acceleration bias optimization skipped: {info}");
+    }
+    let (methods, skipped) = runnable_methods(&req.methods, &rec, &prep)?;
+    for (m, why) in &skipped {
+        eprintln!("      skipping {m}: {why}");
+    }
+    let classical: Vec<Method> = methods.iter().filter_map(|m| m.classical()).collect();
+    let learned: Vec<MethodId> = methods.iter().copied().filter(|m| m.is_learned()).collect();
+    let names: Vec<&str> = classical
+        .iter()
+        .map(|m| m.name())
+        .chain(learned.iter().map(|l| l.name()))
+        .collect();
+    stage(3, 5, &format!("estimating: {}", names.join(", ")), &start);
+    let mut estimates = run_methods(&rec, &prep, &classical, &pcfg)?;
+    if !learned.is_empty() {
+        let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
+        let preset = cfg.lc_bilstm.preset.0;
+        let aoi = aoi_config(rec.anchors.len(), cfg);
+        let augment = augment_settings(
+            cfg.augment.generator,
+            Some(GeneratorKind::Diffusion),
+            cfg,
+            seed,
+        );
+        for &l in &learned {
+            let validating = extra.iter().filter(|p| p.split.train.is_empty()).count();
+            let with = |k: usize| {
+                if k > 0 {
+                    format!(" and {k} extra rides")
+                } else {
+                    String::new()
+                }
+            };
+            eprintln!(
+                "      training {} on the training part{} (validation: the next 15 %{})",
+                l.name(),
+                with(extra.len() - validating),
+                with(validating)
+            );
+            estimates.push(run_learned(
+                l,
+                &prep,
+                &extra,
+                &tcfg,
+                aoi,
+                preset,
+                augment.as_ref(),
+                out,
+                true,
+            )?);
+        }
+    }
+    stage(
+        4,
+        5,
+        "evaluating (absolute and window-relative protocols on the test segment)",
+        &start,
+    );
+    let evaluated = evaluate_all(&prep, &estimates, &pcfg);
+    let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
+    for r in rows.iter().filter(|r| r.n_steps == 0) {
+        let why = if rec.truth.is_empty() {
+            "the recording has no reference"
+        } else {
+            "no step of the segment has both an estimate and a reference"
+        };
+        eprintln!(
+            "warning: nothing scored for `{}` under `{}` ({why}); its row holds NaN",
+            r.method, r.protocol
+        );
+    }
+    stage(
+        5,
+        5,
+        &format!(
+            "writing {}{}",
+            out.display(),
+            if req.report { " and the report" } else { "" }
+        ),
+        &start,
+    );
+    tables::write_imu_steps_csv(&out.join("imu_steps.csv"), &prep.grid)?;
+    tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
+    tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
+    let md = tables::metrics_markdown(&rows);
+    std::fs::write(out.join("metrics.md"), &md)?;
+    tables::write_errors_csv(&out.join("errors.csv"), &prep.grid, &evaluated)?;
+    tables::write_fixes_csv(&out.join("fixes_uwb-only.csv"), &prep.grid, &prep.uwb.fixes)?;
+    for e in &estimates {
+        tables::write_trajectory_csv(
+            &out.join(format!("trajectory_{}.csv", e.method)),
+            &prep.grid,
+            e,
+        )?;
+    }
+    let mut prov = provenance(
+        &prep,
+        &source_name,
+        seed_used,
+        &names,
+        cfg,
+        &pcfg,
+        &req.command,
+        start.elapsed().as_secs_f64(),
+    );
+    prov.skipped_methods = skipped
+        .iter()
+        .map(|(m, why)| (m.name().to_string(), why.clone()))
+        .collect();
+    prov.method_info = estimates
+        .iter()
+        .filter(|e| !e.info.is_empty())
+        .map(|e| (e.method.clone(), e.info.iter().cloned().collect()))
+        .collect();
+    std::fs::write(
+        out.join("run.json"),
+        serde_json::to_string_pretty(&prov)? + "\n",
+    )?;
+    let report_index = if req.report {
+        Some(aoifusion_report::write_report(out)?.index)
+    } else {
+        None
+    };
+    Ok(RunOutcome {
+        metrics_markdown: md,
+        report_index,
+        wall_time_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// Why method `m` cannot run on the prepared recording, if it cannot.
+pub fn why_cannot_run(m: MethodId, rec: &Recording, prep: &Prepared) -> Option<String> {
+    let needs = m.needs();
+    if needs.imu && (!rec.meta.has_imu || rec.imu.is_empty()) {
+        return Some("it needs an IMU, and the recording has none".into());
+    }
+    if needs.imu {
+        if let Some(why) = &prep.imu_unusable {
+            return Some(format!("it needs the IMU, which could not be used: {why}"));
+        }
+    }
+    if needs.reference_for_training && rec.truth.is_empty() {
+        return Some(
+            "it trains in the run and needs a reference trajectory (truth.csv) to train on, \
+             which the recording lacks (apply a trained model with `aoifusion predict`)"
+                .into(),
+        );
+    }
+    None
+}
+
+/// Methods left out of `--methods all`, with why.
+type Skipped = Vec<(MethodId, String)>;
+
+/// The methods to run and the skipped ones with their reasons; a listed method that cannot
+/// run is an error that names it and the reason.
+fn runnable_methods(
+    selection: &MethodSelection,
+    rec: &Recording,
+    prep: &Prepared,
+) -> Result<(Vec<MethodId>, Skipped)> {
+    match selection {
+        MethodSelection::List(methods) => {
+            for &m in methods {
+                if let Some(why) = why_cannot_run(m, rec, prep) {
+                    bail!("method `{m}` cannot run on this recording: {why}");
+                }
+            }
+            Ok((methods.clone(), Vec::new()))
+        }
+        MethodSelection::All => {
+            let (mut run, mut skipped) = (Vec::new(), Vec::new());
+            for m in MethodId::ALL {
+                match why_cannot_run(m, rec, prep) {
+                    None => run.push(m),
+                    Some(why) => skipped.push((m, why)),
+                }
+            }
+            Ok((run, skipped))
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn provenance(
+    prep: &Prepared,
+    source: &str,
+    seed: Option<u64>,
+    methods: &[&str],
+    cfg: &RunConfig,
+    pcfg: &aoifusion_eval::pipeline::PipelineConfig,
+    command: &str,
+    wall_time_s: f64,
+) -> Provenance {
+    let visible = prep.grid.visible_count();
+    let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len().max(1) as f64;
+    let v3 = |v: aoifusion_core::Vec3| [v.x, v.y, v.z];
+    let imu = prep.imu.as_ref().map(|i| ImuReport {
+        rest_end_s: i.calibration.rest_end_s,
+        gyro_bias_b_radps: v3(i.calibration.gyro_bias_b_radps),
+        accel_bias_b_mps2: v3(i.calibration.accel_bias_b_mps2),
+        yaw0_rad: i.yaw0_rad,
+        yaw0_declared: i.yaw0_declared,
+        bias_a0_mps2: i.bias.map(|b| v3(b.a0_mps2)),
+        bias_a1_mps3: i.bias.map(|b| v3(b.a1_mps3)),
+        bias_skipped: i.bias_skipped.clone(),
+    });
+    let s = &prep.split;
+    Provenance {
+        command: command.to_string(),
+        version: format!("aoifusion {}", env!("CARGO_PKG_VERSION")),
+        config: cfg.to_toml(),
+        source: source.to_string(),
+        seed,
+        methods: methods.iter().map(|m| m.to_string()).collect(),
+        grid_hz: pcfg.grid.rate_hz,
+        window_steps: pcfg.window_steps,
+        grid_steps: prep.grid.len(),
+        split_steps: [s.train.len(), s.val.len(), s.test.len()],
+        test_start_s: prep.grid.t_s.get(s.test.start).copied().unwrap_or(f64::NAN),
+        test_end_s: prep.grid.t_s.last().copied().unwrap_or(f64::NAN),
+        share_steps_below_4_anchors: below,
+        ranges_merged_into_one_step: prep.grid.merged_ranges,
+        imu,
+        skipped_methods: Default::default(),
+        method_info: Default::default(),
+        wall_time_s,
+    }
+}
+
+/// `reproduce`: the whole pipeline on the default scenario with the default settings.
+pub fn reproduce(
+    seed: u64,
+    methods: Vec<MethodId>,
+    out: &Path,
+    command: &str,
+) -> Result<RunOutcome> {
+    run(&RunRequest {
+        source: Source::default(),
+        seed,
+        methods: MethodSelection::List(methods),
+        config: RunConfig::default(),
+        out: out.to_path_buf(),
+        report: true,
+        command: command.to_string(),
+    })
+}

@@ -1,0 +1,197 @@
+//! `train` (a network on a recording or scenario, saved as a model folder) and `predict` (a
+//! saved model applied to a recording).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use aoifusion_core::Recording;
+use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
+use aoifusion_eval::tables;
+use aoifusion_nn::bilstm::BiLstmConfig;
+use aoifusion_nn::inference::Prediction;
+use aoifusion_nn::model::ModelConfig;
+use aoifusion_nn::residual::GeneratorKind;
+use aoifusion_nn::training::{EpochLog, NetConfig, TrainConfig, TrainingData};
+
+use crate::config::RunConfig;
+use crate::learned::{
+    aoi_config, augment_settings, bilstm_settings, build_augmenter, training_data, write_gates,
+};
+use crate::method::MethodId;
+use crate::setup::{learning_setup, LearningSetup};
+use crate::source::Source;
+
+/// What `train` did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    /// Epochs run.
+    pub epochs: usize,
+    /// The epoch kept.
+    pub best_epoch: usize,
+    /// Training wall time, s.
+    pub wall_s: f64,
+    /// Best validation endpoint error, m.
+    pub best_val_endpoint_m: f64,
+    /// The recording's name.
+    pub source_name: String,
+    /// Extra rides used.
+    pub extra_rides: usize,
+}
+
+/// Trains `net` on the source's training part (and extra rides) and saves it in `out`.
+pub fn train(
+    net: MethodId,
+    source: &Source,
+    seed: u64,
+    cfg: &RunConfig,
+    out: &Path,
+) -> Result<TrainSummary> {
+    if !net.is_learned() {
+        bail!("`{net}` is not a learned method (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
+    }
+    cfg.validate()?;
+    let LearningSetup {
+        rec,
+        name,
+        tcfg,
+        prep,
+        extra,
+        ..
+    } = learning_setup(source, seed, cfg)?;
+    let mut data = training_data(&prep, &extra);
+    let default_gen = (net == MethodId::AoiFusionNetDgan).then_some(GeneratorKind::Diffusion);
+    let augment = augment_settings(cfg.augment.generator, default_gen, cfg, seed);
+    if augment.is_some() && net == MethodId::LcBiLstm {
+        bail!("--augment applies to aoi-fusionnet only");
+    }
+    let augmenter = augment
+        .as_ref()
+        .map(|s| build_augmenter(&data.train, s, true))
+        .transpose()?;
+    if let Some((a, fit_s, draw_s)) = &augmenter {
+        eprintln!(
+            "residual generator trained in {fit_s:.1} s, fake residuals drawn in {draw_s:.1} s"
+        );
+        data.augment = Some(a);
+    }
+    let (epochs, best_epoch, wall_s, best_val_endpoint_m) = match net {
+        MethodId::LcBiLstm => {
+            let (mcfg, tcfg) = bilstm_settings(cfg.lc_bilstm.preset.0, &tcfg);
+            train_and_save(&data, mcfg, &tcfg, out)?
+        }
+        _ => train_and_save(&data, aoi_config(rec.anchors.len(), cfg), &tcfg, out)?,
+    };
+    Ok(TrainSummary {
+        epochs,
+        best_epoch,
+        wall_s,
+        best_val_endpoint_m,
+        source_name: name,
+        extra_rides: extra.len(),
+    })
+}
+
+/// Trains a network of config `C`, saves it in `out` and returns its [`summary`].
+fn train_and_save<C: NetConfig>(
+    data: &TrainingData,
+    net: C,
+    tcfg: &TrainConfig,
+    out: &Path,
+) -> Result<(usize, usize, f64, f64)> {
+    let t = aoifusion_nn::training::train(data, net, tcfg, true)?;
+    aoifusion_nn::training::save(&t, out)?;
+    Ok(summary(&t.log, t.best_epoch))
+}
+
+/// Epochs run, best epoch, training wall time and best validation endpoint error of a log.
+fn summary(log: &[EpochLog], best_epoch: usize) -> (usize, usize, f64, f64) {
+    let best = log
+        .iter()
+        .map(|l| l.val_endpoint_m)
+        .fold(f64::INFINITY, f64::min);
+    (
+        log.len(),
+        best_epoch,
+        log.last().map_or(0.0, |l| l.elapsed_s),
+        best,
+    )
+}
+
+/// Loads a model folder of config `C` and predicts over the whole recording.
+fn predict_with<C: NetConfig>(
+    model: &Path,
+    rec: &Recording,
+    pcfg: &mut PipelineConfig,
+    window: usize,
+    method: &str,
+) -> Result<(Prediction, Prepared)> {
+    let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
+    pcfg.grid.rate_hz = 1.0 / norm.dt_s;
+    let prep = prepare(rec, pcfg)?;
+    let pred = aoifusion_nn::inference::predict(
+        &net,
+        &norm,
+        &prep.grid,
+        &prep.uwb.estimate.pos_m,
+        0..prep.grid.len(),
+        window,
+        method,
+    )?;
+    Ok((pred, prep))
+}
+
+/// What `predict` wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictOutcome {
+    /// The trajectory file.
+    pub trajectory: PathBuf,
+    /// The gate weights file, for a network with a gate.
+    pub gates: Option<PathBuf>,
+    /// Grid steps predicted.
+    pub steps: usize,
+}
+
+/// Applies the model in `model` to the recording in `recording`; writes into `out`.
+pub fn predict(
+    model: &Path,
+    recording: &Path,
+    out: &Path,
+    cfg: &RunConfig,
+) -> Result<PredictOutcome> {
+    cfg.validate()?;
+    let method = aoifusion_nn::training::saved_method(model)?;
+    let learned: MethodId = method
+        .parse()
+        .ok()
+        .filter(|m: &MethodId| m.is_learned())
+        .with_context(|| {
+            format!(
+                "{}: unknown method `{method}`",
+                model.join("config.json").display()
+            )
+        })?;
+    let rec = crate::source::load_recording(recording)?;
+    let mut pcfg = cfg.pipeline(Some(&rec));
+    let window = cfg.evaluation.window_steps;
+    let (pred, prep) = match learned {
+        MethodId::LcBiLstm => {
+            predict_with::<BiLstmConfig>(model, &rec, &mut pcfg, window, &method)?
+        }
+        _ => predict_with::<ModelConfig>(model, &rec, &mut pcfg, window, &method)?,
+    };
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let trajectory = out.join(format!("trajectory_{method}.csv"));
+    tables::write_trajectory_csv(&trajectory, &prep.grid, &pred.estimate)?;
+    let gates = if pred.alpha.iter().any(Option::is_some) {
+        let path = out.join(format!("gates_{method}.csv"));
+        write_gates(&path, &prep, &pred)?;
+        Some(path)
+    } else {
+        None
+    };
+    Ok(PredictOutcome {
+        trajectory,
+        gates,
+        steps: prep.grid.len(),
+    })
+}
