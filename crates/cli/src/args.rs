@@ -212,6 +212,16 @@ pub enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Write every trajectory of a run folder in another format (TUM for evo: `t x y z qx qy
+    /// qz qw`), for folders written before `run` wrote them itself.
+    Export {
+        /// A folder written by `aoifusion run`.
+        #[arg(long)]
+        run: PathBuf,
+        /// The format.
+        #[arg(long, value_enum, default_value_t = ExportFormat::Tum)]
+        format: ExportFormat,
+    },
     /// Write the HTML report (and every figure as PNG and SVG) of a run folder.
     Report {
         /// A folder written by `aoifusion run`.
@@ -238,6 +248,13 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+}
+
+/// A trajectory format of `export`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ExportFormat {
+    /// TUM: `t x y z qx qy qz qw`, space separated.
+    Tum,
 }
 
 /// What `bench` times.

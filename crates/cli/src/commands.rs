@@ -11,9 +11,45 @@ use aoifusion_sim::Scenario;
 
 use crate::args::{BenchTarget, Cli, Command, ConfigAction, ImportDataset, ScenarioAction};
 
+/// Writes to stdout; a closed pipe (`aoifusion validate REC | head`) ends the program quietly
+/// instead of panicking.
+fn write_stdout(text: &str) -> Result<()> {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        r => Ok(r?),
+    }
+}
+
+/// `print!` through [`write_stdout`].
+macro_rules! emit {
+    ($($arg:tt)*) => { write_stdout(&format!($($arg)*))? };
+}
+
+/// `println!` through [`write_stdout`].
+macro_rules! emitln {
+    ($($arg:tt)*) => { write_stdout(&(format!($($arg)*) + "\n"))? };
+}
+
 /// The command line as typed, for run.json.
 fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+/// Prints a run's table (or why it has none) and where its outputs are.
+fn report_outcome(outcome: &aoifusion_pipeline::RunOutcome, out: &std::path::Path) -> Result<()> {
+    if outcome.evaluated {
+        emit!("{}", outcome.metrics_markdown);
+    } else {
+        emitln!("no metrics: the recording has no reference (truth.csv); trajectories, fixes and run.json are written");
+    }
+    eprintln!(
+        "done in {:.2} s; outputs in {}",
+        outcome.wall_time_s,
+        out.display()
+    );
+    Ok(())
 }
 
 /// Runs the parsed command.
@@ -21,7 +57,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
     aoifusion_nn::device::select(cli.device)?;
     match cli.command {
         Command::Validate { dir } => {
-            print!("{}", summarize(&load_recording(&dir)?));
+            emit!("{}", summarize(&load_recording(&dir)?));
         }
         Command::Simulate {
             scenario,
@@ -43,7 +79,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 (None, Some(dir)) => ResidualSource::Static(dir),
                 (None, None) => anyhow::bail!("give --recording DIR or --static DIR"),
             };
-            print!(
+            emit!(
                 "{}",
                 aoifusion_pipeline::residuals::residuals(source, bin_m, json.as_deref())?
             );
@@ -64,13 +100,13 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         }
         Command::Scenario {
             action: ScenarioAction::Show { name },
-        } => print!("{}", Scenario::builtin_toml(&name)?),
+        } => emit!("{}", Scenario::builtin_toml(&name)?),
         Command::Scenario {
             action: ScenarioAction::List,
-        } => println!("nordkette  the AvaRange cable-car experiment (default)"),
+        } => emitln!("nordkette  the AvaRange cable-car experiment (default)"),
         Command::Config {
             action: ConfigAction::Show { settings },
-        } => print!("{}", settings.resolve()?.to_toml()),
+        } => emit!("{}", settings.resolve()?.to_toml()),
         Command::Run {
             source,
             seed,
@@ -89,12 +125,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 report: !no_report,
                 command: command_line(),
             })?;
-            print!("{}", outcome.metrics_markdown);
-            eprintln!(
-                "done in {:.2} s; outputs in {}",
-                outcome.wall_time_s,
-                out.display()
-            );
+            report_outcome(&outcome, &out)?;
         }
         Command::Reproduce {
             seed,
@@ -111,19 +142,18 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 (None, false) => MethodId::REPRODUCE.to_vec(),
             };
             let outcome = aoifusion_pipeline::run::reproduce(seed, methods, &out, &command_line())?;
-            print!("{}", outcome.metrics_markdown);
-            eprintln!(
-                "done in {:.2} s; outputs in {}",
-                outcome.wall_time_s,
-                out.display()
-            );
+            report_outcome(&outcome, &out)?;
             if let Some(index) = outcome.report_index {
-                println!("report: {}", index.display());
+                emitln!("report: {}", index.display());
             }
+        }
+        Command::Export { run, format: _ } => {
+            let written = aoifusion_pipeline::export::export_tum(&run)?;
+            emitln!("wrote {} TUM files into {}", written.len(), run.display());
         }
         Command::Report { run } => {
             let files = aoifusion_report::write_report(&run)?;
-            println!(
+            emitln!(
                 "wrote {} ({} figures)",
                 files.index.display(),
                 files.figures.len()
@@ -137,7 +167,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             repeat,
             settings,
             ..
-        } => print!(
+        } => emit!(
             "{}",
             bench_estimators(
                 &source.source(),
@@ -169,7 +199,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 BenchTarget::TrainStep => NetBench::TrainStep,
                 _ => NetBench::Infer,
             };
-            print!("{}", bench_network(target, net, preset, &shape, repeat)?);
+            emit!("{}", bench_network(target, net, preset, &shape, repeat)?);
         }
         Command::Train { net, job } => {
             let s = aoifusion_pipeline::train::train(
@@ -179,7 +209,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 &job.settings.resolve()?,
                 &job.out,
             )?;
-            println!("trained {net} on {} and {} extra rides: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s; model in {}", s.source_name, s.extra_rides, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
+            emitln!("trained {net} on {} and {} extra rides: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s; model in {}", s.source_name, s.extra_rides, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
         }
         Command::Predict {
             model,
@@ -193,9 +223,12 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             if let Some(g) = &p.gates {
                 wrote += &format!(" and {}", g.display());
             }
-            println!("wrote {wrote} ({} steps; chained from the reference at the first step, or the origin without one)", p.steps);
+            emitln!(
+                "wrote {wrote} ({} steps, chained from step {} at {:.3}, {:.3}, {:.3} m given by {})",
+                p.steps, p.start.step, p.start.pos_m.x, p.start.pos_m.y, p.start.pos_m.z, p.start.from
+            );
         }
-        Command::Ablation { job, variants } => print!(
+        Command::Ablation { job, variants } => emit!(
             "{}",
             aoifusion_pipeline::ablation::ablation(
                 &job.source.source(),
@@ -205,7 +238,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 &variants,
             )?
         ),
-        Command::AugmentAblation { job } => print!(
+        Command::AugmentAblation { job } => emit!(
             "{}",
             aoifusion_pipeline::ablation::augment_ablation(
                 &job.source.source(),
@@ -221,7 +254,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             generators,
             settings,
             out,
-        } => print!(
+        } => emit!(
             "{}",
             aoifusion_pipeline::residual_models::residual_models(
                 &source.source(),
@@ -250,7 +283,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 &settings.resolve()?,
             )?;
             let name = aoifusion_pipeline::source::load_scenario(&source)?.name;
-            print!(
+            emit!(
                 "{}",
                 aoifusion_pipeline::sweep::sweep_table(
                     &name,

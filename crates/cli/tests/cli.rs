@@ -652,3 +652,205 @@ fn aoi_fusionnet_dgan_trains_with_augmentation_and_residual_models_compare() {
         assert!(fid.join(f).is_file(), "missing {f}");
     }
 }
+
+#[test]
+fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files() {
+    use aoifusion_io::run_files::{read_rows, TrajectoryRow};
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["simulate", "--seed", "3", "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    std::fs::remove_file(rec.join("truth.csv")).unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "all",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("no metrics: the recording has no reference"),
+        "{}",
+        text(&o)
+    );
+    for f in ["metrics.json", "metrics.csv", "errors.csv", "reference.tum"] {
+        assert!(!out.join(f).exists(), "{f} written without a reference");
+    }
+    assert!(out.join("report/index.html").is_file());
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["evaluated"], false);
+    let skipped = run["skipped_methods"].as_object().unwrap();
+    let mut names: Vec<&str> = skipped.keys().map(|k| k.as_str()).collect();
+    names.sort();
+    assert_eq!(names, ["aoi-fusionnet", "aoi-fusionnet-dgan", "lc-bilstm"]);
+    assert!(skipped["aoi-fusionnet"]
+        .as_str()
+        .unwrap()
+        .contains("truth.csv"));
+    // every method that can run: a CSV and a TUM trajectory, the TUM file the CSV's positions
+    for m in [
+        "uwb-only",
+        "uwb-robust",
+        "lc-akf",
+        "range-ekf",
+        "range-rts",
+        "tc-eskf",
+        "tc-rts",
+    ] {
+        let rows: Vec<TrajectoryRow> = read_rows(&out.join(format!("trajectory_{m}.csv"))).unwrap();
+        let tum = aoifusion_io::tum::read_tum(&out.join(format!("trajectory_{m}.tum"))).unwrap();
+        let with_pos: Vec<&TrajectoryRow> = rows.iter().filter(|r| r.x.is_some()).collect();
+        assert_eq!(tum.len(), with_pos.len(), "{m}");
+        assert!(!tum.is_empty(), "{m}");
+        for (p, r) in tum.iter().zip(&with_pos) {
+            assert_eq!(p.t_s, r.t);
+            assert_eq!(p.pos_m, r.position().unwrap(), "{m}");
+            let q = p.quat_xyzw;
+            let norm = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
+            assert!((norm - 1.0).abs() < 1e-9, "{m}: {q:?}");
+            if !m.starts_with("tc-") {
+                assert_eq!(q, [0.0, 0.0, 0.0, 1.0], "{m}");
+            }
+        }
+        assert!(rows.iter().all(|r| r.ref_x.is_none()));
+    }
+    // the IMU-driven smoother estimates attitude: its TUM file carries it
+    let tum = aoifusion_io::tum::read_tum(&out.join("trajectory_tc-rts.tum")).unwrap();
+    assert!(tum.iter().any(|p| p.quat_xyzw != [0.0, 0.0, 0.0, 1.0]));
+    // export writes the same positions from the CSV files of an older folder
+    std::fs::remove_file(out.join("trajectory_range-rts.tum")).unwrap();
+    let o = aoifusion(&["export", "--run", out.to_str().unwrap(), "--format", "tum"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let exported = aoifusion_io::tum::read_tum(&out.join("trajectory_range-rts.tum")).unwrap();
+    let rows: Vec<TrajectoryRow> = read_rows(&out.join("trajectory_range-rts.csv")).unwrap();
+    assert_eq!(
+        exported.len(),
+        rows.iter().filter(|r| r.x.is_some()).count()
+    );
+    // a listed method that cannot run is refused before estimating, with its reason
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "tc-rts,aoi-fusionnet",
+        "--out",
+        dir.path().join("refused").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("method `aoi-fusionnet` cannot run on this recording")
+            && text(&o).contains("truth.csv"),
+        "{}",
+        text(&o)
+    );
+    assert!(!dir.path().join("refused/trajectory_tc-rts.csv").exists());
+    // training on it is refused before any work; a model trained elsewhere predicts on it
+    let o = aoifusion(&[
+        "train",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--out",
+        dir.path().join("m0").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("no reference trajectory"), "{}", text(&o));
+    let model = dir.path().join("model");
+    let o = aoifusion(&[
+        "train",
+        "--epochs",
+        "1",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--train-rides",
+        "0",
+        "--context-steps",
+        "0",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let pred = dir.path().join("pred");
+    let o = aoifusion(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--window",
+        "40",
+        "--out",
+        pred.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(pred.join("predict.json")).unwrap()).unwrap();
+    assert_eq!(p["start_from"], "tc-rts", "{p}");
+    assert!(pred.join("trajectory_aoi-fusionnet.tum").is_file());
+}
+
+#[test]
+fn a_closed_pipe_ends_quietly() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["simulate", "--seed", "1", "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    // the reader of the pipe is gone before the program prints (as `| head` may be)
+    let mut child = Command::new(env!("CARGO_BIN_EXE_aoifusion"))
+        .args(["validate", rec.to_str().unwrap()])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(o.status.code(), Some(0), "{err}");
+}
+
+#[test]
+fn config_show_prints_the_defaults_and_a_config_file_sets_them() {
+    let o = aoifusion(&["config", "show"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let shown = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        shown.contains("[learning]") && shown.contains("epochs = 150"),
+        "{shown}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("cfg.toml");
+    std::fs::write(
+        &file,
+        shown.replace("window_steps = 200", "window_steps = 100"),
+    )
+    .unwrap();
+    let o = aoifusion(&[
+        "config",
+        "show",
+        "--config",
+        file.to_str().unwrap(),
+        "--epochs",
+        "7",
+    ]);
+    let again = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        again.contains("window_steps = 100") && again.contains("epochs = 7"),
+        "{again}"
+    );
+    std::fs::write(&file, "[evaluation]\nwindow = 100\n").unwrap();
+    let o = aoifusion(&["config", "show", "--config", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("cfg.toml") && text(&o).contains("window"),
+        "{}",
+        text(&o)
+    );
+}

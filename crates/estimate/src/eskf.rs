@@ -445,7 +445,18 @@ fn output(
             ),
         ]
     });
-    tight_output(method, pos, cov, biases, &fw.counts, extra)
+    let mut out = tight_output(method, pos, cov, biases, &fw.counts, extra);
+    out.estimate.attitude = fw
+        .grid_node
+        .iter()
+        .map(|n| {
+            n.map(|i| {
+                let q = nalgebra::UnitQuaternion::from_rotation_matrix(&states[i].0.rot);
+                [q.i, q.j, q.k, q.w]
+            })
+        })
+        .collect();
+    out
 }
 
 /// `tc-eskf`: the forward filter.

@@ -260,6 +260,7 @@ pub fn lc_akf(
         method: "lc-akf".into(),
         pos_m: pos,
         covered,
+        attitude: Vec::new(),
         info: Vec::new(),
     })
 }
@@ -281,7 +282,6 @@ mod tests {
             aoi_steps: vec![vec![]; n],
             held_range_m: vec![vec![]; n],
             imu: None,
-            truth_m: vec![None; n],
             merged_ranges: 0,
         }
     }

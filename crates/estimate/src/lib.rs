@@ -26,6 +26,9 @@ pub struct Estimate {
     /// Steps where the method had a measurement-based estimate (e.g. a fresh fix), for
     /// coverage; all true for filters once initialized.
     pub covered: Vec<bool>,
+    /// Attitude per grid step as a body-to-local unit quaternion `[x, y, z, w]`, for the
+    /// methods that estimate it (the IMU-driven filters); empty for the others.
+    pub attitude: Vec<Option<[f64; 4]>>,
     /// What the method reports about itself (estimated biases, counts), for run.json.
     pub info: Vec<(String, String)>,
 }

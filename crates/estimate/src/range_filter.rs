@@ -628,6 +628,7 @@ pub(crate) fn tight_output(
             method,
             pos_m: pos,
             covered,
+            attitude: Vec::new(),
             info,
         },
         cov_m2,

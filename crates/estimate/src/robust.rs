@@ -221,6 +221,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
             method: cfg.method_name(),
             pos_m: pos,
             covered,
+            attitude: Vec::new(),
             info: Vec::new(),
         },
         fixes,

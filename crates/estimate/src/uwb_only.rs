@@ -43,6 +43,7 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
             method: "uwb-only".into(),
             pos_m: pos,
             covered,
+            attitude: Vec::new(),
             info: Vec::new(),
         },
         fixes,

@@ -8,9 +8,11 @@ pub mod hanyang;
 pub mod metrics;
 pub mod pipeline;
 pub mod protocol;
+pub mod reference;
 pub mod residuals;
 pub mod tables;
 
 pub use metrics::ErrorStats;
 pub use pipeline::{Method, PipelineConfig, Prepared};
 pub use protocol::{MetricsRow, Protocol};
+pub use reference::Reference;

@@ -4,7 +4,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use aoifusion_core::{Recording, ScoringHint, TruthSample, Vec3};
+use aoifusion_core::{Recording, Vec3};
 use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
@@ -144,7 +144,8 @@ pub struct ImuPreprocessing {
     pub bias_skipped: Option<String>,
 }
 
-/// A recording prepared for the estimators.
+/// A recording prepared for the estimators (its reference is not part of it: see
+/// [`crate::Reference`]).
 #[derive(Debug, Clone)]
 pub struct Prepared {
     /// The grid (with IMU features when the recording has an IMU).
@@ -155,10 +156,6 @@ pub struct Prepared {
     pub imu: Option<ImuPreprocessing>,
     /// Train/validation/test split of the grid steps.
     pub split: SequenceSplit,
-    /// The recording's reference samples (for dataset protocols that use them directly).
-    pub truth: Vec<TruthSample>,
-    /// The recording's dataset scoring hint, if any.
-    pub scoring: Option<ScoringHint>,
     /// Strapdown samples of the calibrated IMU (empty without an IMU).
     pub nav: Vec<NavSample>,
     /// Why the recording's IMU could not be used, when it has one but preprocessing failed.
@@ -206,8 +203,6 @@ pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, Pipeli
         uwb,
         imu,
         split,
-        truth: rec.truth.clone(),
-        scoring: rec.meta.scoring.clone(),
         nav,
         imu_unusable,
     })
@@ -390,6 +385,7 @@ pub fn run_methods(
 /// learned methods must not be scored there on a run they trained on.
 pub fn evaluate_all(
     prep: &Prepared,
+    reference: &crate::Reference,
     estimates: &[Estimate],
     cfg: &PipelineConfig,
 ) -> Vec<(MetricsRow, Vec<StepError>)> {
@@ -402,10 +398,14 @@ pub fn evaluate_all(
         .flat_map(|&p| {
             estimates
                 .iter()
-                .map(move |e| evaluate(e, &prep.grid, prep.split.test.clone(), p))
+                .map(move |e| evaluate(e, &reference.on_grid, prep.split.test.clone(), p))
         })
         .collect();
-    if let Some(hint) = prep.scoring.as_ref().filter(|h| h.protocol == "hanyang") {
+    if let Some(hint) = reference
+        .scoring
+        .as_ref()
+        .filter(|h| h.protocol == "hanyang")
+    {
         for e in estimates {
             let points: Vec<(f64, Vec3)> = (0..prep.grid.len())
                 .filter(|&k| e.covered[k])
@@ -415,22 +415,29 @@ pub fn evaluate_all(
                 ("hanyang", 0.0),
                 ("hanyang-lag", crate::hanyang::DEFAULT_LAG_S),
             ] {
-                let errs = crate::hanyang::errors(&points, &prep.truth, &hint.variant, lag);
+                let errs = crate::hanyang::errors(&points, &reference.samples, &hint.variant, lag);
                 // coverage: scored estimates per grid step inside the scored span
-                let steps =
-                    crate::hanyang::segment(&prep.truth, &hint.variant).map_or(0, |(a, b)| {
+                let steps = crate::hanyang::segment(&reference.samples, &hint.variant).map_or(
+                    0,
+                    |(a, b)| {
                         prep.grid
                             .t_s
                             .iter()
                             .filter(|&&t| t + lag >= a && t + lag <= b)
                             .count()
-                    });
+                    },
+                );
                 out.push((
                     MetricsRow::named(&e.method, name, crate::metrics::error_stats(&errs), steps),
                     Vec::new(),
                 ));
             }
-            let (mut row, errs) = evaluate(e, &prep.grid, 0..prep.grid.len(), Protocol::Absolute);
+            let (mut row, errs) = evaluate(
+                e,
+                &reference.on_grid,
+                0..prep.grid.len(),
+                Protocol::Absolute,
+            );
             row.protocol = "absolute-run".into();
             out.push((row, errs));
         }

@@ -16,7 +16,7 @@ use std::ops::Range;
 
 use aoifusion_core::Vec3;
 use aoifusion_estimate::Estimate;
-use aoifusion_preprocess::TimeGrid;
+use aoifusion_preprocess::GridReference;
 use serde::{Deserialize, Serialize};
 
 use crate::metrics::{error_stats, ErrorStats};
@@ -90,17 +90,18 @@ pub struct StepError {
 /// Per-step errors of `est` on `segment` under `protocol`.
 pub fn step_errors(
     est: &Estimate,
-    grid: &TimeGrid,
+    reference: &GridReference,
     segment: Range<usize>,
     protocol: Protocol,
 ) -> Vec<StepError> {
-    let usable = |k: usize| est.covered[k] && est.pos_m[k].is_some() && grid.truth_m[k].is_some();
+    let truth = &reference.pos_m;
+    let usable = |k: usize| est.covered[k] && est.pos_m[k].is_some() && truth[k].is_some();
     match protocol {
         Protocol::Absolute => segment
             .filter(|&k| usable(k))
             .map(|k| StepError {
                 step: k,
-                err_m: est.pos_m[k].unwrap() - grid.truth_m[k].unwrap(),
+                err_m: est.pos_m[k].unwrap() - truth[k].unwrap(),
             })
             .collect(),
         Protocol::WindowRelative(window) => {
@@ -112,10 +113,10 @@ pub fn step_errors(
                 // anchor at the window's first covered step (its start for a filter; for
                 // UWB-only the first fresh fix, not a stale held one)
                 if let Some(ta) = (t0..end).find(|&k| usable(k)) {
-                    let (e0, p0) = (est.pos_m[ta].unwrap(), grid.truth_m[ta].unwrap());
+                    let (e0, p0) = (est.pos_m[ta].unwrap(), truth[ta].unwrap());
                     for k in (ta..end).filter(|&k| usable(k)) {
                         let rel_est = est.pos_m[k].unwrap() - e0;
-                        let rel_true = grid.truth_m[k].unwrap() - p0;
+                        let rel_true = truth[k].unwrap() - p0;
                         out.push(StepError {
                             step: k,
                             err_m: rel_est - rel_true,
@@ -215,15 +216,15 @@ impl MetricsRow {
 /// Coverage is relative to the segment's steps that have a reference.
 pub fn evaluate(
     est: &Estimate,
-    grid: &TimeGrid,
+    reference: &GridReference,
     segment: Range<usize>,
     protocol: Protocol,
 ) -> (MetricsRow, Vec<StepError>) {
     let len = segment
         .clone()
-        .filter(|&k| grid.truth_m[k].is_some())
+        .filter(|&k| reference.pos_m[k].is_some())
         .count();
-    let errors = step_errors(est, grid, segment, protocol);
+    let errors = step_errors(est, reference, segment, protocol);
     let vecs: Vec<Vec3> = errors.iter().map(|e| e.err_m).collect();
     (
         MetricsRow::new(&est.method, protocol, error_stats(&vecs), len),
@@ -235,21 +236,8 @@ pub fn evaluate(
 mod tests {
     use super::*;
 
-    fn grid_with_truth(truth: Vec<Vec3>) -> TimeGrid {
-        let n = truth.len();
-        TimeGrid {
-            dt_s: 1.0,
-            t_s: (0..n).map(|k| k as f64).collect(),
-            anchor_ids: vec![],
-            anchor_pos_m: vec![],
-            range_m: vec![vec![]; n],
-            mask: vec![vec![]; n],
-            aoi_steps: vec![vec![]; n],
-            held_range_m: vec![vec![]; n],
-            imu: None,
-            truth_m: truth.into_iter().map(Some).collect(),
-            merged_ranges: 0,
-        }
+    fn grid_with_truth(truth: Vec<Vec3>) -> GridReference {
+        GridReference::from_points(truth)
     }
 
     #[test]
@@ -263,6 +251,7 @@ mod tests {
                 .map(|p| Some(p + Vec3::new(0.0, 0.0, 2.0)))
                 .collect(),
             covered: vec![true; 10],
+            attitude: Vec::new(),
             info: Vec::new(),
         };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
@@ -282,6 +271,7 @@ mod tests {
                 .map(|k| Some(Vec3::new(0.0, k as f64, 0.0)))
                 .collect(),
             covered: vec![true; 6],
+            attitude: Vec::new(),
             info: Vec::new(),
         };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));

@@ -7,7 +7,9 @@ use std::path::Path;
 
 use aoifusion_estimate::multilateration::Fix;
 use aoifusion_estimate::Estimate;
-use aoifusion_preprocess::TimeGrid;
+use aoifusion_preprocess::{GridReference, TimeGrid};
+
+use aoifusion_io::tum::{write_tum, TumPose, IDENTITY_XYZW};
 
 use crate::protocol::{MetricsRow, StepError};
 
@@ -87,9 +89,14 @@ pub fn write_errors_csv(
 }
 
 /// Writes one estimate: step, t, x, y, z (empty before the first estimate), covered, and the
-/// reference at the step.
+/// reference at the step (empty without one).
 #[allow(clippy::needless_range_loop)] // k indexes several per-step vectors at once
-pub fn write_trajectory_csv(path: &Path, grid: &TimeGrid, est: &Estimate) -> std::io::Result<()> {
+pub fn write_trajectory_csv(
+    path: &Path,
+    grid: &TimeGrid,
+    reference: Option<&GridReference>,
+    est: &Estimate,
+) -> std::io::Result<()> {
     let mut w = std::io::BufWriter::new(fs::File::create(path)?);
     writeln!(w, "step,t,x,y,z,covered,ref_x,ref_y,ref_z,anchors_ranged")?;
     let visible = grid.visible_count();
@@ -97,7 +104,8 @@ pub fn write_trajectory_csv(path: &Path, grid: &TimeGrid, est: &Estimate) -> std
         let p = est.pos_m[k]
             .map(|p| format!("{},{},{}", p.x, p.y, p.z))
             .unwrap_or_else(|| ",,".into());
-        let r = grid.truth_m[k]
+        let r = reference
+            .and_then(|r| r.at(k))
             .map(|p| format!("{},{},{}", p.x, p.y, p.z))
             .unwrap_or_else(|| ",,".into());
         writeln!(
@@ -157,4 +165,62 @@ pub fn write_imu_steps_csv(path: &Path, grid: &TimeGrid) -> std::io::Result<()> 
         )?;
     }
     w.flush()
+}
+
+/// The steps of `est` that have a position, as TUM poses (attitude where the method
+/// estimates it, identity otherwise).
+pub fn trajectory_poses(grid: &TimeGrid, est: &Estimate) -> Vec<TumPose> {
+    (0..grid.len())
+        .filter_map(|k| {
+            let p = est.pos_m[k]?;
+            Some(TumPose {
+                t_s: grid.t_s[k],
+                pos_m: [p.x, p.y, p.z],
+                quat_xyzw: est
+                    .attitude
+                    .get(k)
+                    .copied()
+                    .flatten()
+                    .unwrap_or(IDENTITY_XYZW),
+            })
+        })
+        .collect()
+}
+
+/// Writes `est` as `trajectory_<method>.tum` content (see [`trajectory_poses`]).
+pub fn write_trajectory_tum(path: &Path, grid: &TimeGrid, est: &Estimate) -> std::io::Result<()> {
+    let what = if est.attitude.is_empty() {
+        "position estimates; the method estimates no attitude, so it is the identity"
+    } else {
+        "position and attitude (body to local) estimates"
+    };
+    write_tum(
+        path,
+        &format!("aoifusion {}: {what}; local frame, m", est.method),
+        &trajectory_poses(grid, est),
+    )
+}
+
+/// Writes the reference at the grid steps that have one as `reference.tum` (identity
+/// attitude).
+pub fn write_reference_tum(
+    path: &Path,
+    grid: &TimeGrid,
+    reference: &GridReference,
+) -> std::io::Result<()> {
+    let poses: Vec<TumPose> = (0..grid.len())
+        .filter_map(|k| {
+            let p = reference.at(k)?;
+            Some(TumPose {
+                t_s: grid.t_s[k],
+                pos_m: [p.x, p.y, p.z],
+                quat_xyzw: IDENTITY_XYZW,
+            })
+        })
+        .collect();
+    write_tum(
+        path,
+        "aoifusion reference at the grid steps; attitude not given (identity); local frame, m",
+        &poses,
+    )
 }

@@ -17,10 +17,11 @@ fn uwb_only_on_the_default_scenario_matches_the_paper_within_25_percent() {
     for seed in seeds.clone() {
         let rec = simulate(&s, seed).unwrap();
         let prep = prepare(&rec, &cfg).unwrap();
+        let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
         let est = run_methods(&rec, &prep, &[Method::UwbOnly], &cfg).unwrap();
         let (row, _) = evaluate(
             &est[0],
-            &prep.grid,
+            &reference.on_grid,
             prep.split.test.clone(),
             Protocol::Absolute,
         );
@@ -42,6 +43,7 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
     let cfg = PipelineConfig::default();
     let rec = simulate(&s, 21).unwrap();
     let prep = prepare(&rec, &cfg).unwrap();
+    let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
     let estimates = run_methods(&rec, &prep, &[Method::UwbOnly, Method::LcAkf], &cfg).unwrap();
     // trivial baseline: the anchors' centroid, whatever the data
     let centroid =
@@ -51,15 +53,16 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
         method: "centroid".into(),
         pos_m: vec![Some(centroid); n],
         covered: vec![true; n],
+        attitude: Vec::new(),
         info: Vec::new(),
     };
     let (base, _) = evaluate(
         &trivial,
-        &prep.grid,
+        &reference.on_grid,
         prep.split.test.clone(),
         Protocol::Absolute,
     );
-    let rows: Vec<_> = evaluate_all(&prep, &estimates, &cfg)
+    let rows: Vec<_> = evaluate_all(&prep, &reference, &estimates, &cfg)
         .into_iter()
         .map(|(r, _)| r)
         .collect();

@@ -113,8 +113,9 @@ fn robust_multilateration_is_at_or_below_the_authors_ls_on_every_run() {
         let dir = root.join("Dynamic_measurements").join(run);
         let rec = import_dynamic_run(&dir, None).unwrap().recording;
         let prep = prepare(&rec, &cfg).unwrap();
+        let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
         let est = run_methods(&rec, &prep, &[Method::UwbOnly, Method::UwbRobust], &cfg).unwrap();
-        let rows = evaluate_all(&prep, &est, &cfg);
+        let rows = evaluate_all(&prep, &reference, &est, &cfg);
         let row = |m: &str, p: &str| {
             rows.iter()
                 .map(|(r, _)| r)

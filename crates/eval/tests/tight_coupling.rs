@@ -343,6 +343,7 @@ fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
     for seed in 0..3 {
         let rec = aoifusion_sim::simulate(&s, seed).unwrap();
         let prep = prepare(&rec, &cfg).unwrap();
+        let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
         let est = run_methods(
             &rec,
             &prep,
@@ -353,7 +354,7 @@ fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
         let rmse = |i: usize| {
             evaluate(
                 &est[i],
-                &prep.grid,
+                &reference.on_grid,
                 prep.split.test.clone(),
                 Protocol::Absolute,
             )

@@ -5,13 +5,16 @@
 //! [`aoifusion_core::Recording`] with its [`Warning`]s, or a [`RecordingError`] that lists
 //! every problem found, each naming file, line and column. [`write_recording`] writes the
 //! same format back; a round trip is exact. [`summarize`] computes what `aoifusion validate`
-//! prints.
+//! prints. [`run_files`] holds the rows of a run folder's CSV files, [`tum`] the TUM
+//! trajectory format.
 
 pub mod error;
 pub mod hanyang;
 pub mod reader;
+pub mod run_files;
 pub mod summary;
 mod table;
+pub mod tum;
 pub mod writer;
 
 pub use error::{InputError, RecordingError, Warning};

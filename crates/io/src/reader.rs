@@ -8,7 +8,7 @@ use aoifusion_core::{
 };
 
 use crate::error::{InputError, RecordingError, Warning};
-use crate::table::{check_time_order, read_numeric_table, NumTable};
+use crate::table::{check_time_order, check_time_span, read_numeric_table, NumTable};
 
 /// File names inside a recording folder.
 pub const META_FILE: &str = "recording.toml";
@@ -47,7 +47,7 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
     let has_imu = meta.as_ref().map(|m| m.has_imu).unwrap_or(true);
     let imu_path = dir.join(IMU_FILE);
     let imu = if has_imu {
-        read_imu(&imu_path, &mut problems)
+        read_imu(&imu_path, uwb.first().map(|r| r.t_s), &mut problems)
     } else {
         if imu_path.exists() {
             warnings.push(Warning {
@@ -57,9 +57,18 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         }
         Vec::new()
     };
-    let truth = read_truth(&dir.join(TRUTH_FILE), &mut problems);
+    let truth_path = dir.join(TRUTH_FILE);
+    let truth = if truth_path.exists() {
+        read_truth(&truth_path, &mut problems)
+    } else {
+        warnings.push(Warning {
+            file: truth_path.clone(),
+            message: "absent: no reference, so estimates are written but not scored".into(),
+        });
+        Vec::new()
+    };
     if truth.is_empty()
-        && dir.join(TRUTH_FILE).is_file()
+        && truth_path.is_file()
         && problems.iter().all(|p| !p.file.ends_with(TRUTH_FILE))
     {
         warnings.push(Warning {
@@ -195,6 +204,7 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
         return Vec::new();
     };
     check_time_order(path, "t", &table.rows, false, problems);
+    check_time_span(path, "t", &table.rows, problems);
     let has_raw = table.present.iter().all(|&p| p);
     let mut out = Vec::with_capacity(table.rows.len());
     for row in &table.rows {
@@ -226,6 +236,18 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
             ));
             continue;
         }
+        if v[2] > MAX_RANGE_M {
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "range_m",
+                format!(
+                    "range {} m is above {MAX_RANGE_M} m: not a plausible UWB range (in mm? then divide by 1000)",
+                    v[2]
+                ),
+            ));
+            continue;
+        }
         let raw = (has_raw && v[3..7].iter().all(|x| x.is_finite())).then(|| TwrRaw {
             ra_s: v[3],
             rb_s: v[4],
@@ -244,12 +266,34 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
 
 /// Reads `imu.csv`: t, ax, ay, az (m/s^2), gx, gy, gz (rad/s), with a plausibility check of
 /// the units.
-fn read_imu(path: &Path, problems: &mut Vec<InputError>) -> Vec<ImuSample> {
+fn read_imu(
+    path: &Path,
+    first_range_t: Option<f64>,
+    problems: &mut Vec<InputError>,
+) -> Vec<ImuSample> {
     let cols = ["t", "ax", "ay", "az", "gx", "gy", "gz"];
     let Some(table) = read_numeric_table(path, &cols, &[], problems) else {
         return Vec::new();
     };
     check_time_order(path, "t", &table.rows, true, problems);
+    check_time_span(path, "t", &table.rows, problems);
+    // the time grid spans ranges and IMU samples: they must share a clock
+    let far =
+        |t: f64| first_range_t.is_some_and(|t0| (t - t0).abs() > crate::table::MAX_TIME_SPAN_S);
+    if let Some(r) = table.rows.iter().find(|r| far(r.values[0])) {
+        problems.push(InputError::at(
+            path,
+            r.line,
+            "t",
+            format!(
+                "time {} is more than {:e} s from the first range's time {} in {UWB_FILE}: the files do not share a clock",
+                r.values[0],
+                crate::table::MAX_TIME_SPAN_S,
+                first_range_t.unwrap_or(f64::NAN)
+            ),
+        ));
+        return Vec::new();
+    }
     check_imu_units(path, &table, problems);
     table
         .rows
@@ -304,6 +348,7 @@ fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
         return Vec::new();
     };
     check_time_order(path, "t", &table.rows, true, problems);
+    check_time_span(path, "t", &table.rows, problems);
     table
         .rows
         .iter()
@@ -313,6 +358,9 @@ fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
         })
         .collect()
 }
+
+/// Largest accepted range, m: UWB two-way ranging reaches a few hundred metres.
+pub const MAX_RANGE_M: f64 = 10_000.0;
 
 /// Largest accepted difference between `range_m` and the range recomputed from the raw
 /// AltDS-TWR durations, m.

@@ -155,6 +155,37 @@ fn parse_finite(cell: &str) -> Result<f64, String> {
 
 /// Checks that times (column `col`, first value of each row) increase: strictly when
 /// `strict`, else non-decreasing. Reports each violation.
+/// Largest accepted distance of a time from its file's first time, s (about 32 years).
+pub const MAX_TIME_SPAN_S: f64 = 1e9;
+
+/// Refuses a time more than [`MAX_TIME_SPAN_S`] from the table's first (in a recording, whose
+/// times are seconds: one such row would make the time grid billions of steps long).
+pub(crate) fn check_time_span(
+    path: &Path,
+    col: &str,
+    rows: &[Row],
+    problems: &mut Vec<InputError>,
+) {
+    if let Some(first) = rows.first() {
+        let t0 = first.values[0];
+        // one such row would make the time grid billions of steps long
+        if let Some(r) = rows
+            .iter()
+            .find(|r| (r.values[0] - t0).abs() > MAX_TIME_SPAN_S)
+        {
+            problems.push(InputError::at(
+                path,
+                r.line,
+                col,
+                format!(
+                    "time {} is more than {MAX_TIME_SPAN_S:e} s from the file's first time {t0} (line {}): not a plausible recording time",
+                    r.values[0], first.line
+                ),
+            ));
+        }
+    }
+}
+
 pub(crate) fn check_time_order(
     path: &Path,
     col: &str,

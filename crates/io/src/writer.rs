@@ -58,6 +58,11 @@ pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
         w.flush()?;
     }
 
+    // a recording without a reference has no truth.csv, as it was read
+    if rec.truth.is_empty() {
+        let _ = std::fs::remove_file(dir.join(TRUTH_FILE));
+        return Ok(());
+    }
     let mut w = buffered(&dir.join(TRUTH_FILE))?;
     writeln!(w, "t,x,y,z")?;
     for s in &rec.truth {

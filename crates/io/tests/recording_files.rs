@@ -175,8 +175,182 @@ fn summary_counts_visible_anchors_and_rates() {
 #[test]
 fn missing_file() {
     let dir = written();
+    fs::remove_file(dir.path().join("uwb.csv")).unwrap();
+    assert_problem(&errors(dir.path()), "uwb.csv", None, None, "missing");
+}
+
+#[test]
+fn a_recording_without_truth_reads_with_a_warning_and_writes_back_without_it() {
+    let dir = written();
     fs::remove_file(dir.path().join("truth.csv")).unwrap();
-    assert_problem(&errors(dir.path()), "truth.csv", None, None, "missing");
+    let out = read_recording(dir.path()).unwrap();
+    assert!(out.recording.truth.is_empty());
+    assert!(
+        out.warnings
+            .iter()
+            .any(|w| w.file.ends_with("truth.csv") && w.message.contains("not scored")),
+        "{:?}",
+        out.warnings
+    );
+    let back = tempfile::tempdir().unwrap();
+    write_recording(back.path(), &out.recording).unwrap();
+    assert!(!back.path().join("truth.csv").exists());
+    assert_eq!(
+        read_recording(back.path()).unwrap().recording,
+        out.recording
+    );
+}
+
+#[test]
+fn implausible_ranges_and_times_name_file_line_and_column() {
+    let dir = written();
+    set_line(&dir.path().join("uwb.csv"), 3, "0.05,1,20000,,,,");
+    assert_problem(
+        &errors(dir.path()),
+        "uwb.csv",
+        Some(3),
+        Some("range_m"),
+        "not a plausible UWB range",
+    );
+    let dir = written();
+    set_line(&dir.path().join("truth.csv"), 5, "2e9,0,0,0");
+    assert_problem(
+        &errors(dir.path()),
+        "truth.csv",
+        Some(5),
+        Some("t"),
+        "not a plausible recording time",
+    );
+    let dir = written();
+    let imu = dir.path().join("imu.csv");
+    let n = fs::read_to_string(&imu).unwrap().lines().count();
+    set_line(&imu, n, "5e9,0.01,-0.02,9.81,0.001,0,0");
+    let err = errors(dir.path());
+    assert!(
+        err.problems
+            .iter()
+            .any(|p| p.file.ends_with("imu.csv") && p.line == Some(n as u64)),
+        "{err}"
+    );
+}
+
+/// A small seeded generator, so that the fuzz cases are the same on every run.
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> u64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0 >> 33
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// Mutates one file of a valid recording: truncation, a byte flip, two columns swapped, or a
+/// huge or tiny number in a cell.
+fn mutate(text: &str, rng: &mut Lcg) -> String {
+    let mut bytes = text.as_bytes().to_vec();
+    match rng.below(5) {
+        0 => {
+            let cut = rng.below(bytes.len());
+            bytes.truncate(cut);
+        }
+        1 => {
+            for _ in 0..1 + rng.below(4) {
+                let i = rng.below(bytes.len());
+                bytes[i] ^= 1 << rng.below(8);
+            }
+        }
+        2 => {
+            let lines: Vec<String> = text
+                .lines()
+                .map(|l| {
+                    let mut f: Vec<&str> = l.split(',').collect();
+                    if f.len() > 1 {
+                        f.swap(0, 1);
+                    }
+                    f.join(",")
+                })
+                .collect();
+            return lines.join("\n");
+        }
+        _ => {
+            let mut lines: Vec<String> = text.lines().map(String::from).collect();
+            let k = 1 + rng.below(lines.len().saturating_sub(1));
+            if let Some(line) = lines.get_mut(k) {
+                let mut f: Vec<String> = line.split(',').map(String::from).collect();
+                let j = rng.below(f.len());
+                f[j] = [
+                    "1e308",
+                    "-1e308",
+                    "1e-320",
+                    "inf",
+                    "99999999999999999999",
+                    "-0",
+                ][rng.below(6)]
+                .to_string();
+                *line = f.join(",");
+            }
+            return lines.join("\n");
+        }
+    }
+    String::from_utf8_lossy(&bytes).into_owned()
+}
+
+#[test]
+fn mutated_files_never_panic_and_every_problem_names_its_file() {
+    let files = [
+        "uwb.csv",
+        "imu.csv",
+        "anchors.csv",
+        "truth.csv",
+        "recording.toml",
+    ];
+    let cases: usize = std::env::var("AOIFUSION_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(300);
+    let mut rng = Lcg(0x5EED);
+    let (mut rejected, mut accepted) = (0, 0);
+    for case in 0..cases {
+        let dir = written();
+        let name = files[rng.below(files.len())];
+        let path = dir.path().join(name);
+        let text = fs::read_to_string(&path).unwrap();
+        fs::write(&path, mutate(&text, &mut rng)).unwrap();
+        let outcome = std::panic::catch_unwind(|| read_recording(dir.path()));
+        let Ok(result) = outcome else {
+            panic!("case {case}: reading a mutated {name} panicked");
+        };
+        match result {
+            Ok(_) => accepted += 1,
+            Err(err) => {
+                rejected += 1;
+                for p in &err.problems {
+                    assert!(p.file.starts_with(dir.path()), "case {case}: {p}");
+                    // a problem inside a table names its line; only whole-file ones may not
+                    let whole_file = p.line.is_none()
+                        && (p.message.contains("cannot")
+                            || p.message.contains("missing")
+                            || p.message.contains("empty")
+                            || p.message.contains("mean |acceleration|")
+                            || p.message.contains("rad/s")
+                            || p.message.contains("no rows")
+                            || p.message.contains("no data rows")
+                            || name == "recording.toml");
+                    assert!(p.line.is_some() || whole_file, "case {case} ({name}): {p}");
+                }
+            }
+        }
+    }
+    assert!(
+        rejected > cases / 4,
+        "{rejected} rejected, {accepted} accepted"
+    );
 }
 
 #[test]

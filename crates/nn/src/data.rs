@@ -13,7 +13,7 @@ use std::ops::Range;
 
 use aoifusion_core::Vec3;
 use aoifusion_preprocess::grid::AOI_NEVER;
-use aoifusion_preprocess::TimeGrid;
+use aoifusion_preprocess::{GridReference, TimeGrid};
 use burn::prelude::*;
 use burn::tensor::TensorData;
 use serde::{Deserialize, Serialize};
@@ -123,6 +123,8 @@ fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
 pub struct Part<'a> {
     /// The recording's time grid.
     pub grid: &'a TimeGrid,
+    /// Its reference on the grid (the training targets; empty for inference).
+    pub reference: &'a GridReference,
     /// Held UWB-only multilateration fix per grid step, local frame, m (LC-Bi-LSTM's input).
     pub uwb_fix_m: &'a [Option<Vec3>],
     /// The steps of this part.
@@ -210,10 +212,10 @@ impl Normalization {
         };
         let mut scale = [1.0; 3];
         for (i, s) in scale.iter_mut().enumerate() {
-            let v: Vec<f64> = steps()
-                .filter_map(|(g, k)| {
-                    Some((g.truth_m.get(k + 1)?.as_ref()? - g.truth_m[k].as_ref()?)[i].abs())
-                })
+            let v: Vec<f64> = parts
+                .iter()
+                .flat_map(|p| p.steps.clone().map(move |k| (p.reference, k)))
+                .filter_map(|(r, k)| Some((r.at(k + 1)? - r.at(k)?)[i].abs()))
                 .collect();
             let p = percentile(v, 99.0);
             if p.is_finite() && p > 0.0 {
@@ -288,7 +290,7 @@ pub struct Batch {
 
 /// Window starts t0 in `segment` with all T + 1 reference points known, every `stride`.
 pub fn window_starts(
-    grid: &TimeGrid,
+    reference: &GridReference,
     segment: Range<usize>,
     t: usize,
     stride: usize,
@@ -296,7 +298,7 @@ pub fn window_starts(
     let mut out = Vec::new();
     let mut t0 = segment.start;
     while t0 + t < segment.end {
-        if (t0..=t0 + t).all(|k| grid.truth_m[k].is_some()) {
+        if (t0..=t0 + t).all(|k| reference.at(k).is_some()) {
             out.push(t0);
         }
         t0 += stride.max(1);
@@ -401,10 +403,7 @@ pub fn make_batch_with(
             let Some(k) = k.checked_sub(context) else {
                 continue; // a context step: no target
             };
-            let dp = match (
-                grid.truth_m.get(t0 + k + 1).copied().flatten(),
-                grid.truth_m.get(t0 + k).copied().flatten(),
-            ) {
+            let dp = match (part.reference.at(t0 + k + 1), part.reference.at(t0 + k)) {
                 (Some(p1), Some(p0)) if t0 + k + 1 < n => p1 - p0,
                 _ => Vec3::zeros(),
             };

@@ -5,7 +5,7 @@ use std::ops::Range;
 
 use aoifusion_core::Vec3;
 use aoifusion_estimate::Estimate;
-use aoifusion_preprocess::TimeGrid;
+use aoifusion_preprocess::{GridReference, TimeGrid};
 use burn::prelude::*;
 
 use crate::data::{make_batch, Normalization, Part};
@@ -23,13 +23,16 @@ pub struct Prediction {
 }
 
 /// Predicts over `segment`: windows of `window` steps tiled from its start (each from a zero
-/// LSTM state before its context steps, as in training), positions chained from the
-/// reference at the segment's first step (or the origin when it has none).
+/// LSTM state before its context steps, as in training), positions chained from `start_m`,
+/// the position at the segment's first step (the reference there under the evaluation
+/// protocols; a classical estimate without one).
+#[allow(clippy::too_many_arguments)]
 pub fn predict<N: WindowNet>(
     model: &N,
     norm: &Normalization,
     grid: &TimeGrid,
     uwb_fix_m: &[Option<Vec3>],
+    start_m: Vec3,
     segment: Range<usize>,
     window: usize,
     method: &str,
@@ -51,6 +54,7 @@ pub fn predict<N: WindowNet>(
                 method: method.into(),
                 pos_m: pos,
                 covered: vec![false; n],
+                attitude: Vec::new(),
                 info: Vec::new(),
             },
             alpha,
@@ -65,8 +69,10 @@ pub fn predict<N: WindowNet>(
             .try_to_vec::<f32>()
             .map_err(|e| NnError::Input(format!("{e:?}")))
     };
+    let none = GridReference::default();
     let part = Part {
         grid,
+        reference: &none,
         uwb_fix_m,
         steps: segment.clone(),
     };
@@ -97,7 +103,7 @@ pub fn predict<N: WindowNet>(
             }
         }
     }
-    let mut p = grid.truth_m[segment.start].unwrap_or_else(Vec3::zeros);
+    let mut p = start_m;
     pos[segment.start] = Some(p);
     for (w, &t0) in starts.iter().enumerate() {
         for k in 0..window {
@@ -117,6 +123,7 @@ pub fn predict<N: WindowNet>(
             method: method.into(),
             pos_m: pos,
             covered,
+            attitude: Vec::new(),
             info: Vec::new(),
         },
         alpha,

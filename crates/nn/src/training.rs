@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
-use aoifusion_preprocess::{SequenceSplit, TimeGrid};
+use aoifusion_preprocess::{GridReference, SequenceSplit, TimeGrid};
 use burn::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::prelude::*;
@@ -295,17 +295,20 @@ impl<'a> TrainingData<'a> {
     /// The paper's protocol: the training and validation parts of one recording.
     pub fn single(
         grid: &'a TimeGrid,
+        reference: &'a GridReference,
         uwb_fix_m: &'a [Option<aoifusion_core::Vec3>],
         split: &SequenceSplit,
     ) -> Self {
         Self {
             train: vec![Part {
                 grid,
+                reference,
                 uwb_fix_m,
                 steps: split.train.clone(),
             }],
             val: Part {
                 grid,
+                reference,
                 uwb_fix_m,
                 steps: split.val.clone(),
             },
@@ -317,7 +320,7 @@ impl<'a> TrainingData<'a> {
 
 /// Window starts in a part every `stride` steps that have all `context` steps before them.
 fn windows_with_context(p: &Part, window: usize, stride: usize, context: usize) -> Vec<usize> {
-    window_starts(p.grid, p.steps.clone(), window, stride)
+    window_starts(p.reference, p.steps.clone(), window, stride)
         .into_iter()
         .filter(|&t0| t0 + 1 >= context)
         .collect()
@@ -366,7 +369,7 @@ pub fn train<C: NetConfig>(
     if val_starts.is_empty() {
         // a validation part shorter than a window: validate on its end-aligned window
         if vsteps.end > cfg.window
-            && (vsteps.end - cfg.window - 1..vsteps.end).all(|k| vgrid.truth_m[k].is_some())
+            && (vsteps.end - cfg.window - 1..vsteps.end).all(|k| vpart.reference.at(k).is_some())
         {
             val_starts.push((vpart, vsteps.end - cfg.window - 1));
         } else {

@@ -71,6 +71,7 @@ fn a_saved_bilstm_predicts_the_same() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 4).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
     let fixes = &prep.uwb.estimate.pos_m;
     let cfg = TrainConfig {
         window: 40,
@@ -79,7 +80,7 @@ fn a_saved_bilstm_predicts_the_same() {
         max_epochs: 2,
         ..BiLstmConfig::train_config(0)
     };
-    let data = TrainingData::single(&prep.grid, fixes, &prep.split);
+    let data = TrainingData::single(&prep.grid, &reference, fixes, &prep.split);
     let trained = train(&data, tiny(), &cfg, false).unwrap();
     let dir = tempfile::tempdir().unwrap();
     save(&trained, dir.path()).unwrap();
@@ -91,12 +92,23 @@ fn a_saved_bilstm_predicts_the_same() {
         &norm,
         &prep.grid,
         fixes,
+        aoifusion_core::Vec3::zeros(),
         test.clone(),
         40,
         "b",
     )
     .unwrap();
-    let b = predict(&loaded, &norm, &prep.grid, fixes, test, 40, "b").unwrap();
+    let b = predict(
+        &loaded,
+        &norm,
+        &prep.grid,
+        fixes,
+        aoifusion_core::Vec3::zeros(),
+        test,
+        40,
+        "b",
+    )
+    .unwrap();
     assert_eq!(a.estimate.pos_m, b.estimate.pos_m);
     assert!(
         a.alpha.iter().all(Option::is_none),

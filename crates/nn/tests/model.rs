@@ -106,6 +106,7 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 3).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
     let cfg = TrainConfig {
         window: 40,
         stride: 40,
@@ -117,7 +118,12 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
         ..Default::default()
     };
     let trained = train(
-        &TrainingData::single(&prep.grid, &prep.uwb.estimate.pos_m, &prep.split),
+        &TrainingData::single(
+            &prep.grid,
+            &reference,
+            &prep.uwb.estimate.pos_m,
+            &prep.split,
+        ),
         small(rec.anchors.len()),
         &cfg,
         false,
@@ -148,17 +154,38 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
         &trained.normalization,
         &prep.grid,
         fixes,
+        aoifusion_core::Vec3::zeros(),
         test.clone(),
         40,
         "m",
     )
     .unwrap();
-    let b = predict(&loaded, &norm, &prep.grid, fixes, test, 40, "m").unwrap();
+    let b = predict(
+        &loaded,
+        &norm,
+        &prep.grid,
+        fixes,
+        aoifusion_core::Vec3::zeros(),
+        test,
+        40,
+        "m",
+    )
+    .unwrap();
     assert_eq!(a.estimate.pos_m, b.estimate.pos_m);
     // a grid with other anchors is refused
     let mut other = prep.grid.clone();
     other.anchor_ids[0] = 99;
-    assert!(predict(&loaded, &norm, &other, fixes, 0..10, 40, "m").is_err());
+    assert!(predict(
+        &loaded,
+        &norm,
+        &other,
+        fixes,
+        aoifusion_core::Vec3::zeros(),
+        0..10,
+        40,
+        "m"
+    )
+    .is_err());
     // a folder of another method is refused with a clear error
     let e = load::<aoifusion_nn::bilstm::BiLstmConfig>(dir.path())
         .err()
@@ -189,8 +216,10 @@ fn context_steps_are_the_inputs_before_a_window_and_carry_no_targets() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 3).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
     let part = Part {
         grid: &prep.grid,
+        reference: &reference,
         uwb_fix_m: &prep.uwb.estimate.pos_m,
         steps: 0..prep.grid.len(),
     };
@@ -250,8 +279,28 @@ fn context_steps_are_the_inputs_before_a_window_and_carry_no_targets() {
     // a prediction from the grid's start (first window short of context) places every
     // window's increments where a prediction of the later windows alone does
     let fixes = &prep.uwb.estimate.pos_m;
-    let whole = predict(&model, &norm, &prep.grid, fixes, 0..120, 40, "m").unwrap();
-    let later = predict(&model, &norm, &prep.grid, fixes, 40..120, 40, "m").unwrap();
+    let whole = predict(
+        &model,
+        &norm,
+        &prep.grid,
+        fixes,
+        aoifusion_core::Vec3::zeros(),
+        0..120,
+        40,
+        "m",
+    )
+    .unwrap();
+    let later = predict(
+        &model,
+        &norm,
+        &prep.grid,
+        fixes,
+        aoifusion_core::Vec3::zeros(),
+        40..120,
+        40,
+        "m",
+    )
+    .unwrap();
     let inc = |p: &[Option<aoifusion_core::Vec3>], k: usize| p[k + 1].unwrap() - p[k].unwrap();
     for k in 40..119 {
         let d = inc(&whole.estimate.pos_m, k) - inc(&later.estimate.pos_m, k);

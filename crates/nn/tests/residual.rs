@@ -117,9 +117,11 @@ fn augmentation_mixes_real_and_fake_residuals_on_valid_points_only() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 2).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
     let grid = &prep.grid;
     let parts = [Part {
         grid,
+        reference: &reference,
         uwb_fix_m: &prep.uwb.estimate.pos_m,
         steps: prep.split.train.clone(),
     }];
@@ -144,7 +146,7 @@ fn augmentation_mixes_real_and_fake_residuals_on_valid_points_only() {
     let over = aug.overrides(0, t0, window, 0, &mut rng).unwrap();
     let valid = (t0 + 1..=t0 + window)
         .flat_map(|k| (0..grid.anchor_ids.len()).map(move |a| (k, a)))
-        .filter(|&(k, a)| grid.mask[k][a] && grid.truth_m[k].is_some())
+        .filter(|&(k, a)| grid.mask[k][a] && reference.at(k).is_some())
         .count();
     let share = over.len() as f64 / valid as f64;
     assert!((0.04..0.18).contains(&share), "{} of {valid}", over.len());

@@ -95,7 +95,7 @@ fn run_trials(
         let dir = out.join(&trial.label);
         std::fs::create_dir_all(&dir)?;
         let (est, trained) = train_and_predict(
-            &setup.prep,
+            &setup.main,
             &setup.extra,
             &trial.tcfg,
             trial.model,
@@ -104,7 +104,12 @@ fn run_trials(
             true,
             trial.augment.as_ref(),
         )?;
-        for (r, _) in evaluate_all(&setup.prep, std::slice::from_ref(&est), &setup.pcfg) {
+        for (r, _) in evaluate_all(
+            &setup.main.prep,
+            &reference_of(&setup.main),
+            std::slice::from_ref(&est),
+            &setup.pcfg,
+        ) {
             let (line, json) = row(&trial, &r, &est, &trained);
             md.push_str(&line);
             all.push(json);
@@ -112,6 +117,16 @@ fn run_trials(
     }
     write_table(out, stem, &md, &all)?;
     Ok(md)
+}
+
+/// The evaluation reference of a training recording (no dataset scoring hint: the
+/// ablations score the test segment only).
+fn reference_of(l: &crate::learned::Labeled) -> aoifusion_eval::Reference {
+    aoifusion_eval::Reference {
+        on_grid: l.reference.clone(),
+        samples: Vec::new(),
+        scoring: None,
+    }
 }
 
 /// `ablation`: trains the variants named in `only` (all when empty); returns the table.

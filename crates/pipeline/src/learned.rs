@@ -6,9 +6,9 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use aoifusion_estimate::Estimate;
-use aoifusion_eval::pipeline::Prepared;
-use aoifusion_eval::pipeline::{prepare, PipelineConfig};
+use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
 use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
+use aoifusion_preprocess::GridReference;
 
 use crate::config::{Augmentation, RunConfig};
 use crate::method::MethodId;
@@ -110,26 +110,52 @@ pub fn build_augmenter(
     Ok((aug, generator.fit_seconds, start.elapsed().as_secs_f64()))
 }
 
+/// A prepared recording with its reference on the grid: what the learned methods train on
+/// (the reference is empty for a recording without one).
+#[derive(Debug, Clone)]
+pub struct Labeled {
+    /// The estimators' inputs.
+    pub prep: Prepared,
+    /// The reference at the grid's steps.
+    pub reference: GridReference,
+}
+
+impl Labeled {
+    /// Prepares `rec` and puts its reference on the grid.
+    pub fn prepare(rec: &aoifusion_core::Recording, cfg: &PipelineConfig) -> Result<Self> {
+        let prep = prepare(rec, cfg)?;
+        let reference = GridReference::from_recording(rec, &prep.grid);
+        Ok(Self { prep, reference })
+    }
+}
+
 /// The training data: the run's training and validation parts plus the `extra` rides (their
 /// training parts; their validation parts, when not empty, validate too).
-pub fn training_data<'a>(prep: &'a Prepared, extra: &'a [Prepared]) -> TrainingData<'a> {
-    let mut data = TrainingData::single(&prep.grid, &prep.uwb.estimate.pos_m, &prep.split);
-    let part = |p: &'a Prepared, steps: std::ops::Range<usize>| Part {
-        grid: &p.grid,
-        uwb_fix_m: &p.uwb.estimate.pos_m,
+pub fn training_data<'a>(main: &'a Labeled, extra: &'a [Labeled]) -> TrainingData<'a> {
+    let prep = &main.prep;
+    let mut data = TrainingData::single(
+        &prep.grid,
+        &main.reference,
+        &prep.uwb.estimate.pos_m,
+        &prep.split,
+    );
+    let part = |l: &'a Labeled, steps: std::ops::Range<usize>| Part {
+        grid: &l.prep.grid,
+        reference: &l.reference,
+        uwb_fix_m: &l.prep.uwb.estimate.pos_m,
         steps,
     };
     data.train.extend(
         extra
             .iter()
-            .filter(|p| !p.split.train.is_empty())
-            .map(|p| part(p, p.split.train.clone())),
+            .filter(|l| !l.prep.split.train.is_empty())
+            .map(|l| part(l, l.prep.split.train.clone())),
     );
     data.extra_val.extend(
         extra
             .iter()
-            .filter(|p| !p.split.val.is_empty())
-            .map(|p| part(p, p.split.val.clone())),
+            .filter(|l| !l.prep.split.val.is_empty())
+            .map(|l| part(l, l.prep.split.val.clone())),
     );
     data
 }
@@ -159,7 +185,7 @@ pub fn simulate_rides(
     seed: u64,
     rides: &ExtraRides,
     cfg: &PipelineConfig,
-) -> Result<Vec<(Prepared, f64)>> {
+) -> Result<Vec<(Labeled, f64)>> {
     (0..rides.count)
         .map(|i| {
             let s = ride_seed(seed, i);
@@ -172,8 +198,9 @@ pub fn simulate_rides(
             let rec = aoifusion_sim::simulate(&ride, s).with_context(|| {
                 format!("simulating extra ride {i} (cruise speed x {factor:.3})")
             })?;
-            let prep = prepare(&rec, cfg).with_context(|| format!("preparing extra ride {i}"))?;
-            Ok((prep, ride.path.cruise_speed_mps))
+            let ride_data =
+                Labeled::prepare(&rec, cfg).with_context(|| format!("preparing extra ride {i}"))?;
+            Ok((ride_data, ride.path.cruise_speed_mps))
         })
         .collect()
 }
@@ -184,8 +211,8 @@ pub fn simulate_rides(
 #[allow(clippy::too_many_arguments)]
 pub fn run_learned(
     m: MethodId,
-    prep: &Prepared,
-    extra: &[Prepared],
+    main: &Labeled,
+    extra: &[Labeled],
     cfg: &TrainConfig,
     aoi: ModelConfig,
     preset: BiLstmPreset,
@@ -195,13 +222,13 @@ pub fn run_learned(
 ) -> Result<Estimate> {
     Ok(match m {
         MethodId::AoiFusionNetDgan => {
-            train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, augment)?.0
+            train_and_predict(main, extra, cfg, aoi, m.name(), out, progress, augment)?.0
         }
         MethodId::LcBiLstm => {
             let (mcfg, tcfg) = bilstm_settings(preset, cfg);
-            train_and_predict(prep, extra, &tcfg, mcfg, m.name(), out, progress, None)?.0
+            train_and_predict(main, extra, &tcfg, mcfg, m.name(), out, progress, None)?.0
         }
-        _ => train_and_predict(prep, extra, cfg, aoi, m.name(), out, progress, None)?.0,
+        _ => train_and_predict(main, extra, cfg, aoi, m.name(), out, progress, None)?.0,
     })
 }
 
@@ -211,8 +238,8 @@ pub fn run_learned(
 /// weights into `out`.
 #[allow(clippy::too_many_arguments)]
 pub fn train_and_predict<C: NetConfig>(
-    prep: &Prepared,
-    extra: &[Prepared],
+    main: &Labeled,
+    extra: &[Labeled],
     cfg: &TrainConfig,
     model: C,
     name: &str,
@@ -220,7 +247,8 @@ pub fn train_and_predict<C: NetConfig>(
     progress: bool,
     augment: Option<&AugmentSettings>,
 ) -> Result<(Estimate, Trained<C>)> {
-    let mut data = training_data(prep, extra);
+    let prep = &main.prep;
+    let mut data = training_data(main, extra);
     let augmenter = augment
         .map(|s| build_augmenter(&data.train, s, progress))
         .transpose()?;
@@ -233,6 +261,10 @@ pub fn train_and_predict<C: NetConfig>(
         &trained.normalization,
         &prep.grid,
         &prep.uwb.estimate.pos_m,
+        // the evaluation protocols chain from the reference at the test segment's start
+        main.reference
+            .at(prep.split.test.start)
+            .unwrap_or_else(aoifusion_core::Vec3::zeros),
         prep.split.test.clone(),
         cfg.window,
         name,
@@ -252,7 +284,7 @@ pub fn train_and_predict<C: NetConfig>(
             "extra_training_rides".into(),
             extra
                 .iter()
-                .filter(|p| !p.split.train.is_empty())
+                .filter(|l| !l.prep.split.train.is_empty())
                 .count()
                 .to_string(),
         ),
@@ -260,7 +292,7 @@ pub fn train_and_predict<C: NetConfig>(
             "extra_ride_validation_steps".into(),
             extra
                 .iter()
-                .map(|p| p.split.val.len())
+                .map(|l| l.prep.split.val.len())
                 .sum::<usize>()
                 .to_string(),
         ),

@@ -76,11 +76,15 @@ fn run_sets(
     cfg: &RunConfig,
 ) -> Result<(ResidualSet, ResidualSet, String)> {
     let LearningSetup {
-        name, prep, extra, ..
+        name, main, extra, ..
     } = learning_setup(source, seed, cfg)?;
-    let data = training_data(&prep, &extra);
+    let data = training_data(&main, &extra);
     let train = training_residuals(&data.train);
-    let held = ResidualSet::from_grid(&prep.grid, prep.split.val.clone());
+    let held = ResidualSet::from_grid(
+        &main.prep.grid,
+        &main.reference,
+        main.prep.split.val.clone(),
+    );
     Ok((train, held, name))
 }
 

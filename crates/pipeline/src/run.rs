@@ -6,15 +6,18 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use aoifusion_core::Recording;
-use aoifusion_eval::pipeline::{evaluate_all, prepare, run_methods, Method, Prepared};
-use aoifusion_eval::protocol::MetricsRow;
+use aoifusion_estimate::Estimate;
+use aoifusion_eval::pipeline::{evaluate_all, run_methods, Method, PipelineConfig, Prepared};
+use aoifusion_eval::protocol::{MetricsRow, StepError};
 use aoifusion_eval::tables;
+use aoifusion_eval::Reference;
 use aoifusion_io::write_recording;
 use aoifusion_nn::residual::GeneratorKind;
+use aoifusion_preprocess::TimeGrid;
 use serde::Serialize;
 
 use crate::config::RunConfig;
-use crate::learned::{aoi_config, augment_settings, run_learned};
+use crate::learned::{aoi_config, augment_settings, run_learned, Labeled};
 use crate::method::{MethodId, MethodSelection};
 use crate::setup::{extra_rides, train_config};
 use crate::source::Source;
@@ -41,8 +44,10 @@ pub struct RunRequest {
 /// What a run produced.
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
-    /// The metrics table as Markdown (also in metrics.md).
+    /// The metrics table as Markdown (also in metrics.md); empty without a reference.
     pub metrics_markdown: String,
+    /// False when the recording had no reference (no metrics were written).
+    pub evaluated: bool,
     /// The report's index.html, when one was written.
     pub report_index: Option<PathBuf>,
     /// Seconds from start to end.
@@ -70,6 +75,13 @@ struct Provenance {
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     skipped_methods: std::collections::BTreeMap<String, String>,
     method_info: std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+    /// The output name of every estimate (`trajectory_<name>.csv`), in table order.
+    outputs: Vec<String>,
+    /// False when the recording had no reference: no metrics were written.
+    evaluated: bool,
+    /// Where the learned methods' chained positions start, when any ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    learned_start: Option<String>,
     wall_time_s: f64,
 }
 
@@ -119,14 +131,16 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         "preprocessing (grid, multilateration, IMU calibration, bias optimization)",
         &start,
     );
-    let prep = prepare(&rec, &pcfg)?;
+    let main = Labeled::prepare(&rec, &pcfg)?;
+    let prep = &main.prep;
+    let reference = Reference::of(&rec, &prep.grid);
     if let Some(why) = &prep.imu_unusable {
         eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
     }
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
         eprintln!("warning: acceleration bias optimization skipped: {info}");
     }
-    let (methods, skipped) = runnable_methods(&req.methods, &rec, &prep)?;
+    let (methods, skipped) = runnable_methods(&req.methods, &rec, prep)?;
     for (m, why) in &skipped {
         eprintln!("      skipping {m}: {why}");
     }
@@ -138,7 +152,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         .chain(learned.iter().map(|l| l.name()))
         .collect();
     stage(3, 5, &format!("estimating: {}", names.join(", ")), &start);
-    let mut estimates = run_methods(&rec, &prep, &classical, &pcfg)?;
+    let mut estimates = run_methods(&rec, prep, &classical, &pcfg)?;
     if !learned.is_empty() {
         let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
         let preset = cfg.lc_bilstm.preset.0;
@@ -150,7 +164,10 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             seed,
         );
         for &l in &learned {
-            let validating = extra.iter().filter(|p| p.split.train.is_empty()).count();
+            let validating = extra
+                .iter()
+                .filter(|l| l.prep.split.train.is_empty())
+                .count();
             let with = |k: usize| {
                 if k > 0 {
                     format!(" and {k} extra rides")
@@ -166,7 +183,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             );
             estimates.push(run_learned(
                 l,
-                &prep,
+                &main,
                 &extra,
                 &tcfg,
                 aoi,
@@ -177,25 +194,21 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             )?);
         }
     }
-    stage(
-        4,
-        5,
-        "evaluating (absolute and window-relative protocols on the test segment)",
-        &start,
-    );
-    let evaluated = evaluate_all(&prep, &estimates, &pcfg);
-    let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
-    for r in rows.iter().filter(|r| r.n_steps == 0) {
-        let why = if rec.truth.is_empty() {
-            "the recording has no reference"
-        } else {
-            "no step of the segment has both an estimate and a reference"
-        };
-        eprintln!(
-            "warning: nothing scored for `{}` under `{}` ({why}); its row holds NaN",
-            r.method, r.protocol
-        );
-    }
+    let evaluated = match &reference {
+        Some(reference) => {
+            stage(
+                4,
+                5,
+                "evaluating (absolute and window-relative protocols on the test segment)",
+                &start,
+            );
+            Some(evaluate(prep, reference, &estimates, &pcfg))
+        }
+        None => {
+            stage(4, 5, "no evaluation: the recording has no reference (truth.csv), so no metrics are written", &start);
+            None
+        }
+    };
     stage(
         5,
         5,
@@ -207,21 +220,19 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         &start,
     );
     tables::write_imu_steps_csv(&out.join("imu_steps.csv"), &prep.grid)?;
-    tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
-    tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
-    let md = tables::metrics_markdown(&rows);
-    std::fs::write(out.join("metrics.md"), &md)?;
-    tables::write_errors_csv(&out.join("errors.csv"), &prep.grid, &evaluated)?;
-    tables::write_fixes_csv(&out.join("fixes_uwb-only.csv"), &prep.grid, &prep.uwb.fixes)?;
-    for e in &estimates {
-        tables::write_trajectory_csv(
-            &out.join(format!("trajectory_{}.csv", e.method)),
-            &prep.grid,
-            e,
-        )?;
-    }
+    let md = match &evaluated {
+        Some(evaluated) => write_metrics(out, &prep.grid, evaluated)?,
+        None => {
+            // files of an earlier run in the same folder would pass for this one's
+            for f in METRICS_FILES {
+                let _ = std::fs::remove_file(out.join(f));
+            }
+            String::new()
+        }
+    };
+    write_trajectories(out, prep, reference.as_ref(), &estimates)?;
     let mut prov = provenance(
-        &prep,
+        prep,
         &source_name,
         seed_used,
         &names,
@@ -230,6 +241,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         &req.command,
         start.elapsed().as_secs_f64(),
     );
+    prov.outputs = estimates.iter().map(|e| e.method.clone()).collect();
+    prov.evaluated = reference.is_some();
+    prov.learned_start = (!learned.is_empty()).then(|| LEARNED_START.to_string());
     prov.skipped_methods = skipped
         .iter()
         .map(|(m, why)| (m.name().to_string(), why.clone()))
@@ -250,9 +264,74 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     };
     Ok(RunOutcome {
         metrics_markdown: md,
+        evaluated: reference.is_some(),
         report_index,
         wall_time_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// The files of the evaluation, written only when the recording has a reference.
+pub const METRICS_FILES: [&str; 4] = ["metrics.json", "metrics.csv", "metrics.md", "errors.csv"];
+
+/// How the learned methods place their chained increments in a run (the evaluation
+/// protocols).
+const LEARNED_START: &str = "the reference at the test segment's first step";
+
+/// Evaluates every estimate, warning about rows with nothing scored.
+fn evaluate(
+    prep: &Prepared,
+    reference: &Reference,
+    estimates: &[Estimate],
+    pcfg: &PipelineConfig,
+) -> Vec<(MetricsRow, Vec<StepError>)> {
+    let evaluated = evaluate_all(prep, reference, estimates, pcfg);
+    for (r, _) in evaluated.iter().filter(|(r, _)| r.n_steps == 0) {
+        eprintln!(
+            "warning: nothing scored for `{}` under `{}` (no step of the segment has both an estimate and a reference); its row holds NaN",
+            r.method, r.protocol
+        );
+    }
+    evaluated
+}
+
+/// Writes metrics.json, metrics.csv, metrics.md and errors.csv; returns the Markdown table.
+fn write_metrics(
+    out: &Path,
+    grid: &TimeGrid,
+    evaluated: &[(MetricsRow, Vec<StepError>)],
+) -> Result<String> {
+    let rows: Vec<MetricsRow> = evaluated.iter().map(|(r, _)| r.clone()).collect();
+    tables::write_metrics_json(&out.join("metrics.json"), &rows)?;
+    tables::write_metrics_csv(&out.join("metrics.csv"), &rows)?;
+    let md = tables::metrics_markdown(&rows);
+    std::fs::write(out.join("metrics.md"), &md)?;
+    tables::write_errors_csv(&out.join("errors.csv"), grid, evaluated)?;
+    Ok(md)
+}
+
+/// Writes the fixes, every estimate as CSV and TUM, and the reference as TUM when there is
+/// one.
+pub fn write_trajectories(
+    out: &Path,
+    prep: &Prepared,
+    reference: Option<&Reference>,
+    estimates: &[Estimate],
+) -> Result<()> {
+    let grid = &prep.grid;
+    tables::write_fixes_csv(&out.join("fixes_uwb-only.csv"), grid, &prep.uwb.fixes)?;
+    let on_grid = reference.map(|r| &r.on_grid);
+    for e in estimates {
+        let stem = format!("trajectory_{}", e.method);
+        tables::write_trajectory_csv(&out.join(format!("{stem}.csv")), grid, on_grid, e)?;
+        tables::write_trajectory_tum(&out.join(format!("{stem}.tum")), grid, e)?;
+    }
+    match on_grid {
+        Some(r) => tables::write_reference_tum(&out.join("reference.tum"), grid, r)?,
+        None => {
+            let _ = std::fs::remove_file(out.join("reference.tum"));
+        }
+    }
+    Ok(())
 }
 
 /// Why method `m` cannot run on the prepared recording, if it cannot.
@@ -351,6 +430,9 @@ fn provenance(
         imu,
         skipped_methods: Default::default(),
         method_info: Default::default(),
+        outputs: Vec::new(),
+        evaluated: false,
+        learned_start: None,
         wall_time_s,
     }
 }

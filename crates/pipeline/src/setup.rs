@@ -2,12 +2,12 @@
 
 use anyhow::{bail, Result};
 use aoifusion_core::Recording;
-use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
+use aoifusion_eval::pipeline::PipelineConfig;
 use aoifusion_nn::training::TrainConfig;
 use aoifusion_sim::Scenario;
 
 use crate::config::RunConfig;
-use crate::learned::{simulate_rides, ExtraRides};
+use crate::learned::{simulate_rides, ExtraRides, Labeled};
 use crate::source::Source;
 
 /// Extra rides of the learned methods on a simulated scenario unless `learning.train_rides`
@@ -40,7 +40,7 @@ pub fn extra_rides(
     seed: u64,
     cfg: &RunConfig,
     pcfg: &PipelineConfig,
-) -> Result<Vec<Prepared>> {
+) -> Result<Vec<Labeled>> {
     let (train_rides, val_rides) = (cfg.learning.train_rides, cfg.learning.val_rides);
     let count = match (scenario, train_rides) {
         (_, Some(0)) | (None, None) if val_rides.is_some_and(|v| v > 0) => bail!(
@@ -73,9 +73,9 @@ pub fn extra_rides(
         .map(|(i, (mut p, _))| {
             // a ride trains whole, or (the last `val_rides` of them) validates whole; it is
             // never tested on
-            let n = p.grid.len();
+            let n = p.prep.grid.len();
             let validates = i >= count - val_rides;
-            p.split = aoifusion_preprocess::SequenceSplit {
+            p.prep.split = aoifusion_preprocess::SequenceSplit {
                 train: if validates { 0..0 } else { 0..n },
                 val: if validates { 0..n } else { n..n },
                 test: n..n,
@@ -109,26 +109,34 @@ pub struct LearningSetup {
     pub pcfg: PipelineConfig,
     /// Training settings.
     pub tcfg: TrainConfig,
-    /// The prepared recording.
-    pub prep: Prepared,
+    /// The prepared recording with its reference.
+    pub main: Labeled,
     /// Extra training rides.
-    pub extra: Vec<Prepared>,
+    pub extra: Vec<Labeled>,
 }
 
-/// Loads or simulates the source, prepares it and simulates the extra rides.
+/// Loads or simulates the source, prepares it and simulates the extra rides; a recording
+/// without a reference is refused before any work (there is nothing to train on).
 pub fn learning_setup(source: &Source, seed: u64, cfg: &RunConfig) -> Result<LearningSetup> {
     let loaded = source.load(seed, |_| {})?;
     let rec = loaded.recording;
+    if rec.truth.is_empty() {
+        bail!(
+            "{} has no reference trajectory (truth.csv) to train on; train on a recording \
+             with one and apply the model with `aoifusion predict`",
+            loaded.name
+        );
+    }
     let pcfg = cfg.pipeline(Some(&rec));
     let tcfg = train_config(cfg, seed);
-    let prep = prepare(&rec, &pcfg)?;
+    let main = Labeled::prepare(&rec, &pcfg)?;
     let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
     Ok(LearningSetup {
         rec,
         name: loaded.name,
         pcfg,
         tcfg,
-        prep,
+        main,
         extra,
     })
 }

@@ -6,6 +6,7 @@ use std::fmt::Write;
 use anyhow::{bail, Context, Result};
 use aoifusion_eval::pipeline::{evaluate_all, prepare, run_methods, Method};
 use aoifusion_eval::protocol::MetricsRow;
+use aoifusion_eval::Reference;
 use serde::Serialize;
 
 use crate::config::RunConfig;
@@ -82,7 +83,9 @@ pub fn sweep(
         let estimates = run_methods(&rec, &prep, &methods, &pcfg)?;
         let visible = prep.grid.visible_count();
         let below = visible.iter().filter(|&&v| v < 4).count() as f64 / visible.len() as f64;
-        for (row, _) in evaluate_all(&prep, &estimates, &pcfg)
+        let reference = Reference::of(&rec, &prep.grid)
+            .with_context(|| format!("seed {seed}: the simulation wrote no reference"))?;
+        for (row, _) in evaluate_all(&prep, &reference, &estimates, &pcfg)
             .into_iter()
             .filter(|(r, _)| r.protocol == protocol.name())
         {

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use aoifusion_core::Recording;
-use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
+use aoifusion_core::Vec3;
+use aoifusion_eval::pipeline::{prepare, run_methods, PipelineConfig, Prepared};
 use aoifusion_eval::tables;
 use aoifusion_nn::bilstm::BiLstmConfig;
 use aoifusion_nn::inference::Prediction;
@@ -54,11 +55,11 @@ pub fn train(
         rec,
         name,
         tcfg,
-        prep,
+        main,
         extra,
         ..
     } = learning_setup(source, seed, cfg)?;
-    let mut data = training_data(&prep, &extra);
+    let mut data = training_data(&main, &extra);
     let default_gen = (net == MethodId::AoiFusionNetDgan).then_some(GeneratorKind::Diffusion);
     let augment = augment_settings(cfg.augment.generator, default_gen, cfg, seed);
     if augment.is_some() && net == MethodId::LcBiLstm {
@@ -117,27 +118,77 @@ fn summary(log: &[EpochLog], best_epoch: usize) -> (usize, usize, f64, f64) {
     )
 }
 
-/// Loads a model folder of config `C` and predicts over the whole recording.
+/// Where a prediction's chained positions start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictionStart {
+    /// The first predicted grid step.
+    pub step: usize,
+    /// The position there, local frame, m.
+    pub pos_m: Vec3,
+    /// Where it came from: `reference`, or the classical method whose estimate it is.
+    pub from: String,
+}
+
+/// The start of a prediction over the whole recording: the reference at the first step when
+/// the recording has one; else the first step of the tightly coupled smoother (`tc-rts`)
+/// where the IMU allows it, or of the robust multilateration (`uwb-robust`).
+pub fn prediction_start(
+    rec: &Recording,
+    prep: &Prepared,
+    pcfg: &PipelineConfig,
+) -> Result<PredictionStart> {
+    if let Some(p) = aoifusion_preprocess::GridReference::from_recording(rec, &prep.grid).at(0) {
+        return Ok(PredictionStart {
+            step: 0,
+            pos_m: p,
+            from: "reference".into(),
+        });
+    }
+    let method = if crate::run::why_cannot_run(MethodId::TcRts, rec, prep).is_none() {
+        MethodId::TcRts
+    } else {
+        MethodId::UwbRobust
+    };
+    let classical = method.classical().expect("a classical method");
+    let est = run_methods(rec, prep, &[classical], pcfg)?.remove(0);
+    let (step, pos_m) = est
+        .pos_m
+        .iter()
+        .enumerate()
+        .find_map(|(k, p)| p.map(|p| (k, p)))
+        .with_context(|| {
+            format!("`{method}` has no position anywhere to start the prediction from")
+        })?;
+    Ok(PredictionStart {
+        step,
+        pos_m,
+        from: method.name().into(),
+    })
+}
+
+/// Loads a model folder of config `C` and predicts from `start` to the recording's end.
 fn predict_with<C: NetConfig>(
     model: &Path,
     rec: &Recording,
     pcfg: &mut PipelineConfig,
     window: usize,
     method: &str,
-) -> Result<(Prediction, Prepared)> {
+) -> Result<(Prediction, Prepared, PredictionStart)> {
     let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
     pcfg.grid.rate_hz = 1.0 / norm.dt_s;
     let prep = prepare(rec, pcfg)?;
+    let start = prediction_start(rec, &prep, pcfg)?;
     let pred = aoifusion_nn::inference::predict(
         &net,
         &norm,
         &prep.grid,
         &prep.uwb.estimate.pos_m,
-        0..prep.grid.len(),
+        start.pos_m,
+        start.step..prep.grid.len(),
         window,
         method,
     )?;
-    Ok((pred, prep))
+    Ok((pred, prep, start))
 }
 
 /// What `predict` wrote.
@@ -149,6 +200,8 @@ pub struct PredictOutcome {
     pub gates: Option<PathBuf>,
     /// Grid steps predicted.
     pub steps: usize,
+    /// Where the chained positions start.
+    pub start: PredictionStart,
 }
 
 /// Applies the model in `model` to the recording in `recording`; writes into `out`.
@@ -173,7 +226,7 @@ pub fn predict(
     let rec = crate::source::load_recording(recording)?;
     let mut pcfg = cfg.pipeline(Some(&rec));
     let window = cfg.evaluation.window_steps;
-    let (pred, prep) = match learned {
+    let (pred, prep, start) = match learned {
         MethodId::LcBiLstm => {
             predict_with::<BiLstmConfig>(model, &rec, &mut pcfg, window, &method)?
         }
@@ -181,7 +234,30 @@ pub fn predict(
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let trajectory = out.join(format!("trajectory_{method}.csv"));
-    tables::write_trajectory_csv(&trajectory, &prep.grid, &pred.estimate)?;
+    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
+    let reference = (!reference.is_empty()).then_some(&reference);
+    tables::write_trajectory_csv(&trajectory, &prep.grid, reference, &pred.estimate)?;
+    tables::write_trajectory_tum(
+        &trajectory.with_extension("tum"),
+        &prep.grid,
+        &pred.estimate,
+    )?;
+    if let Some(r) = reference {
+        tables::write_reference_tum(&out.join("reference.tum"), &prep.grid, r)?;
+    }
+    let [x, y, z] = [start.pos_m.x, start.pos_m.y, start.pos_m.z];
+    let doc = serde_json::json!({
+        "model": model.display().to_string(),
+        "recording": recording.display().to_string(),
+        "method": method,
+        "start_step": start.step,
+        "start_position_m": [x, y, z],
+        "start_from": start.from,
+    });
+    std::fs::write(
+        out.join("predict.json"),
+        serde_json::to_string_pretty(&doc)? + "\n",
+    )?;
     let gates = if pred.alpha.iter().any(Option::is_some) {
         let path = out.join(format!("gates_{method}.csv"));
         write_gates(&path, &prep, &pred)?;
@@ -192,6 +268,7 @@ pub fn predict(
     Ok(PredictOutcome {
         trajectory,
         gates,
-        steps: prep.grid.len(),
+        steps: prep.grid.len() - start.step,
+        start,
     })
 }

@@ -1,5 +1,6 @@
 //! The common time grid: per-anchor range matrix, mask, age of information (AoI) in steps,
-//! causal fill, IMU features per step and the reference at grid times.
+//! causal fill and IMU features per step (the reference at grid times is a
+//! [`crate::GridReference`] of its own: no estimator input carries it).
 //!
 //! Step k has time t_k = t_start + k dt and collects the samples in (t_k - dt, t_k], so
 //! everything at step k is known by time t_k (causal). Shapes are `[step][anchor]`.
@@ -60,14 +61,12 @@ pub struct TimeGrid {
     pub held_range_m: Vec<Vec<f64>>,
     /// IMU features per step, when the recording has an IMU and they were attached.
     pub imu: Option<Vec<ImuStep>>,
-    /// Reference position at step times (linear interpolation), `None` outside its span.
-    pub truth_m: Vec<Option<Vec3>>,
     /// Ranges that shared a step with another range of the same anchor (averaged, counted).
     pub merged_ranges: usize,
 }
 
 impl TimeGrid {
-    /// Builds the grid over the recording's sensor span from its UWB ranges and reference.
+    /// Builds the grid over the recording's sensor span from its UWB ranges.
     pub fn from_recording(rec: &Recording, cfg: GridConfig) -> Result<Self, PreprocessError> {
         if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0) {
             return Err(PreprocessError::InvalidParameter(format!(
@@ -116,8 +115,6 @@ impl TimeGrid {
             .map(|c| c.iter().map(|&c| c > 0).collect())
             .collect();
         let (aoi_steps, held_range_m) = causal_fill(&range_m, &mask);
-        let truth = rec.truth_trajectory();
-        let truth_m = t_s.iter().map(|&t| truth.interpolate(t)).collect();
         Ok(Self {
             dt_s: dt,
             t_s,
@@ -128,7 +125,6 @@ impl TimeGrid {
             aoi_steps,
             held_range_m,
             imu: None,
-            truth_m,
             merged_ranges,
         })
     }
@@ -299,7 +295,8 @@ mod tests {
         assert_eq!(held7, vec![1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0]);
         assert!(g.held_range_m[1][1].is_nan() && !g.held_available(1, 1) && g.held_available(2, 1));
         assert_eq!(g.visible_count(), vec![1, 0, 1, 1, 0, 0, 1]);
-        assert_eq!(g.truth_m[5], Some(Vec3::new(0.5, 0.0, 0.0)));
+        let reference = crate::GridReference::from_recording(&rec, &g);
+        assert_eq!(reference.at(5), Some(Vec3::new(0.5, 0.0, 0.0)));
     }
 
     #[test]

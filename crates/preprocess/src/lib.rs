@@ -6,10 +6,12 @@
 pub mod bias;
 pub mod grid;
 pub mod imu;
+pub mod reference;
 pub mod split;
 pub mod twr;
 
 pub use grid::{GridConfig, TimeGrid};
+pub use reference::GridReference;
 pub use split::{SequenceSplit, SplitFractions};
 
 /// Errors of the preprocessing stage.

@@ -3,7 +3,16 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use aoifusion_io::run_files::{read_rows, ErrorRow, GateRow, ImuStepRow, TrajectoryRow};
 use serde::Deserialize;
+
+/// One row of `training_log_<method>.csv` (the columns the report draws).
+#[derive(Debug, Clone, Deserialize)]
+struct EpochRow {
+    epoch: usize,
+    train_loss: f64,
+    val_loss: f64,
+}
 
 use crate::ReportError;
 
@@ -82,8 +91,10 @@ pub type Triple = (f64, f64, f64);
 pub struct RunData {
     /// The folder.
     pub dir: PathBuf,
-    /// metrics.json rows.
+    /// metrics.json rows (empty for a run without a reference).
     pub rows: Vec<Row>,
+    /// The outputs in table order.
+    pub methods: Vec<String>,
     /// Absolute-protocol error norms per method, m (from errors.csv).
     pub abs_errors: BTreeMap<String, Vec<f64>>,
     /// Trajectories per method, in metrics order.
@@ -98,21 +109,6 @@ pub struct RunData {
     pub gates: Vec<(String, Vec<Triple>)>,
 }
 
-/// Reads the numeric columns `cols` of a CSV file.
-fn numeric_rows(path: &Path, cols: &[usize]) -> Result<Vec<Vec<f64>>, ReportError> {
-    let mut r = csv::Reader::from_path(path).map_err(|e| input_err(path, e))?;
-    let mut out = Vec::new();
-    for rec in r.records() {
-        let rec = rec.map_err(|e| input_err(path, e))?;
-        out.push(
-            cols.iter()
-                .map(|&c| cell(&rec, c).unwrap_or(f64::NAN))
-                .collect(),
-        );
-    }
-    Ok(out)
-}
-
 fn input_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
     ReportError::Input {
         path: path.to_path_buf(),
@@ -120,44 +116,51 @@ fn input_err(path: &Path, e: impl std::fmt::Display) -> ReportError {
     }
 }
 
-fn cell(rec: &csv::StringRecord, i: usize) -> Option<f64> {
-    rec.get(i)
-        .and_then(|s| if s.is_empty() { None } else { s.parse().ok() })
+/// Reads the rows of a run file by column name.
+fn read_file<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, ReportError> {
+    read_rows(path).map_err(|e| input_err(path, e))
 }
 
 impl RunData {
-    /// Reads metrics.json, errors.csv, run.json, trajectory_*.csv and imu_steps.csv.
+    /// Reads run.json, metrics.json and errors.csv (when the run was evaluated),
+    /// trajectory_*.csv, imu_steps.csv, and the learned methods' logs and gates.
     pub fn read(dir: &Path) -> Result<Self, ReportError> {
-        let mpath = dir.join("metrics.json");
-        let text = std::fs::read_to_string(&mpath).map_err(|e| {
-            input_err(
-                &mpath,
-                format!("{e} (is this a folder written by `aoifusion run`?)"),
-            )
-        })?;
-        let rows: Vec<Row> = serde_json::from_str(&text).map_err(|e| input_err(&mpath, e))?;
         let ppath = dir.join("run.json");
         let provenance = std::fs::read_to_string(&ppath)
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or(serde_json::Value::Null);
-
-        let epath = dir.join("errors.csv");
+        let mpath = dir.join("metrics.json");
+        let evaluated = provenance["evaluated"].as_bool().unwrap_or(true);
+        let rows: Vec<Row> = if evaluated || mpath.exists() {
+            let text = std::fs::read_to_string(&mpath).map_err(|e| {
+                input_err(
+                    &mpath,
+                    format!("{e} (is this a folder written by `aoifusion run`?)"),
+                )
+            })?;
+            serde_json::from_str(&text).map_err(|e| input_err(&mpath, e))?
+        } else {
+            Vec::new()
+        };
         let mut abs_errors: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-        let mut r = csv::Reader::from_path(&epath).map_err(|e| input_err(&epath, e))?;
-        for rec in r.records() {
-            let rec = rec.map_err(|e| input_err(&epath, e))?;
-            if &rec[1] == "absolute" {
-                let e = cell(&rec, 7).ok_or_else(|| {
-                    input_err(
-                        &epath,
-                        format!("line {}: bad e_m", rec.position().map_or(0, |p| p.line())),
-                    )
-                })?;
-                abs_errors.entry(rec[0].to_string()).or_default().push(e);
+        let epath = dir.join("errors.csv");
+        if !rows.is_empty() {
+            for e in read_file::<ErrorRow>(&epath)? {
+                if e.protocol == "absolute" {
+                    abs_errors.entry(e.method).or_default().push(e.e_m);
+                }
             }
         }
-        let mut methods: Vec<String> = Vec::new();
+        // the outputs in table order: run.json's list, or (older folders) the metrics rows'
+        let mut methods: Vec<String> = provenance["outputs"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default();
         for row in &rows {
             if !methods.contains(&row.method) {
                 methods.push(row.method.clone());
@@ -169,30 +172,23 @@ impl RunData {
             if !tpath.exists() {
                 continue;
             }
-            let mut r = csv::Reader::from_path(&tpath).map_err(|e| input_err(&tpath, e))?;
             let mut tr = Track::default();
-            for rec in r.records() {
-                let rec = rec.map_err(|e| input_err(&tpath, e))?;
-                let v3 = |i: usize| Some([cell(&rec, i)?, cell(&rec, i + 1)?, cell(&rec, i + 2)?]);
-                tr.t_s.push(cell(&rec, 1).unwrap_or(f64::NAN));
-                tr.pos.push(v3(2));
-                tr.covered.push(&rec[5] == "1");
-                tr.reference.push(v3(6));
-                tr.anchors
-                    .push(rec.get(9).and_then(|s| s.parse().ok()).unwrap_or(0));
+            for r in read_file::<TrajectoryRow>(&tpath)? {
+                tr.t_s.push(r.t);
+                tr.pos.push(r.position());
+                tr.covered.push(r.covered == 1);
+                tr.reference.push(r.reference());
+                tr.anchors.push(r.anchors_ranged as u32);
             }
             tracks.push((m.clone(), tr));
         }
         let ipath = dir.join("imu_steps.csv");
         let imu = if ipath.exists() {
-            let mut r = csv::Reader::from_path(&ipath).map_err(|e| input_err(&ipath, e))?;
             let mut s = ImuSteps::default();
-            for rec in r.records() {
-                let rec = rec.map_err(|e| input_err(&ipath, e))?;
-                let v: Vec<f64> = (0..7).map(|i| cell(&rec, i).unwrap_or(f64::NAN)).collect();
-                s.t_s.push(v[0]);
-                s.accel_b.push([v[1], v[2], v[3]]);
-                s.gyro_b.push([v[4], v[5], v[6]]);
+            for r in read_file::<ImuStepRow>(&ipath)? {
+                s.t_s.push(r.t);
+                s.accel_b.push([r.fx_b, r.fy_b, r.fz_b]);
+                s.gyro_b.push([r.wx_b, r.wy_b, r.wz_b]);
             }
             Some(s)
         } else {
@@ -205,9 +201,9 @@ impl RunData {
             if tpath.exists() {
                 training.push((
                     m.clone(),
-                    numeric_rows(&tpath, &[0, 1, 2])?
+                    read_file::<EpochRow>(&tpath)?
                         .into_iter()
-                        .map(|v| (v[0], v[1], v[2]))
+                        .map(|r| (r.epoch as f64, r.train_loss, r.val_loss))
                         .collect(),
                 ));
             }
@@ -215,9 +211,9 @@ impl RunData {
             if gpath.exists() {
                 gates.push((
                     m.clone(),
-                    numeric_rows(&gpath, &[1, 2, 4])?
+                    read_file::<GateRow>(&gpath)?
                         .into_iter()
-                        .map(|v| (v[0], v[1], v[2]))
+                        .map(|r| (r.t, r.w_imu, r.anchors_ranged as f64))
                         .collect(),
                 ));
             }
@@ -225,6 +221,7 @@ impl RunData {
         Ok(Self {
             dir: dir.to_path_buf(),
             rows,
+            methods,
             abs_errors,
             tracks,
             imu,
@@ -236,12 +233,11 @@ impl RunData {
 
     /// Methods in table order.
     pub fn methods(&self) -> Vec<String> {
-        let mut out: Vec<String> = Vec::new();
-        for r in &self.rows {
-            if !out.contains(&r.method) {
-                out.push(r.method.clone());
-            }
-        }
-        out
+        self.methods.clone()
+    }
+
+    /// True when the run was scored against a reference.
+    pub fn evaluated(&self) -> bool {
+        !self.rows.is_empty()
     }
 }

@@ -93,9 +93,10 @@ pub trait WindowAugment: Sync + std::fmt::Debug {
 
 /// The residuals of the valid points of the training parts (what a generator trains on).
 pub fn training_residuals(parts: &[Part]) -> ResidualSet {
-    let mut set = ResidualSet::from_grid(parts[0].grid, parts[0].steps.clone());
+    let set_of = |p: &Part| ResidualSet::from_grid(p.grid, p.reference, p.steps.clone());
+    let mut set = set_of(&parts[0]);
     for p in &parts[1..] {
-        set.extend(&ResidualSet::from_grid(p.grid, p.steps.clone()));
+        set.extend(&set_of(p));
     }
     set
 }
@@ -116,7 +117,7 @@ impl Augmenter {
             let mut contexts = Vec::new();
             for k in part.steps.clone() {
                 for a in 0..anchors {
-                    if let Some((r, ctx)) = grid_point(grid, k, a) {
+                    if let Some((r, ctx)) = grid_point(grid, part.reference, k, a) {
                         keys.push((k, a, r));
                         contexts.push(ctx);
                     }

@@ -4,7 +4,7 @@
 use std::ops::Range;
 
 use aoifusion_preprocess::grid::AOI_NEVER;
-use aoifusion_preprocess::TimeGrid;
+use aoifusion_preprocess::{GridReference, TimeGrid};
 use serde::{Deserialize, Serialize};
 
 /// Ages of the previous range above this many steps count as this many (an anchor seen for
@@ -73,7 +73,7 @@ impl ResidualSet {
 
     /// The residuals of `grid`'s valid measurements (ranged, with a reference) in `steps`,
     /// grouped by anchor.
-    pub fn from_grid(grid: &TimeGrid, steps: Range<usize>) -> Self {
+    pub fn from_grid(grid: &TimeGrid, reference: &GridReference, steps: Range<usize>) -> Self {
         let mut set = Self::new(
             grid.anchor_ids
                 .iter()
@@ -82,7 +82,7 @@ impl ResidualSet {
         );
         for k in steps {
             for a in 0..grid.anchor_ids.len() {
-                if let Some((r_geom, ctx)) = grid_point(grid, k, a) {
+                if let Some((r_geom, ctx)) = grid_point(grid, reference, k, a) {
                     set.push(grid.range_m[k][a] - r_geom, ctx);
                 }
             }
@@ -93,13 +93,18 @@ impl ResidualSet {
 
 /// The geometric range and the context of anchor `a`'s measurement at grid step `k`, if it
 /// was ranged there and the reference is known.
-pub fn grid_point(grid: &TimeGrid, k: usize, a: usize) -> Option<(f64, ResidualContext)> {
+pub fn grid_point(
+    grid: &TimeGrid,
+    reference: &GridReference,
+    k: usize,
+    a: usize,
+) -> Option<(f64, ResidualContext)> {
     if !grid.mask.get(k)?[a] || !grid.range_m[k][a].is_finite() {
         return None;
     }
-    let p = grid.truth_m[k]?;
+    let p = reference.at(k)?;
     let r_geom = (p - grid.anchor_pos_m[a]).norm();
-    let (speed, accel) = motion(grid, k);
+    let (speed, accel) = motion(grid.dt_s, reference, k);
     let na = grid.anchor_ids.len().max(1);
     let prev = match k.checked_sub(1).map(|j| grid.aoi_steps[j][a]) {
         Some(age) if age != AOI_NEVER => (age as f64 + 1.0).min(AOI_CAP_STEPS),
@@ -120,10 +125,9 @@ pub fn grid_point(grid: &TimeGrid, k: usize, a: usize) -> Option<(f64, ResidualC
 
 /// Reference speed (central difference) and acceleration magnitude (second difference) at
 /// step `k`; one-sided or 0 where neighbours lack a reference.
-fn motion(grid: &TimeGrid, k: usize) -> (f64, f64) {
-    let at = |j: Option<usize>| j.and_then(|j| grid.truth_m.get(j).copied().flatten());
+fn motion(dt: f64, reference: &GridReference, k: usize) -> (f64, f64) {
+    let at = |j: Option<usize>| j.and_then(|j| reference.at(j));
     let (prev, here, next) = (at(k.checked_sub(1)), at(Some(k)), at(Some(k + 1)));
-    let dt = grid.dt_s;
     match (prev, here, next) {
         (Some(a), Some(b), Some(c)) => (
             (c - a).norm() / (2.0 * dt),
