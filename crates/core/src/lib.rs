@@ -8,6 +8,7 @@
 
 pub mod recording;
 pub mod rotation;
+pub mod stats;
 pub mod trajectory;
 pub mod twr;
 pub mod units;

@@ -20,10 +20,11 @@ use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3};
 
-use crate::measurement::{RangeModel, RobustDecision};
+use crate::measurement::RangeModel;
 use crate::multilateration::Fix;
 use crate::range_filter::{
-    bias_estimates, scalar_update, tight_output, RangeCounts, RangeUpdateConfig, TightOutput,
+    bias_estimates, robust_range_update, scalar_update, tight_output, RangeCounts,
+    RangeUpdateConfig, TightOutput,
 };
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
 use crate::EstimateError;
@@ -359,23 +360,24 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let nu = r.range_m - models[a].predict(&x.p, bias);
             let r0 = cfg.ranges.sigma_range_m.powi(2);
             let s = h.dot(&(&p * &h)) + r0;
-            match cfg.ranges.robust.decide(nu, s) {
-                RobustDecision::Reject => {
-                    // the error state also has position at 0..3 and velocity at 3..6
-                    if let Some(extra) = fw.counts.reject(cfg.reject_streak_reset, n) {
-                        p += &extra;
-                        q_acc += extra;
-                    }
-                }
-                RobustDecision::Accept { variance_scale } => {
-                    fw.counts.accept(variance_scale);
-                    let mut dx = DVector::zeros(n);
-                    fw.counts
-                        .nis
-                        .push(scalar_update(&mut dx, &mut p, &h, nu, r0 * variance_scale));
-                    x = x.boxplus(&dx);
-                    updated = true;
-                }
+            // the error state also has position at 0..3 and velocity at 3..6, as the range-only
+            // filter's state: a lost track inflates the same blocks
+            let mut dx = DVector::zeros(n);
+            let decision = cfg.ranges.robust.decide(nu, s);
+            let reset = cfg.reject_streak_reset;
+            if robust_range_update(
+                &mut fw.counts,
+                decision,
+                reset,
+                &mut dx,
+                &mut p,
+                &mut q_acc,
+                &h,
+                nu,
+                r0,
+            ) {
+                x = x.boxplus(&dx);
+                updated = true;
             }
         }
         let at_grid = t >= grid.t_s[k];

@@ -488,27 +488,27 @@ fn forward(
                 }
                 None => cfg.ranges.robust.decide(nu, s),
             };
-            match decision {
-                RobustDecision::Reject => {
-                    if let Some(extra) = fw.counts.reject(cfg.reject_streak_reset, dim) {
-                        p += &extra;
-                        pending_q += extra;
-                    }
-                }
-                RobustDecision::Accept { variance_scale } => {
-                    fw.counts.accept(variance_scale);
-                    let nis = scalar_update(&mut x, &mut p, &h, nu, r0 * variance_scale);
-                    fw.counts.nis.push(nis);
-                    push_node(
-                        &mut fw.nodes,
-                        &mut last_node,
-                        &x,
-                        &p,
-                        t,
-                        &mut pending_phi,
-                        &mut pending_q,
-                    );
-                }
+            let (reset, counts) = (cfg.reject_streak_reset, &mut fw.counts);
+            if robust_range_update(
+                counts,
+                decision,
+                reset,
+                &mut x,
+                &mut p,
+                &mut pending_q,
+                &h,
+                nu,
+                r0,
+            ) {
+                push_node(
+                    &mut fw.nodes,
+                    &mut last_node,
+                    &x,
+                    &p,
+                    t,
+                    &mut pending_phi,
+                    &mut pending_q,
+                );
             }
         }
         predict(&mut x, &mut p, &mut t, tk, &mut pending_phi, &mut pending_q);
@@ -592,6 +592,40 @@ impl RangeCounts {
             extra[(3 + i, 3 + i)] = 1.0;
         }
         Some(extra)
+    }
+}
+
+/// One range's robust update, shared by the range-only and the IMU-driven filters: a
+/// rejection is counted (after a streak, the covariance `p` and the process noise
+/// `pending_q` since the last node are inflated); an acceptance updates `x` (the state, or
+/// the error state) and `p` with the range variance `r0` scaled by the decision. Returns
+/// true when the range was used.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn robust_range_update(
+    counts: &mut RangeCounts,
+    decision: RobustDecision,
+    reject_streak_reset: usize,
+    x: &mut DVector<f64>,
+    p: &mut DMatrix<f64>,
+    pending_q: &mut DMatrix<f64>,
+    h: &DVector<f64>,
+    nu: f64,
+    r0: f64,
+) -> bool {
+    match decision {
+        RobustDecision::Reject => {
+            if let Some(extra) = counts.reject(reject_streak_reset, p.nrows()) {
+                *p += &extra;
+                *pending_q += extra;
+            }
+            false
+        }
+        RobustDecision::Accept { variance_scale } => {
+            counts.accept(variance_scale);
+            let nis = scalar_update(x, p, h, nu, r0 * variance_scale);
+            counts.nis.push(nis);
+            true
+        }
     }
 }
 

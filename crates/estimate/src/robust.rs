@@ -27,9 +27,9 @@ use crate::Estimate;
 pub struct RobustConfig {
     /// Plain solver settings (iterations, tolerances, covariance floor).
     pub base: MultilaterationConfig,
-    /// Oldest held range used, grid steps (default 1: on the Hanyang runs, whose anchors are
-    /// ranged in turn at 8-9 Hz, this scores 75-83 % of the epochs instead of 54-65 %, close
-    /// to the authors' LS, for a 0-0.05 m higher RMSE).
+    /// Oldest held range used, grid steps (default 1: anchors ranged in turn rarely share a
+    /// step, and holding one step scores about as many epochs as the Hanyang authors' LS for
+    /// a slightly higher RMSE; docs/results/real-data.md).
     pub max_range_age_steps: u32,
     /// Gate on the range innovation, m (default 1.5; `None` disables the gate).
     pub gate_m: Option<f64>,

@@ -25,20 +25,7 @@ pub struct ErrorStats {
     pub n: usize,
 }
 
-/// Percentile `q` (0..100) of sorted values, linear interpolation between order statistics
-/// (numpy's default).
-pub fn percentile(sorted: &[f64], q: f64) -> f64 {
-    match sorted.len() {
-        0 => f64::NAN,
-        1 => sorted[0],
-        n => {
-            let pos = q / 100.0 * (n - 1) as f64;
-            let lo = pos.floor() as usize;
-            let hi = (lo + 1).min(n - 1);
-            sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
-        }
-    }
-}
+pub use aoifusion_core::stats::percentile;
 
 /// Statistics of the errors; `None` for an empty set.
 pub fn error_stats(errors: &[Vec3]) -> Option<ErrorStats> {

@@ -428,7 +428,12 @@ pub fn evaluate_all(
                     },
                 );
                 out.push((
-                    MetricsRow::named(&e.method, name, crate::metrics::error_stats(&errs), steps),
+                    crate::protocol::metrics_row(
+                        &e.method,
+                        name,
+                        crate::metrics::error_stats(&errs),
+                        steps,
+                    ),
                     Vec::new(),
                 ));
             }

@@ -16,8 +16,8 @@ use std::ops::Range;
 
 use aoifusion_core::Vec3;
 use aoifusion_estimate::Estimate;
+pub use aoifusion_io::run_files::MetricsRow;
 use aoifusion_preprocess::GridReference;
-use serde::{Deserialize, Serialize};
 
 use crate::metrics::{error_stats, ErrorStats};
 
@@ -130,55 +130,15 @@ pub fn step_errors(
     }
 }
 
-/// One row of metrics.json / metrics.csv.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MetricsRow {
-    /// Method name.
-    pub method: String,
-    /// Protocol name.
-    pub protocol: String,
-    /// RMSE of the 3D error, m.
-    pub rmse_m: f64,
-    /// Mean 3D error, m.
-    pub mae_m: f64,
-    /// Median 3D error, m.
-    pub p50_m: f64,
-    /// 95th percentile, m.
-    pub p95_m: f64,
-    /// 99th percentile, m.
-    pub p99_m: f64,
-    /// RMSE along x, m.
-    pub rmse_x_m: f64,
-    /// RMSE along y, m.
-    pub rmse_y_m: f64,
-    /// RMSE along z, m.
-    pub rmse_z_m: f64,
-    /// RMSE of the horizontal (x, y) error, m.
-    pub rmse_2d_m: f64,
-    /// Share of the segment's steps with a reference that were evaluated.
-    pub coverage: f64,
-    /// Number of evaluated steps.
-    pub n_steps: usize,
-}
-
-impl MetricsRow {
-    /// A row from statistics (NaN metrics when nothing could be evaluated).
-    pub fn new(
-        method: &str,
-        protocol: Protocol,
-        stats: Option<ErrorStats>,
-        segment_len: usize,
-    ) -> Self {
-        Self::named(method, protocol.name(), stats, segment_len)
-    }
-
-    /// A row for a protocol given by name (e.g. a dataset's own scoring).
-    pub fn named(
-        method: &str,
-        protocol: &str,
-        stats: Option<ErrorStats>,
-        segment_len: usize,
-    ) -> Self {
+/// A row for a protocol given by name (e.g. a dataset's own scoring) from statistics (NaN
+/// metrics when nothing could be evaluated).
+pub fn metrics_row(
+    method: &str,
+    protocol: &str,
+    stats: Option<ErrorStats>,
+    segment_len: usize,
+) -> MetricsRow {
+    {
         let s = stats.unwrap_or(ErrorStats {
             rmse_m: f64::NAN,
             mae_m: f64::NAN,
@@ -190,7 +150,7 @@ impl MetricsRow {
             rmse_z_m: f64::NAN,
             n: 0,
         });
-        Self {
+        MetricsRow {
             method: method.to_string(),
             protocol: protocol.to_string(),
             rmse_m: s.rmse_m,
@@ -227,7 +187,7 @@ pub fn evaluate(
     let errors = step_errors(est, reference, segment, protocol);
     let vecs: Vec<Vec3> = errors.iter().map(|e| e.err_m).collect();
     (
-        MetricsRow::new(&est.method, protocol, error_stats(&vecs), len),
+        metrics_row(&est.method, protocol.name(), error_stats(&vecs), len),
         errors,
     )
 }

@@ -9,6 +9,7 @@ use aoifusion_estimate::multilateration::Fix;
 use aoifusion_estimate::Estimate;
 use aoifusion_preprocess::{GridReference, TimeGrid};
 
+use aoifusion_io::run_files::{write_rows, ErrorRow, ImuStepRow, TrajectoryRow};
 use aoifusion_io::tum::{write_tum, TumPose, IDENTITY_XYZW};
 
 use crate::protocol::{MetricsRow, StepError};
@@ -61,62 +62,53 @@ pub fn metrics_markdown(rows: &[MetricsRow]) -> String {
     out
 }
 
-/// Writes per-step errors: method, protocol, step, t, ex, ey, ez, e.
+/// Writes per-step errors ([`ErrorRow`]): method, protocol, step, t, ex, ey, ez, e.
 pub fn write_errors_csv(
     path: &Path,
     grid: &TimeGrid,
     evaluated: &[(MetricsRow, Vec<StepError>)],
 ) -> std::io::Result<()> {
-    let mut w = std::io::BufWriter::new(fs::File::create(path)?);
-    writeln!(w, "method,protocol,step,t,ex_m,ey_m,ez_m,e_m")?;
-    for (row, errs) in evaluated {
-        for e in errs {
-            writeln!(
-                w,
-                "{},{},{},{},{},{},{},{}",
-                row.method,
-                row.protocol,
-                e.step,
-                grid.t_s[e.step],
-                e.err_m.x,
-                e.err_m.y,
-                e.err_m.z,
-                e.err_m.norm()
-            )?;
-        }
-    }
-    w.flush()
+    let rows = evaluated.iter().flat_map(|(row, errs)| {
+        errs.iter().map(move |e| ErrorRow {
+            method: row.method.clone(),
+            protocol: row.protocol.clone(),
+            step: e.step,
+            t: grid.t_s[e.step],
+            ex_m: e.err_m.x,
+            ey_m: e.err_m.y,
+            ez_m: e.err_m.z,
+            e_m: e.err_m.norm(),
+        })
+    });
+    write_rows(path, rows)
 }
 
-/// Writes one estimate: step, t, x, y, z (empty before the first estimate), covered, and the
-/// reference at the step (empty without one).
-#[allow(clippy::needless_range_loop)] // k indexes several per-step vectors at once
+/// Writes one estimate ([`TrajectoryRow`]): step, t, x, y, z (empty before the first
+/// estimate), covered, the reference at the step (empty without one), anchors ranged.
 pub fn write_trajectory_csv(
     path: &Path,
     grid: &TimeGrid,
     reference: Option<&GridReference>,
     est: &Estimate,
 ) -> std::io::Result<()> {
-    let mut w = std::io::BufWriter::new(fs::File::create(path)?);
-    writeln!(w, "step,t,x,y,z,covered,ref_x,ref_y,ref_z,anchors_ranged")?;
     let visible = grid.visible_count();
-    for k in 0..grid.len() {
-        let p = est.pos_m[k]
-            .map(|p| format!("{},{},{}", p.x, p.y, p.z))
-            .unwrap_or_else(|| ",,".into());
-        let r = reference
-            .and_then(|r| r.at(k))
-            .map(|p| format!("{},{},{}", p.x, p.y, p.z))
-            .unwrap_or_else(|| ",,".into());
-        writeln!(
-            w,
-            "{k},{},{p},{},{r},{}",
-            grid.t_s[k],
-            u8::from(est.covered[k]),
-            visible[k]
-        )?;
-    }
-    w.flush()
+    let rows = (0..grid.len()).map(|k| {
+        let p = est.pos_m[k];
+        let r = reference.and_then(|r| r.at(k));
+        TrajectoryRow {
+            step: k,
+            t: grid.t_s[k],
+            x: p.map(|p| p.x),
+            y: p.map(|p| p.y),
+            z: p.map(|p| p.z),
+            covered: u8::from(est.covered[k]),
+            ref_x: r.map(|r| r.x),
+            ref_y: r.map(|r| r.y),
+            ref_z: r.map(|r| r.z),
+            anchors_ranged: visible[k],
+        }
+    });
+    write_rows(path, rows)
 }
 
 /// Writes every fresh multilateration fix: step, t, position, GDOP, RMS residual, anchors
@@ -150,21 +142,28 @@ pub fn write_fixes_csv(path: &Path, grid: &TimeGrid, fixes: &[Option<Fix>]) -> s
     w.flush()
 }
 
-/// Writes the calibrated IMU features per grid step: t, specific force (body, m/s^2), angular
-/// rate (body, rad/s), gravity-compensated acceleration (local, m/s^2), samples in the step.
+/// Writes the calibrated IMU features per grid step ([`ImuStepRow`]): t, specific force
+/// (body, m/s^2), angular rate (body, rad/s), gravity-compensated acceleration (local,
+/// m/s^2), samples in the step.
 pub fn write_imu_steps_csv(path: &Path, grid: &TimeGrid) -> std::io::Result<()> {
     let Some(imu) = &grid.imu else { return Ok(()) };
-    let mut w = std::io::BufWriter::new(fs::File::create(path)?);
-    writeln!(w, "t,fx_b,fy_b,fz_b,wx_b,wy_b,wz_b,ax_n,ay_n,az_n,samples")?;
-    for (t, s) in grid.t_s.iter().zip(imu) {
+    let rows = grid.t_s.iter().zip(imu).map(|(&t, s)| {
         let (f, g, a) = (s.accel_b_mps2, s.gyro_b_radps, s.acc_n_mps2);
-        writeln!(
-            w,
-            "{t},{},{},{},{},{},{},{},{},{},{}",
-            f.x, f.y, f.z, g.x, g.y, g.z, a.x, a.y, a.z, s.samples
-        )?;
-    }
-    w.flush()
+        ImuStepRow {
+            t,
+            fx_b: f.x,
+            fy_b: f.y,
+            fz_b: f.z,
+            wx_b: g.x,
+            wy_b: g.y,
+            wz_b: g.z,
+            ax_n: a.x,
+            ay_n: a.y,
+            az_n: a.z,
+            samples: s.samples,
+        }
+    });
+    write_rows(path, rows)
 }
 
 /// The steps of `est` that have a position, as TUM poses (attitude where the method

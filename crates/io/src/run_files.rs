@@ -7,6 +7,53 @@ use std::path::Path;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
+/// A number that `metrics.json` may hold as null (NaN when nothing could be scored).
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// One row of `metrics.json` / `metrics.csv` (metrics that could not be computed are NaN,
+/// which JSON holds as null).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsRow {
+    /// Method name.
+    pub method: String,
+    /// Protocol name.
+    pub protocol: String,
+    /// RMSE of the 3D error, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_m: f64,
+    /// Mean 3D error, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub mae_m: f64,
+    /// Median 3D error, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub p50_m: f64,
+    /// 95th percentile, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub p95_m: f64,
+    /// 99th percentile, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub p99_m: f64,
+    /// RMSE along x, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_x_m: f64,
+    /// RMSE along y, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_y_m: f64,
+    /// RMSE along z, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_z_m: f64,
+    /// RMSE of the horizontal (x, y) error, m.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub rmse_2d_m: f64,
+    /// Share of the segment's steps with a reference that were evaluated.
+    #[serde(deserialize_with = "nan_if_null")]
+    pub coverage: f64,
+    /// Number of evaluated steps.
+    pub n_steps: usize,
+}
+
 /// One row of `trajectory_<method>.csv`: a grid step.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryRow {

@@ -110,14 +110,6 @@ fn range_rate_with(
 /// Normalized rates are clipped to this many standard deviations (NLOS jumps).
 const RATE_CLIP: f64 = 5.0;
 
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((q / 100.0) * (v.len() - 1) as f64).round() as usize]
-}
-
 /// Grid steps of one recording: its grid, its held UWB-only fixes and the steps used.
 #[derive(Debug, Clone)]
 pub struct Part<'a> {
@@ -217,7 +209,7 @@ impl Normalization {
                 .flat_map(|p| p.steps.clone().map(move |k| (p.reference, k)))
                 .filter_map(|(r, k)| Some((r.at(k + 1)? - r.at(k)?)[i].abs()))
                 .collect();
-            let p = percentile(v, 99.0);
+            let p = aoifusion_core::stats::nearest_rank(v, 99.0);
             if p.is_finite() && p > 0.0 {
                 *s = 1.5 * p;
             }

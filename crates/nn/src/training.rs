@@ -73,12 +73,11 @@ pub struct TrainConfig {
 }
 
 /// Default context steps before a window (2 s at 20 Hz): from a zero LSTM state a window's
-/// first second held its largest errors (docs/aoi-fusionnet.md).
+/// first second held its largest errors (docs/results/aoi-fusionnet.md).
 pub const DEFAULT_CONTEXT_STEPS: usize = 40;
 
-/// Default most epochs: an epoch of the default scenario (6 training rides, context steps
-/// drawn up to 40) takes about 5.3 s on 2 cores, so that a run with every method fits in
-/// 15 minutes there.
+/// Default most epochs: chosen so that `reproduce` with every default method fits its time
+/// budget on a 2-core machine (timings in docs/results/aoi-fusionnet.md).
 pub const DEFAULT_MAX_EPOCHS: usize = 150;
 
 /// Default decay of the weight average per optimizer step: a half-life of about 34 steps,

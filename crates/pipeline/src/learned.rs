@@ -1,12 +1,12 @@
 //! The learned methods (`aoi-fusionnet`, `aoi-fusionnet-dgan`, `lc-bilstm`): their settings,
 //! training data, extra rides, training, inference and gate weights.
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
 use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
+use aoifusion_io::run_files::{write_rows, GateRow};
 use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
 use aoifusion_preprocess::GridReference;
 
@@ -351,17 +351,18 @@ pub fn train_and_predict<C: NetConfig>(
     Ok((est, trained))
 }
 
-/// Writes t, w_imu (alpha), w_uwb (1 - alpha) and the anchors ranged, per predicted step.
+/// Writes the gate weights per predicted step ([`GateRow`]): t, w_imu (alpha), w_uwb
+/// (1 - alpha) and the anchors ranged.
 pub fn write_gates(path: &Path, prep: &Prepared, pred: &Prediction) -> Result<()> {
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("cannot write {}", path.display()))?,
-    );
-    writeln!(w, "step,t,w_imu,w_uwb,anchors_ranged")?;
     let visible = prep.grid.visible_count();
-    for (k, a) in pred.alpha.iter().enumerate() {
-        if let Some(a) = a {
-            writeln!(w, "{k},{},{a},{},{}", prep.grid.t_s[k], 1.0 - a, visible[k])?;
-        }
-    }
-    Ok(())
+    let rows = pred.alpha.iter().enumerate().filter_map(|(k, a)| {
+        a.map(|a| GateRow {
+            step: k,
+            t: prep.grid.t_s[k],
+            w_imu: a,
+            w_uwb: 1.0 - a,
+            anchors_ranged: visible[k],
+        })
+    });
+    write_rows(path, rows).with_context(|| format!("cannot write {}", path.display()))
 }

@@ -16,46 +16,8 @@ struct EpochRow {
 
 use crate::ReportError;
 
-/// A number that metrics.json may hold as null (NaN when nothing could be scored).
-fn number<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
-}
-
-/// One row of metrics.json.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-pub struct Row {
-    /// Method.
-    pub method: String,
-    /// Protocol.
-    pub protocol: String,
-    /// RMSE, m.
-    #[serde(deserialize_with = "number")]
-    pub rmse_m: f64,
-    /// MAE, m.
-    #[serde(deserialize_with = "number")]
-    pub mae_m: f64,
-    /// P50, m.
-    #[serde(deserialize_with = "number")]
-    pub p50_m: f64,
-    /// P95, m.
-    #[serde(deserialize_with = "number")]
-    pub p95_m: f64,
-    /// P99, m.
-    #[serde(deserialize_with = "number")]
-    pub p99_m: f64,
-    /// RMSE x, m.
-    #[serde(deserialize_with = "number")]
-    pub rmse_x_m: f64,
-    /// RMSE y, m.
-    #[serde(deserialize_with = "number")]
-    pub rmse_y_m: f64,
-    /// RMSE z, m.
-    #[serde(deserialize_with = "number")]
-    pub rmse_z_m: f64,
-    /// Coverage.
-    #[serde(deserialize_with = "number")]
-    pub coverage: f64,
-}
+/// One row of metrics.json (the writer's own type).
+pub use aoifusion_io::run_files::MetricsRow as Row;
 
 /// One method's trajectory file: per grid step time, estimate, covered, reference, anchors.
 #[derive(Debug, Clone, Default, PartialEq)]

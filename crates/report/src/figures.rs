@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Once;
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -108,15 +109,7 @@ pub fn method_color(method: &str) -> RGBColor {
 
 const TRUTH: RGBColor = RGBColor(0, 0, 0);
 
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let pos = q / 100.0 * (sorted.len() - 1) as f64;
-    let lo = pos.floor() as usize;
-    let hi = (lo + 1).min(sorted.len() - 1);
-    sorted[lo] + (sorted[hi] - sorted[lo]) * (pos - lo as f64)
-}
+use aoifusion_core::stats::percentile;
 
 /// Every figure the run's data allows, and the SPEC figures it does not (with why).
 pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
@@ -477,6 +470,48 @@ fn span(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// A chart with one category per unit along x (its label under it) and 0..`ymax` along y.
+type CategoryChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// The axes of the bar and box figures: the title, `labels` under x = 0, 1, ..., and y from 0
+/// to `ymax` labelled `y_label`.
+fn category_chart<'a, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    title: &str,
+    labels: Vec<String>,
+    ymax: f64,
+    y_label: &str,
+) -> Result<CategoryChart<'a, DB>, String> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let n = labels.len().max(1);
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(70)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax)
+        .map_err(e)?;
+    let fmt = move |x: &f64| {
+        let i = x.round();
+        if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < labels.len() {
+            labels[i as usize].clone()
+        } else {
+            String::new()
+        }
+    };
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n * 4 + 1)
+        .x_label_formatter(&fmt)
+        .y_desc(y_label)
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .draw()
+        .map_err(e)?;
+    Ok(chart)
+}
+
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result<(), String> {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
@@ -533,7 +568,6 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
             categories,
             groups,
         } => {
-            let n = categories.len().max(1);
             let ymax = groups
                 .iter()
                 .flat_map(|g| g.1.iter().copied())
@@ -541,32 +575,7 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 .fold(0.0, f64::max)
                 .max(1e-3)
                 * 1.15;
-            let mut chart = ChartBuilder::on(root)
-                .caption(&f.title, ("sans-serif", 22))
-                .margin(14)
-                .x_label_area_size(48)
-                .y_label_area_size(70)
-                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax)
-                .map_err(e)?;
-            let cats = categories.clone();
-            let fmt = move |x: &f64| {
-                let i = x.round();
-                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < cats.len() {
-                    cats[i as usize].clone()
-                } else {
-                    String::new()
-                }
-            };
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(n * 4 + 1)
-                .x_label_formatter(&fmt)
-                .y_desc(y_label.as_str())
-                .label_style(("sans-serif", 14))
-                .axis_desc_style(("sans-serif", 16))
-                .draw()
-                .map_err(e)?;
+            let mut chart = category_chart(root, &f.title, categories.clone(), ymax, y_label)?;
             let w = 0.8 / groups.len().max(1) as f64;
             for (j, (name, values, color)) in groups.iter().enumerate() {
                 let c = *color;
@@ -596,7 +605,6 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 .map_err(e)?;
         }
         Kind::Boxes { y_label, boxes } => {
-            let n = boxes.len().max(1);
             let ymax = boxes
                 .iter()
                 .map(|b| b.1[4])
@@ -604,32 +612,8 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, f: &Figure) -> Result
                 .fold(0.0, f64::max)
                 .max(1e-3)
                 * 1.1;
-            let mut chart = ChartBuilder::on(root)
-                .caption(&f.title, ("sans-serif", 22))
-                .margin(14)
-                .x_label_area_size(48)
-                .y_label_area_size(70)
-                .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..ymax)
-                .map_err(e)?;
             let names: Vec<String> = boxes.iter().map(|b| b.0.clone()).collect();
-            let fmt = move |x: &f64| {
-                let i = x.round();
-                if (x - i).abs() < 0.01 && i >= 0.0 && (i as usize) < names.len() {
-                    names[i as usize].clone()
-                } else {
-                    String::new()
-                }
-            };
-            chart
-                .configure_mesh()
-                .disable_x_mesh()
-                .x_labels(n * 4 + 1)
-                .x_label_formatter(&fmt)
-                .y_desc(y_label.as_str())
-                .label_style(("sans-serif", 14))
-                .axis_desc_style(("sans-serif", 16))
-                .draw()
-                .map_err(e)?;
+            let mut chart = category_chart(root, &f.title, names, ymax, y_label)?;
             for (i, (_, q, color)) in boxes.iter().enumerate() {
                 let x = i as f64;
                 let c = *color;
