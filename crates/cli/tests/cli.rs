@@ -348,10 +348,10 @@ fn import_hanyang_then_run_writes_the_authors_protocol() {
     assert!(rmse < 0.477, "range-rts 3D RMSE {rmse}");
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
-    assert!(info["method_info"]["range-rts"]["q_accel_m2_per_s3"]
-        .as_str()
-        .unwrap()
-        .contains("maximum likelihood"));
+    let q = &info["method_info"]["range-rts"]["q_accel"];
+    assert_eq!(q["fixed"], false, "{info}");
+    assert!(q["value_m2_per_s3"].as_f64().unwrap() > 0.0, "{info}");
+    assert!(q["candidates"].as_array().unwrap().len() > 3, "{info}");
     let o = aoifusion(&[
         "run",
         "--recording",
@@ -497,16 +497,10 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
     // the extra training ride is recorded with the method
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
-    assert_eq!(
-        run["method_info"]["aoi-fusionnet"]["extra_training_rides"], "1",
-        "{run}"
-    );
+    let training = &run["method_info"]["aoi-fusionnet"]["training"];
+    assert_eq!(training["extra_training_rides"], 1, "{run}");
     // and the other ride validates, whole
-    let val_steps: usize = run["method_info"]["aoi-fusionnet"]["extra_ride_validation_steps"]
-        .as_str()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let val_steps = training["extra_ride_validation_steps"].as_u64().unwrap();
     assert!(val_steps > 1000, "{run}");
     for f in [
         "model_aoi-fusionnet/model.bpk",
@@ -597,8 +591,8 @@ fn aoi_fusionnet_dgan_trains_with_augmentation_and_residual_models_compare() {
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     let info = &run["method_info"]["aoi-fusionnet-dgan"];
-    assert_eq!(info["augment"], "crms-gan", "{run}");
-    assert_eq!(info["alpha_gan"], "0.5", "{run}");
+    assert_eq!(info["augment"]["generator"], "crms-gan", "{run}");
+    assert_eq!(info["augment"]["alpha_gan"], 0.5, "{run}");
     let rows = std::fs::read_to_string(out.join("metrics.json")).unwrap();
     assert!(rows.contains("aoi-fusionnet-dgan"));
     // an unknown generator is named in the error
@@ -680,7 +674,9 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
     for f in ["metrics.json", "metrics.csv", "errors.csv", "reference.tum"] {
         assert!(!out.join(f).exists(), "{f} written without a reference");
     }
-    assert!(out.join("report/index.html").is_file());
+    let page = std::fs::read_to_string(out.join("report/index.html")).unwrap();
+    assert!(page.contains("nothing was scored") && page.contains("Methods that could not run"));
+    assert!(!page.contains("fig_error_box") && page.contains("fig_trajectory_plan"));
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["evaluated"], false);

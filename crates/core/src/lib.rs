@@ -6,6 +6,7 @@
 //! are in the body frame (`_b`): specific force in m/s^2 (reads +9.81 on z when level and at
 //! rest), angular rate in rad/s. Times are seconds on one clock shared by all sensors.
 
+pub mod method_info;
 pub mod recording;
 pub mod rotation;
 pub mod stats;
@@ -13,6 +14,7 @@ pub mod trajectory;
 pub mod twr;
 pub mod units;
 
+pub use method_info::MethodInfo;
 pub use recording::{
     Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates,
     TwrRaw, Units,

@@ -15,7 +15,7 @@
 
 use aoifusion_core::rotation::log_so3;
 use aoifusion_core::units::GRAVITY_MPS2;
-use aoifusion_core::{Mat3, Recording, Vec3};
+use aoifusion_core::{Mat3, MethodInfo, Recording, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3};
@@ -435,18 +435,13 @@ fn output(
         full.rows_mut(CORE_DIM, x.br.len()).copy_from(&x.br);
         bias_estimates(rec, cfg.ranges.bias, CORE_DIM, &full, p)
     });
-    let extra = states.last().map_or(Vec::new(), |(x, _)| {
-        vec![
-            (
-                "final_accel_bias_b_mps2".into(),
-                format!("{:.4} {:.4} {:.4}", x.ba.x, x.ba.y, x.ba.z),
-            ),
-            (
-                "final_gyro_bias_b_radps".into(),
-                format!("{:.5} {:.5} {:.5}", x.bg.x, x.bg.y, x.bg.z),
-            ),
-        ]
-    });
+    let extra = states
+        .last()
+        .map_or(MethodInfo::default(), |(x, _)| MethodInfo {
+            final_accel_bias_b_mps2: Some([x.ba.x, x.ba.y, x.ba.z]),
+            final_gyro_bias_b_radps: Some([x.bg.x, x.bg.y, x.bg.z]),
+            ..MethodInfo::default()
+        });
     let mut out = tight_output(method, pos, cov, biases, &fw.counts, extra);
     out.estimate.attitude = fw
         .grid_node

@@ -261,7 +261,7 @@ pub fn lc_akf(
         pos_m: pos,
         covered,
         attitude: Vec::new(),
-        info: Vec::new(),
+        info: Default::default(),
     })
 }
 

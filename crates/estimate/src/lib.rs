@@ -14,7 +14,7 @@ pub mod robust;
 pub mod rts;
 pub mod uwb_only;
 
-use aoifusion_core::Vec3;
+use aoifusion_core::{MethodInfo, Vec3};
 
 /// An estimator's output on a grid: position per step, `None` where it has none yet.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,7 +30,7 @@ pub struct Estimate {
     /// methods that estimate it (the IMU-driven filters); empty for the others.
     pub attitude: Vec<Option<[f64; 4]>>,
     /// What the method reports about itself (estimated biases, counts), for run.json.
-    pub info: Vec<(String, String)>,
+    pub info: MethodInfo,
 }
 
 /// Errors of the estimators.

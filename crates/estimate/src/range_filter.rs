@@ -7,7 +7,8 @@
 //! F = [I, dt I; 0, I] and the exact white-noise-acceleration Q = q [dt^3/3, dt^2/2; dt^2/2, dt]
 //! per axis; biases follow a slow random walk.
 
-use aoifusion_core::{Recording, Vec3};
+use aoifusion_core::method_info::{QAccelChoice, RangeBiasReport, RangeUse};
+use aoifusion_core::{MethodInfo, Recording, Vec3};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector};
 
@@ -188,8 +189,8 @@ pub fn select_q_accel(
 pub struct ResolvedRangeFilter {
     /// The configuration, `q_accel_auto` off and `q_accel` the value used.
     pub cfg: RangeFilterConfig,
-    /// `q_accel_m2_per_s3` and, when chosen, every candidate's score.
-    pub info: Vec<(String, String)>,
+    /// The value used and, when chosen, every candidate's score (for run.json).
+    pub q_accel: QAccelChoice,
 }
 
 /// `cfg` with q chosen by [`select_q_accel`] when `q_accel_auto` is set.
@@ -200,38 +201,27 @@ pub fn resolve_q_accel(
     cfg: &RangeFilterConfig,
 ) -> ResolvedRangeFilter {
     if !cfg.q_accel_auto {
-        let line = (
-            "q_accel_m2_per_s3".to_string(),
-            format!("{} (fixed)", cfg.q_accel),
-        );
         return ResolvedRangeFilter {
             cfg: *cfg,
-            info: vec![line],
+            q_accel: QAccelChoice {
+                value_m2_per_s3: cfg.q_accel,
+                fixed: true,
+                candidates: Vec::new(),
+            },
         };
     }
     let sel = select_q_accel(rec, grid, fixes, cfg);
-    let scores = sel
-        .scores
-        .iter()
-        .map(|(q, nll)| format!("{q}: {nll:.1}"))
-        .collect::<Vec<_>>()
-        .join(", ");
     ResolvedRangeFilter {
         cfg: RangeFilterConfig {
             q_accel: sel.q_accel,
             q_accel_auto: false,
             ..*cfg
         },
-        info: vec![
-            (
-                "q_accel_m2_per_s3".to_string(),
-                format!(
-                    "{} (maximum likelihood of the range innovations)",
-                    sel.q_accel
-                ),
-            ),
-            ("q_accel_neg_log_likelihood".to_string(), scores),
-        ],
+        q_accel: QAccelChoice {
+            value_m2_per_s3: sel.q_accel,
+            fixed: false,
+            candidates: sel.scores,
+        },
     }
 }
 
@@ -629,34 +619,32 @@ pub(crate) fn robust_range_update(
     }
 }
 
-/// Assembles a [`TightOutput`] with its `info` lines (counts, biases, `extra`).
+/// Assembles a [`TightOutput`] with its report (counts, biases, and `extra`'s fields).
 pub(crate) fn tight_output(
     method: String,
     pos: Vec<Option<Vec3>>,
     cov_m2: Vec<Option<nalgebra::Matrix3<f64>>>,
     biases: Vec<BiasEstimate>,
     counts: &RangeCounts,
-    extra: Vec<(String, String)>,
+    extra: MethodInfo,
 ) -> TightOutput {
     let covered = pos.iter().map(Option::is_some).collect();
-    let mut info = vec![
-        ("ranges_used".to_string(), counts.used.to_string()),
-        (
-            "ranges_downweighted_huber".to_string(),
-            counts.downweighted.to_string(),
-        ),
-        (
-            "ranges_rejected_gate".to_string(),
-            counts.rejected.to_string(),
-        ),
-    ];
-    for b in &biases {
-        info.push((
-            format!("range_bias {}", b.label),
-            format!("{:.4} +- {:.4} m", b.value_m, b.sigma_m),
-        ));
-    }
-    info.extend(extra);
+    let info = MethodInfo {
+        ranges: Some(RangeUse {
+            ranges_used: counts.used,
+            ranges_downweighted_huber: counts.downweighted,
+            ranges_rejected_gate: counts.rejected,
+        }),
+        range_biases: biases
+            .iter()
+            .map(|b| RangeBiasReport {
+                label: b.label.clone(),
+                value_m: b.value_m,
+                sigma_m: b.sigma_m,
+            })
+            .collect(),
+        ..extra
+    };
     TightOutput {
         estimate: Estimate {
             method,
@@ -679,7 +667,7 @@ fn output(
     fw: &Forward,
     states: &[(DVector<f64>, DMatrix<f64>)],
     biases: Vec<BiasEstimate>,
-    extra: Vec<(String, String)>,
+    extra: MethodInfo,
 ) -> TightOutput {
     let pos = fw
         .grid_node
@@ -726,7 +714,10 @@ pub fn range_ekf_resolved(
         &fw,
         &states,
         biases,
-        resolved.info.clone(),
+        MethodInfo {
+            q_accel: Some(resolved.q_accel.clone()),
+            ..MethodInfo::default()
+        },
     )
 }
 
@@ -769,6 +760,9 @@ pub fn range_rts_resolved(
         &fw,
         &states,
         biases,
-        resolved.info.clone(),
+        MethodInfo {
+            q_accel: Some(resolved.q_accel.clone()),
+            ..MethodInfo::default()
+        },
     )
 }

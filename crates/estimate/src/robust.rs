@@ -222,7 +222,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
             pos_m: pos,
             covered,
             attitude: Vec::new(),
-            info: Vec::new(),
+            info: Default::default(),
         },
         fixes,
     }

@@ -44,7 +44,7 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
             pos_m: pos,
             covered,
             attitude: Vec::new(),
-            info: Vec::new(),
+            info: Default::default(),
         },
         fixes,
     }

@@ -212,7 +212,7 @@ mod tests {
                 .collect(),
             covered: vec![true; 10],
             attitude: Vec::new(),
-            info: Vec::new(),
+            info: Default::default(),
         };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
         let (rel, _) = evaluate(&est, &grid, 4..10, Protocol::WindowRelative(3));
@@ -232,7 +232,7 @@ mod tests {
                 .collect(),
             covered: vec![true; 6],
             attitude: Vec::new(),
-            info: Vec::new(),
+            info: Default::default(),
         };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));
         let ys: Vec<f64> = errs.iter().map(|e| e.err_m.y).collect();

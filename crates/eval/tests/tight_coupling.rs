@@ -158,11 +158,8 @@ fn maximum_likelihood_process_noise_recovers_the_simulated_one() {
                 range_rts(&rec, &grid, &fixes, &fixed),
             );
             assert_eq!(a.estimate.pos_m, f.estimate.pos_m);
-            assert!(a
-                .estimate
-                .info
-                .iter()
-                .any(|(k, v)| k == "q_accel_m2_per_s3" && v.contains("maximum likelihood")));
+            let q = a.estimate.info.q_accel.as_ref().unwrap();
+            assert!(!q.fixed && q.candidates.len() > 3, "{q:?}");
         }
     }
 }

@@ -55,7 +55,7 @@ pub fn predict<N: WindowNet>(
                 pos_m: pos,
                 covered: vec![false; n],
                 attitude: Vec::new(),
-                info: Vec::new(),
+                info: Default::default(),
             },
             alpha,
         });
@@ -124,7 +124,7 @@ pub fn predict<N: WindowNet>(
             pos_m: pos,
             covered,
             attitude: Vec::new(),
-            info: Vec::new(),
+            info: Default::default(),
         },
         alpha,
     })

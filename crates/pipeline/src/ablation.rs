@@ -216,9 +216,9 @@ pub fn augment_ablation(source: &Source, seed: u64, cfg: &RunConfig, out: &Path)
     let row = |t: &Trial, row: &MetricsRow, est: &Estimate, trained: &Trained| {
         let gen_s = est
             .info
-            .iter()
-            .find(|(n, _)| n == "generator_fit_s")
-            .map_or(String::from("-"), |(_, v)| v.clone());
+            .augment
+            .as_ref()
+            .map_or(String::from("-"), |a| format!("{:.1}", a.generator_fit_s));
         let train_s = trained.log.last().map_or(0.0, |l| l.elapsed_s);
         let line = format!(
             "| {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {gen_s} | {train_s:.1} |\n",

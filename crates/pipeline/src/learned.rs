@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use aoifusion_core::method_info::{AugmentReport, TrainingReport};
 use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
 use aoifusion_io::run_files::{write_rows, GateRow};
@@ -279,74 +280,38 @@ pub fn train_and_predict<C: NetConfig>(
     }
     let mut est = pred.estimate;
     let last = trained.log.last().map(|l| l.epoch).unwrap_or(0);
-    est.info = vec![
-        (
-            "extra_training_rides".into(),
-            extra
-                .iter()
-                .filter(|l| !l.prep.split.train.is_empty())
-                .count()
-                .to_string(),
-        ),
-        (
-            "extra_ride_validation_steps".into(),
-            extra
-                .iter()
-                .map(|l| l.prep.split.val.len())
-                .sum::<usize>()
-                .to_string(),
-        ),
-        ("best_epoch".into(), trained.best_epoch.to_string()),
-        ("epochs_run".into(), last.to_string()),
-        (
-            "training_wall_s".into(),
-            format!("{:.1}", trained.log.last().map_or(0.0, |l| l.elapsed_s)),
-        ),
-        (
-            "best_val_endpoint_m".into(),
-            format!(
-                "{:.4}",
-                trained
-                    .log
-                    .iter()
-                    .map(|l| l.val_endpoint_m)
-                    .fold(f64::INFINITY, f64::min)
-            ),
-        ),
-        (
-            "step_scale_m".into(),
-            format!("{:?}", trained.normalization.step_scale_m),
-        ),
-        (
-            "q_prior".into(),
-            format!("{:.4}", trained.normalization.q_prior),
-        ),
-        (
-            "model".into(),
-            serde_json::to_string(&trained.model_config).unwrap_or_default(),
-        ),
-    ];
+    est.info.training = Some(TrainingReport {
+        extra_training_rides: extra
+            .iter()
+            .filter(|l| !l.prep.split.train.is_empty())
+            .count(),
+        extra_ride_validation_steps: extra.iter().map(|l| l.prep.split.val.len()).sum(),
+        best_epoch: trained.best_epoch,
+        epochs_run: last,
+        training_wall_s: trained.log.last().map_or(0.0, |l| l.elapsed_s),
+        best_val_endpoint_m: trained
+            .log
+            .iter()
+            .map(|l| l.val_endpoint_m)
+            .fold(f64::INFINITY, f64::min),
+        step_scale_m: trained.normalization.step_scale_m,
+        q_prior: trained.normalization.q_prior,
+        model: serde_json::to_string(&trained.model_config).unwrap_or_default(),
+    });
     if let (Some(s), Some((_, fit_s, draw_s))) = (augment, &augmenter) {
-        est.info.extend([
-            ("augment".into(), s.generator.kind.name().to_string()),
-            ("alpha_gan".into(), s.augment.alpha_gan.to_string()),
-            ("augment_share".into(), s.augment.point_share.to_string()),
-            (
-                "augment_window_probability".into(),
-                format!(
-                    "{} -> {} over {} epochs",
-                    s.augment.window_prob_start,
-                    s.augment.window_prob_end,
-                    s.augment.curriculum_epochs
-                ),
+        est.info.augment = Some(AugmentReport {
+            generator: s.generator.kind.name().to_string(),
+            alpha_gan: s.augment.alpha_gan,
+            share: s.augment.point_share,
+            window_probability: (
+                s.augment.window_prob_start,
+                s.augment.window_prob_end,
+                s.augment.curriculum_epochs,
             ),
-            (
-                "generator_iterations".into(),
-                s.generator.iterations.to_string(),
-            ),
-            ("generator_fit_s".into(), format!("{fit_s:.1}")),
-            ("fake_residuals_draw_s".into(), format!("{draw_s:.1}")),
-        ]);
+            generator_iterations: s.generator.iterations,
+            generator_fit_s: *fit_s,
+            fake_residuals_draw_s: *draw_s,
+        });
     }
     Ok((est, trained))
 }

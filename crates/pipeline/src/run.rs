@@ -74,7 +74,7 @@ struct Provenance {
     imu: Option<ImuReport>,
     #[serde(skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     skipped_methods: std::collections::BTreeMap<String, String>,
-    method_info: std::collections::BTreeMap<String, std::collections::BTreeMap<String, String>>,
+    method_info: std::collections::BTreeMap<String, aoifusion_core::MethodInfo>,
     /// The output name of every estimate (`trajectory_<name>.csv`), in table order.
     outputs: Vec<String>,
     /// False when the recording had no reference: no metrics were written.
@@ -251,7 +251,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     prov.method_info = estimates
         .iter()
         .filter(|e| !e.info.is_empty())
-        .map(|e| (e.method.clone(), e.info.iter().cloned().collect()))
+        .map(|e| (e.method.clone(), e.info.clone()))
         .collect();
     std::fs::write(
         out.join("run.json"),

@@ -222,14 +222,22 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             },
         });
     }
+    if !run.evaluated() {
+        skipped.push((
+            "error box plot, CDF, RMSE/MAE and percentile bars, UWB-only vs reference along Z"
+                .into(),
+            "the recording has no reference (truth.csv), so nothing was scored".into(),
+        ));
+    }
     // UWB-only vertical error over time
-    if let Some((_, tr)) = run.tracks.iter().find(|(m, _)| m == "uwb-only") {
+    let uwb_only = run.tracks.iter().find(|(m, _)| m == "uwb-only");
+    if let Some((_, tr)) = uwb_only.filter(|_| run.evaluated()) {
         let pts: Vec<(f64, f64)> = (0..tr.t_s.len())
             .filter(|&k| tr.covered[k])
             .filter_map(|k| Some((tr.t_s[k] - tr.t_s[0], tr.pos[k]?[2] - tr.reference[k]?[2])))
             .collect();
         figs.push(Figure { id: "fig_uwb_z_error".into(), title: "UWB-only error along Z".into(), caption: "UWB-only multilateration minus reference along the vertical axis, every fresh fix of the whole run.".into(), kind: Kind::Lines { x_label: "time (s)".into(), y_label: "z error (m)".into(), series: vec![Series { name: "uwb-only".into(), color: method_color("uwb-only"), points: pts, mark: Mark::Dots }] } });
-    } else {
+    } else if run.evaluated() {
         skipped.push((
             "UWB-only vs reference along Z".into(),
             "the run has no uwb-only method".into(),

@@ -1,0 +1,117 @@
+//! What an estimator reports about itself: typed fields, written into `run.json`
+//! (`method_info`) and shown by the report with their units.
+
+use serde::{Deserialize, Serialize};
+
+/// A method's report. Every field is optional: each method fills what it has.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct MethodInfo {
+    /// How the tightly coupled filters used the ranges.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub ranges: Option<RangeUse>,
+    /// Estimated range biases (`+bias`, `+bias-anchor`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub range_biases: Vec<RangeBiasReport>,
+    /// The range-only filters' process noise.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_accel: Option<QAccelChoice>,
+    /// The IMU-driven filters' accelerometer bias at the end (smoother: at the start), body
+    /// frame, m/s^2.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_accel_bias_b_mps2: Option<[f64; 3]>,
+    /// Their gyro bias there, body frame, rad/s.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_gyro_bias_b_radps: Option<[f64; 3]>,
+    /// A learned method's training.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub training: Option<TrainingReport>,
+    /// Its residual augmentation (AoI-FusionNet-DGAN).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub augment: Option<AugmentReport>,
+}
+
+impl MethodInfo {
+    /// True when the method reported nothing.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+/// Range counts of a tightly coupled filter.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RangeUse {
+    /// Ranges used in an update.
+    pub ranges_used: usize,
+    /// Of those, down-weighted by the Huber loss.
+    pub ranges_downweighted_huber: usize,
+    /// Ranges rejected by the innovation gate.
+    pub ranges_rejected_gate: usize,
+}
+
+/// One estimated range bias.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RangeBiasReport {
+    /// `common`, or `anchor ID`.
+    pub label: String,
+    /// The estimate, m.
+    pub value_m: f64,
+    /// Its standard deviation, m.
+    pub sigma_m: f64,
+}
+
+/// The white-noise acceleration PSD of the range-only filters and how it was set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QAccelChoice {
+    /// The value used, m^2/s^3.
+    pub value_m2_per_s3: f64,
+    /// True when it was given (`--q-accel Q`), false when chosen by maximum likelihood of the
+    /// range innovations.
+    pub fixed: bool,
+    /// When chosen: every candidate (m^2/s^3) with its robust negative log-likelihood.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub candidates: Vec<(f64, f64)>,
+}
+
+/// A learned method's training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingReport {
+    /// Extra simulated rides that trained.
+    pub extra_training_rides: usize,
+    /// Grid steps of the extra rides that validated.
+    pub extra_ride_validation_steps: usize,
+    /// The epoch kept.
+    pub best_epoch: usize,
+    /// Epochs run.
+    pub epochs_run: usize,
+    /// Training wall time, s.
+    pub training_wall_s: f64,
+    /// Best validation endpoint error, m.
+    pub best_val_endpoint_m: f64,
+    /// Increment scale per axis, m.
+    pub step_scale_m: [f64; 3],
+    /// Prior of the IMU gate.
+    pub q_prior: f64,
+    /// The model configuration as JSON.
+    pub model: String,
+}
+
+/// The residual augmentation of a training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AugmentReport {
+    /// The generator.
+    pub generator: String,
+    /// Weight of the generated residual in the mixture.
+    pub alpha_gan: f64,
+    /// Share of a selected window's valid points perturbed.
+    pub share: f64,
+    /// Probability that a window is augmented: at the first and at the last curriculum
+    /// epoch, and the curriculum's length in epochs.
+    pub window_probability: (f64, f64, usize),
+    /// Generator training iterations.
+    pub generator_iterations: usize,
+    /// Generator training time, s.
+    pub generator_fit_s: f64,
+    /// Time to draw the fake residuals, s.
+    pub fake_residuals_draw_s: f64,
+}
