@@ -850,3 +850,52 @@ fn config_show_prints_the_defaults_and_a_config_file_sets_them() {
         text(&o)
     );
 }
+
+/// evo (`pip install evo`) reads our TUM files as we mean them: its APE of `tc-rts` against
+/// `reference.tum` is the RMSE over every step with both positions, computed from the CSV.
+/// Skipped with a message where `evo_ape` is not installed (.ci/run installs it when pip can).
+#[test]
+fn evo_reads_the_tum_files_as_written() {
+    use aoifusion_io::run_files::{read_rows, TrajectoryRow};
+    let found = Command::new("evo_ape").arg("--help").output();
+    if !found.is_ok_and(|o| o.status.success()) {
+        eprintln!("evo_ape not found: skipping the evo check (pip install evo)");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--methods",
+        "tc-rts",
+        "--seed",
+        "2",
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let evo = Command::new("evo_ape")
+        .current_dir(&out)
+        .args(["tum", "reference.tum", "trajectory_tc-rts.tum"])
+        .env("MPLBACKEND", "Agg")
+        .output()
+        .unwrap();
+    let printed = String::from_utf8_lossy(&evo.stdout).to_string();
+    assert!(evo.status.success(), "{printed}\n{}", String::from_utf8_lossy(&evo.stderr));
+    let rmse: f64 = printed
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("rmse"))
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no rmse in evo's output:\n{printed}"));
+    let rows: Vec<TrajectoryRow> = read_rows(&out.join("trajectory_tc-rts.csv")).unwrap();
+    let sq: Vec<f64> = rows
+        .iter()
+        .filter_map(|r| {
+            let (p, q) = (r.position()?, r.reference()?);
+            Some((0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f64>())
+        })
+        .collect();
+    let ours = (sq.iter().sum::<f64>() / sq.len() as f64).sqrt();
+    assert!((rmse - ours).abs() < 1e-5, "evo {rmse}, ours {ours}");
+}
