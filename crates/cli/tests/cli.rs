@@ -882,7 +882,11 @@ fn evo_reads_the_tum_files_as_written() {
         .output()
         .unwrap();
     let printed = String::from_utf8_lossy(&evo.stdout).to_string();
-    assert!(evo.status.success(), "{printed}\n{}", String::from_utf8_lossy(&evo.stderr));
+    assert!(
+        evo.status.success(),
+        "{printed}\n{}",
+        String::from_utf8_lossy(&evo.stderr)
+    );
     let rmse: f64 = printed
         .lines()
         .find_map(|l| l.trim().strip_prefix("rmse"))

@@ -12,6 +12,7 @@ use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
 use aoifusion_preprocess::GridReference;
 
 use crate::config::{Augmentation, RunConfig};
+use crate::estimator::{Estimator, FitData, Predictor};
 use crate::method::MethodId;
 use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::{predict, Prediction};
@@ -236,7 +237,7 @@ pub fn run_learned(
 /// Trains on the prepared recording's training part and the `extra` rides' training parts
 /// (selection on the validation parts, see [`training_data`]; training windows perturbed by
 /// `augment` if given), predicts on its test segment, and writes the model folder and the gate
-/// weights into `out`.
+/// weights into `out`: [`Network::fit`] then [`FittedNetwork::predict`].
 #[allow(clippy::too_many_arguments)]
 pub fn train_and_predict<C: NetConfig>(
     main: &Labeled,
@@ -248,72 +249,147 @@ pub fn train_and_predict<C: NetConfig>(
     progress: bool,
     augment: Option<&AugmentSettings>,
 ) -> Result<(Estimate, Trained<C>)> {
-    let prep = &main.prep;
-    let mut data = training_data(main, extra);
-    let augmenter = augment
-        .map(|s| build_augmenter(&data.train, s, progress))
-        .transpose()?;
-    if let Some((a, _, _)) = &augmenter {
-        data.augment = Some(a);
+    let data = FitData { main, extra };
+    let params = Network {
+        name: name.to_string(),
+        net: model,
+        train: *cfg,
+        augment: augment.copied(),
+        out: out.to_path_buf(),
+        progress,
+    };
+    let fitted = params.fit(&data)?;
+    let est = fitted.predict_one(&data)?;
+    Ok((est, fitted.trained))
+}
+
+/// A network's settings before training (linfa's params): which network, how it trains,
+/// with which augmentation, and where its model folder goes.
+#[derive(Debug, Clone)]
+pub struct Network<C: NetConfig> {
+    /// The method's output name.
+    pub name: String,
+    /// The network's configuration.
+    pub net: C,
+    /// Training settings.
+    pub train: TrainConfig,
+    /// Residual augmentation of the training windows.
+    pub augment: Option<AugmentSettings>,
+    /// The run folder (`model_<name>/`, `training_log_<name>.csv`, `gates_<name>.csv`).
+    pub out: std::path::PathBuf,
+    /// Show training progress.
+    pub progress: bool,
+}
+
+/// A trained network (linfa's fitted model), saved in its run folder.
+pub struct FittedNetwork<C: NetConfig> {
+    /// The settings it was trained with.
+    pub params: Network<C>,
+    /// The trained model, its normalization and log.
+    pub trained: Trained<C>,
+    /// The augmentation's report, when it was augmented.
+    augment: Option<AugmentReport>,
+}
+
+impl<C: NetConfig> Estimator for Network<C> {
+    type Fitted = FittedNetwork<C>;
+
+    fn fit(&self, data: &FitData) -> Result<FittedNetwork<C>> {
+        let name = &self.name;
+        let mut training = training_data(data.main, data.extra);
+        let augmenter = self
+            .augment
+            .as_ref()
+            .map(|s| build_augmenter(&training.train, s, self.progress))
+            .transpose()?;
+        if let Some((a, _, _)) = &augmenter {
+            training.augment = Some(a);
+        }
+        let trained = train(&training, self.net.clone(), &self.train, self.progress)
+            .with_context(|| format!("training {name}"))?;
+        let dir = self.out.join(format!("model_{name}"));
+        save(&trained, &dir).with_context(|| format!("saving {name}"))?;
+        std::fs::copy(
+            dir.join("training_log.csv"),
+            self.out.join(format!("training_log_{name}.csv")),
+        )?;
+        let augment = match (&self.augment, &augmenter) {
+            (Some(s), Some((_, fit_s, draw_s))) => Some(AugmentReport {
+                generator: s.generator.kind.name().to_string(),
+                alpha_gan: s.augment.alpha_gan,
+                share: s.augment.point_share,
+                window_probability: (
+                    s.augment.window_prob_start,
+                    s.augment.window_prob_end,
+                    s.augment.curriculum_epochs,
+                ),
+                generator_iterations: s.generator.iterations,
+                generator_fit_s: *fit_s,
+                fake_residuals_draw_s: *draw_s,
+            }),
+            _ => None,
+        };
+        Ok(FittedNetwork {
+            params: self.clone(),
+            trained,
+            augment,
+        })
     }
-    let trained = train(&data, model, cfg, progress).with_context(|| format!("training {name}"))?;
-    let pred = predict(
-        &trained.model,
-        &trained.normalization,
-        &prep.grid,
-        &prep.uwb.estimate.pos_m,
-        // the evaluation protocols chain from the reference at the test segment's start
-        main.reference
-            .at(prep.split.test.start)
-            .unwrap_or_else(aoifusion_core::Vec3::zeros),
-        prep.split.test.clone(),
-        cfg.window,
-        name,
-    )?;
-    save(&trained, &out.join(format!("model_{name}"))).with_context(|| format!("saving {name}"))?;
-    std::fs::copy(
-        out.join(format!("model_{name}")).join("training_log.csv"),
-        out.join(format!("training_log_{name}.csv")),
-    )?;
-    if pred.alpha.iter().any(Option::is_some) {
-        write_gates(&out.join(format!("gates_{name}.csv")), prep, &pred)?;
-    }
-    let mut est = pred.estimate;
-    let last = trained.log.last().map(|l| l.epoch).unwrap_or(0);
-    est.info.training = Some(TrainingReport {
-        extra_training_rides: extra
-            .iter()
-            .filter(|l| !l.prep.split.train.is_empty())
-            .count(),
-        extra_ride_validation_steps: extra.iter().map(|l| l.prep.split.val.len()).sum(),
-        best_epoch: trained.best_epoch,
-        epochs_run: last,
-        training_wall_s: trained.log.last().map_or(0.0, |l| l.elapsed_s),
-        best_val_endpoint_m: trained
-            .log
-            .iter()
-            .map(|l| l.val_endpoint_m)
-            .fold(f64::INFINITY, f64::min),
-        step_scale_m: trained.normalization.step_scale_m,
-        q_prior: trained.normalization.q_prior,
-        model: serde_json::to_string(&trained.model_config).unwrap_or_default(),
-    });
-    if let (Some(s), Some((_, fit_s, draw_s))) = (augment, &augmenter) {
-        est.info.augment = Some(AugmentReport {
-            generator: s.generator.kind.name().to_string(),
-            alpha_gan: s.augment.alpha_gan,
-            share: s.augment.point_share,
-            window_probability: (
-                s.augment.window_prob_start,
-                s.augment.window_prob_end,
-                s.augment.curriculum_epochs,
-            ),
-            generator_iterations: s.generator.iterations,
-            generator_fit_s: *fit_s,
-            fake_residuals_draw_s: *draw_s,
+}
+
+impl<C: NetConfig> FittedNetwork<C> {
+    /// The prediction on the test segment, chained from the reference at its first step (the
+    /// evaluation protocols), with the training's report; writes the gate weights.
+    fn predict_one(&self, data: &FitData) -> Result<Estimate> {
+        let (main, extra) = (data.main, data.extra);
+        let (prep, name, trained) = (&main.prep, &self.params.name, &self.trained);
+        let pred = predict(
+            &trained.model,
+            &trained.normalization,
+            &prep.grid,
+            &prep.uwb.estimate.pos_m,
+            main.reference
+                .at(prep.split.test.start)
+                .unwrap_or_else(aoifusion_core::Vec3::zeros),
+            prep.split.test.clone(),
+            self.params.train.window,
+            name,
+        )?;
+        if pred.alpha.iter().any(Option::is_some) {
+            write_gates(
+                &self.params.out.join(format!("gates_{name}.csv")),
+                prep,
+                &pred,
+            )?;
+        }
+        let mut est = pred.estimate;
+        est.info.training = Some(TrainingReport {
+            extra_training_rides: extra
+                .iter()
+                .filter(|l| !l.prep.split.train.is_empty())
+                .count(),
+            extra_ride_validation_steps: extra.iter().map(|l| l.prep.split.val.len()).sum(),
+            best_epoch: trained.best_epoch,
+            epochs_run: trained.log.last().map(|l| l.epoch).unwrap_or(0),
+            training_wall_s: trained.log.last().map_or(0.0, |l| l.elapsed_s),
+            best_val_endpoint_m: trained
+                .log
+                .iter()
+                .map(|l| l.val_endpoint_m)
+                .fold(f64::INFINITY, f64::min),
+            step_scale_m: trained.normalization.step_scale_m,
+            q_prior: trained.normalization.q_prior,
+            model: serde_json::to_string(&trained.model_config).unwrap_or_default(),
         });
+        est.info.augment = self.augment.clone();
+        Ok(est)
     }
-    Ok((est, trained))
+}
+
+impl<C: NetConfig> Predictor for FittedNetwork<C> {
+    fn predict(&self, data: &FitData) -> Result<Vec<Estimate>> {
+        Ok(vec![self.predict_one(data)?])
+    }
 }
 
 /// Writes the gate weights per predicted step ([`GateRow`]): t, w_imu (alpha), w_uwb

@@ -7,6 +7,7 @@
 pub mod ablation;
 pub mod bench;
 pub mod config;
+pub mod estimator;
 pub mod export;
 pub mod import;
 pub mod learned;

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use aoifusion_core::Recording;
 use aoifusion_estimate::Estimate;
-use aoifusion_eval::pipeline::{evaluate_all, run_methods, Method, PipelineConfig, Prepared};
+use aoifusion_eval::pipeline::{evaluate_all, Method, PipelineConfig, Prepared};
 use aoifusion_eval::protocol::{MetricsRow, StepError};
 use aoifusion_eval::tables;
 use aoifusion_eval::Reference;
@@ -17,6 +17,7 @@ use aoifusion_preprocess::TimeGrid;
 use serde::Serialize;
 
 use crate::config::RunConfig;
+use crate::estimator::{Classical, Estimator, FitData, Predictor};
 use crate::learned::{aoi_config, augment_settings, run_learned, Labeled};
 use crate::method::{MethodId, MethodSelection};
 use crate::setup::{extra_rides, train_config};
@@ -152,7 +153,16 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         .chain(learned.iter().map(|l| l.name()))
         .collect();
     stage(3, 5, &format!("estimating: {}", names.join(", ")), &start);
-    let mut estimates = run_methods(&rec, prep, &classical, &pcfg)?;
+    let classical = Classical {
+        rec: &rec,
+        methods: classical,
+        cfg: pcfg,
+    };
+    let data = FitData {
+        main: &main,
+        extra: &[],
+    };
+    let mut estimates = classical.fit(&data)?.predict(&data)?;
     if !learned.is_empty() {
         let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
         let preset = cfg.lc_bilstm.preset.0;
