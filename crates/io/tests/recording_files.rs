@@ -10,6 +10,9 @@ use aoifusion_core::{
 };
 use aoifusion_io::{read_recording, summarize, write_recording, RecordingError};
 
+mod common;
+use common::{fuzz_cases, mutate, Lcg};
+
 fn sample_recording() -> Recording {
     let anchors = vec![
         Anchor {
@@ -234,73 +237,6 @@ fn implausible_ranges_and_times_name_file_line_and_column() {
     );
 }
 
-/// A small seeded generator, so that the fuzz cases are the same on every run.
-struct Lcg(u64);
-
-impl Lcg {
-    fn next(&mut self) -> u64 {
-        self.0 = self
-            .0
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
-        self.0 >> 33
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
-/// Mutates one file of a valid recording: truncation, a byte flip, two columns swapped, or a
-/// huge or tiny number in a cell.
-fn mutate(text: &str, rng: &mut Lcg) -> String {
-    let mut bytes = text.as_bytes().to_vec();
-    match rng.below(5) {
-        0 => {
-            let cut = rng.below(bytes.len());
-            bytes.truncate(cut);
-        }
-        1 => {
-            for _ in 0..1 + rng.below(4) {
-                let i = rng.below(bytes.len());
-                bytes[i] ^= 1 << rng.below(8);
-            }
-        }
-        2 => {
-            let lines: Vec<String> = text
-                .lines()
-                .map(|l| {
-                    let mut f: Vec<&str> = l.split(',').collect();
-                    if f.len() > 1 {
-                        f.swap(0, 1);
-                    }
-                    f.join(",")
-                })
-                .collect();
-            return lines.join("\n");
-        }
-        _ => {
-            let mut lines: Vec<String> = text.lines().map(String::from).collect();
-            let k = 1 + rng.below(lines.len().saturating_sub(1));
-            if let Some(line) = lines.get_mut(k) {
-                let mut f: Vec<String> = line.split(',').map(String::from).collect();
-                let j = rng.below(f.len());
-                f[j] = [
-                    "1e308",
-                    "-1e308",
-                    "1e-320",
-                    "inf",
-                    "99999999999999999999",
-                    "-0",
-                ][rng.below(6)]
-                .to_string();
-                *line = f.join(",");
-            }
-            return lines.join("\n");
-        }
-    }
-    String::from_utf8_lossy(&bytes).into_owned()
-}
-
 #[test]
 fn mutated_files_never_panic_and_every_problem_names_its_file() {
     let files = [
@@ -310,10 +246,7 @@ fn mutated_files_never_panic_and_every_problem_names_its_file() {
         "truth.csv",
         "recording.toml",
     ];
-    let cases: usize = std::env::var("AOIFUSION_FUZZ_CASES")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(300);
+    let cases = fuzz_cases();
     let mut rng = Lcg(0x5EED);
     let (mut rejected, mut accepted) = (0, 0);
     for case in 0..cases {
