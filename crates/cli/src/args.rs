@@ -376,7 +376,7 @@ pub struct SettingsArgs {
     /// A run configuration in TOML (see `aoifusion config show`); the flags below override it.
     #[arg(long)]
     pub config: Option<PathBuf>,
-    /// Window length of the window-relative protocol, grid steps [default 200].
+    /// Window length of the window-relative protocol, grid steps.
     #[arg(long)]
     pub window: Option<usize>,
     /// Time-grid rate, Hz [default: the recording's UWB rate, 20 Hz if it has none].
@@ -386,7 +386,7 @@ pub struct SettingsArgs {
     /// ground vehicle; off by default; the methods are then named with `+z`).
     #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
     pub height_prior: Option<Vec<f64>>,
-    /// uwb-robust: oldest held range used, grid steps [default 1].
+    /// uwb-robust: oldest held range used, grid steps.
     #[arg(long)]
     pub range_age: Option<u32>,
     /// uwb-robust, range-ekf/rts, tc-eskf/rts: turn the innovation gate off (Huber only).
@@ -402,31 +402,30 @@ pub struct SettingsArgs {
     /// (one per anchor); the methods are then named with `+bias` / `+bias-anchor`.
     #[arg(long)]
     pub range_bias: Option<RangeBias>,
-    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3, or `auto` [default]: the
+    /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3, or `auto`: the
     /// candidate (1/64 to 16 by factors of two) whose range innovations are most likely
     /// (from the ranges alone; the choice is in run.json).
     #[arg(long)]
     pub q_accel: Option<QAccel>,
-    /// range-ekf/rts, tc-eskf/rts: range noise sigma, m [default 0.15].
+    /// range-ekf/rts, tc-eskf/rts: range noise sigma, m.
     #[arg(long)]
     pub sigma_range: Option<f64>,
-    /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory)
-    /// [default 1].
+    /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
     #[arg(long)]
     pub passes: Option<usize>,
     /// Learned methods: most training epochs (early stopping may end sooner; the cosine
-    /// schedule ends here) [default 150].
+    /// schedule ends here).
     #[arg(long)]
     pub epochs: Option<usize>,
-    /// Learned methods: stride between training windows, steps [default 20].
+    /// Learned methods: stride between training windows, steps.
     #[arg(long)]
     pub stride: Option<usize>,
     /// aoi-fusionnet(-dgan): steps of sensor input the LSTM runs over before each window
     /// (training and inference; our addition, docs/aoi-fusionnet.md). 0: the paper's windows,
-    /// each from a zero state [default 40].
+    /// each from a zero state.
     #[arg(long)]
     pub context_steps: Option<usize>,
-    /// Learned methods: mini-batch size [default 64].
+    /// Learned methods: mini-batch size.
     #[arg(long)]
     pub batch: Option<usize>,
     /// Learned methods on a simulated scenario: also train on this many extra rides of the
@@ -455,17 +454,63 @@ pub struct SettingsArgs {
     /// otherwise].
     #[arg(long)]
     pub augment: Option<Augmentation>,
-    /// Augmentation: alpha_gan, the weight of the generated residual in the mixture
-    /// [default 0.5].
+    /// Augmentation: alpha_gan, the weight of the generated residual in the mixture.
     #[arg(long)]
     pub alpha_gan: Option<f64>,
-    /// Augmentation: share of a selected window's valid points that are perturbed
-    /// [default 0.1].
+    /// Augmentation: share of a selected window's valid points that are perturbed.
     #[arg(long)]
     pub augment_share: Option<f64>,
-    /// Residual generators: training iterations (generator steps) [default 3000].
+    /// Residual generators: training iterations (generator steps).
     #[arg(long)]
     pub gen_iterations: Option<usize>,
+}
+
+/// The defaults of the settings flags, from [`RunConfig::default`] (the one place they are
+/// written), as `(flag id, value)` for the help text.
+fn settings_defaults() -> Vec<(&'static str, String)> {
+    let c = RunConfig::default();
+    vec![
+        ("window", c.evaluation.window_steps.to_string()),
+        ("range_age", c.uwb_robust.range_age_steps.to_string()),
+        ("range_bias", c.range_filter.bias.to_string()),
+        ("q_accel", c.range_filter.q_accel.to_string()),
+        ("sigma_range", c.ranges.sigma_m.to_string()),
+        ("passes", c.range_filter.passes.to_string()),
+        ("epochs", c.learning.epochs.to_string()),
+        ("stride", c.learning.stride.to_string()),
+        ("context_steps", c.aoi_fusionnet.context_steps.to_string()),
+        ("batch", c.learning.batch.to_string()),
+        (
+            "ride_speed_spread",
+            c.learning.ride_speed_spread.to_string(),
+        ),
+        ("bilstm_preset", c.lc_bilstm.preset.to_string()),
+        ("alpha_gan", c.augment.alpha_gan.to_string()),
+        ("augment_share", c.augment.share.to_string()),
+        ("gen_iterations", c.augment.generator_iterations.to_string()),
+    ]
+}
+
+/// `cmd` with each settings flag's default appended to its help, in every subcommand that
+/// has it (the flags stay unset unless given, so that a `--config` file is not overridden).
+pub fn with_setting_defaults(mut cmd: clap::Command) -> clap::Command {
+    let defaults = settings_defaults();
+    for (id, value) in &defaults {
+        if cmd.get_arguments().any(|a| a.get_id() == *id) {
+            cmd = cmd.mut_arg(*id, |a| {
+                let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+                a.help(format!("{help} [default: {value}]"))
+            });
+        }
+    }
+    let names: Vec<String> = cmd
+        .get_subcommands()
+        .map(|s| s.get_name().to_string())
+        .collect();
+    for name in names {
+        cmd = cmd.mut_subcommand(name, with_setting_defaults);
+    }
+    cmd
 }
 
 /// Sets `*field` to `value` when the flag was given.

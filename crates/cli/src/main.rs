@@ -6,7 +6,7 @@
 mod args;
 mod commands;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 /// Large tensor buffers are reused between training steps instead of being returned to the
 /// kernel and faulted in again (see `aoifusion_nn::alloc`).
@@ -14,7 +14,8 @@ use clap::Parser;
 static ALLOCATOR: aoifusion_nn::alloc::BlockCache = aoifusion_nn::alloc::BlockCache::new();
 
 fn main() {
-    let cli = args::Cli::parse();
+    let matches = args::with_setting_defaults(args::Cli::command()).get_matches();
+    let cli = args::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     if let Err(e) = commands::dispatch(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);

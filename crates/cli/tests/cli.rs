@@ -814,6 +814,13 @@ fn a_closed_pipe_ends_quietly() {
 
 #[test]
 fn config_show_prints_the_defaults_and_a_config_file_sets_them() {
+    // the help shows the defaults of RunConfig
+    let o = aoifusion(&["run", "--help"]);
+    let help = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        help.contains("[default: 150]") && help.contains("[default: auto]"),
+        "{help}"
+    );
     let o = aoifusion(&["config", "show"]);
     assert!(o.status.success(), "{}", text(&o));
     let shown = String::from_utf8_lossy(&o.stdout).to_string();
