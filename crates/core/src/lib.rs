@@ -17,7 +17,7 @@ pub mod units;
 pub use method_info::MethodInfo;
 pub use recording::{
     Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates,
-    TwrRaw, Units,
+    Sensors, TwrRaw, Units,
 };
 pub use trajectory::Trajectory;
 

@@ -144,18 +144,35 @@ pub struct Recording {
     pub truth: Vec<TruthSample>,
 }
 
-impl Recording {
+/// What a recording's sensors measured, without its reference: the estimators' view of a
+/// recording (preprocessing and every estimator take this, so none can read the truth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensors<'a> {
+    /// Metadata.
+    pub meta: &'a RecordingMeta,
+    /// Anchors, in file order.
+    pub anchors: &'a [Anchor],
+    /// UWB ranges, non-decreasing time.
+    pub uwb: &'a [RangeSample],
+    /// IMU samples, strictly increasing time.
+    pub imu: &'a [ImuSample],
+}
+
+impl<'a> From<&'a Recording> for Sensors<'a> {
+    fn from(rec: &'a Recording) -> Self {
+        Self {
+            meta: &rec.meta,
+            anchors: &rec.anchors,
+            uwb: &rec.uwb,
+            imu: &rec.imu,
+        }
+    }
+}
+
+impl Sensors<'_> {
     /// Index of an anchor id in `anchors`, if present.
     pub fn anchor_index(&self, id: AnchorId) -> Option<usize> {
         self.anchors.iter().position(|a| a.id == id)
-    }
-
-    /// The reference as a [`crate::Trajectory`].
-    pub fn truth_trajectory(&self) -> crate::Trajectory {
-        crate::Trajectory::new(
-            self.truth.iter().map(|s| s.t_s).collect(),
-            self.truth.iter().map(|s| s.pos_m).collect(),
-        )
     }
 
     /// Time span covered by UWB and IMU samples together, s (start, end).
@@ -173,5 +190,30 @@ impl Recording {
             });
         }
         span
+    }
+}
+
+impl Recording {
+    /// The sensors' view of the recording (everything but the reference).
+    pub fn sensors(&self) -> Sensors<'_> {
+        self.into()
+    }
+
+    /// Index of an anchor id in `anchors`, if present.
+    pub fn anchor_index(&self, id: AnchorId) -> Option<usize> {
+        self.sensors().anchor_index(id)
+    }
+
+    /// The reference as a [`crate::Trajectory`].
+    pub fn truth_trajectory(&self) -> crate::Trajectory {
+        crate::Trajectory::new(
+            self.truth.iter().map(|s| s.t_s).collect(),
+            self.truth.iter().map(|s| s.pos_m).collect(),
+        )
+    }
+
+    /// Time span covered by UWB and IMU samples together, s (start, end).
+    pub fn sensor_span_s(&self) -> Option<(f64, f64)> {
+        self.sensors().sensor_span_s()
     }
 }

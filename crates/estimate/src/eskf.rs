@@ -15,7 +15,7 @@
 
 use aoifusion_core::rotation::log_so3;
 use aoifusion_core::units::GRAVITY_MPS2;
-use aoifusion_core::{Mat3, MethodInfo, Recording, Vec3};
+use aoifusion_core::{Mat3, MethodInfo, Sensors, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3};
@@ -204,7 +204,7 @@ struct Forward {
 /// Inputs of the tightly coupled filter.
 pub struct EskfInputs<'a> {
     /// The recording (raw IMU and ranges).
-    pub rec: &'a Recording,
+    pub rec: Sensors<'a>,
     /// The grid (output times).
     pub grid: &'a TimeGrid,
     /// Strapdown samples of the calibrated IMU (initial attitude).
@@ -414,7 +414,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
 
 fn output(
     method: String,
-    rec: &Recording,
+    rec: Sensors<'_>,
     cfg: &EskfConfig,
     fw: &Forward,
     states: &[(NavState, DMatrix<f64>)],

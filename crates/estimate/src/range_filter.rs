@@ -8,7 +8,7 @@
 //! per axis; biases follow a slow random walk.
 
 use aoifusion_core::method_info::{QAccelChoice, RangeBiasReport, RangeUse};
-use aoifusion_core::{MethodInfo, Recording, Vec3};
+use aoifusion_core::{MethodInfo, Sensors, Vec3};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector};
 
@@ -147,12 +147,13 @@ pub struct QSelection {
 /// log-likelihood (sum of 0.5 ln S + Huber rho(nu / sqrt S) over every range, gated ones
 /// included, so every candidate is scored on the same ranges). The reference trajectory is
 /// never used. Ties keep the smaller q.
-pub fn select_q_accel(
-    rec: &Recording,
+pub fn select_q_accel<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> QSelection {
+    let rec: Sensors = rec.into();
     // the candidates are independent: one thread each (the same numbers in any order)
     let scores: Vec<(f64, f64)> = std::thread::scope(|scope| {
         let runs: Vec<_> = Q_ACCEL_CANDIDATES_M2_PER_S3
@@ -194,12 +195,13 @@ pub struct ResolvedRangeFilter {
 }
 
 /// `cfg` with q chosen by [`select_q_accel`] when `q_accel_auto` is set.
-pub fn resolve_q_accel(
-    rec: &Recording,
+pub fn resolve_q_accel<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> ResolvedRangeFilter {
+    let rec: Sensors = rec.into();
     if !cfg.q_accel_auto {
         return ResolvedRangeFilter {
             cfg: *cfg,
@@ -345,7 +347,7 @@ fn linearization_point(lin: &[LinNode], t: f64) -> Option<(Vec3, nalgebra::Matri
 /// The forward pass over the recording's ranges, initialized at the first fix; with `lin`
 /// (a previous pass's smoothed nodes), ranges are linearized about that trajectory.
 fn forward(
-    rec: &Recording,
+    rec: Sensors<'_>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
@@ -524,7 +526,7 @@ fn forward(
 
 /// Bias estimates from the states `offset..` of a state vector and its covariance.
 pub(crate) fn bias_estimates(
-    rec: &Recording,
+    rec: Sensors<'_>,
     mode: BiasMode,
     offset: usize,
     x: &DVector<f64>,
@@ -683,22 +685,24 @@ fn output(
 }
 
 /// `range-ekf`: the forward filter. `fixes` (e.g. from `uwb-robust`) give the initial position.
-pub fn range_ekf(
-    rec: &Recording,
+pub fn range_ekf<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
+    let rec: Sensors = rec.into();
     range_ekf_resolved(rec, grid, fixes, &resolve_q_accel(rec, grid, fixes, cfg))
 }
 
 /// [`range_ekf`] with its process noise already settled.
-pub fn range_ekf_resolved(
-    rec: &Recording,
+pub fn range_ekf_resolved<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     resolved: &ResolvedRangeFilter,
 ) -> TightOutput {
+    let rec: Sensors = rec.into();
     let cfg = &resolved.cfg;
     let fw = forward(rec, grid, fixes, cfg, None);
     let states: Vec<(DVector<f64>, DMatrix<f64>)> = fw
@@ -723,22 +727,24 @@ pub fn range_ekf_resolved(
 
 /// `range-rts`: the forward filter followed by the RTS smoother, iterated
 /// `cfg.smoother_passes` times.
-pub fn range_rts(
-    rec: &Recording,
+pub fn range_rts<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     cfg: &RangeFilterConfig,
 ) -> TightOutput {
+    let rec: Sensors = rec.into();
     range_rts_resolved(rec, grid, fixes, &resolve_q_accel(rec, grid, fixes, cfg))
 }
 
 /// [`range_rts`] with its process noise already settled.
-pub fn range_rts_resolved(
-    rec: &Recording,
+pub fn range_rts_resolved<'a>(
+    rec: impl Into<Sensors<'a>>,
     grid: &TimeGrid,
     fixes: &[Option<Fix>],
     resolved: &ResolvedRangeFilter,
 ) -> TightOutput {
+    let rec: Sensors = rec.into();
     let cfg = &resolved.cfg;
     let mut fw = forward(rec, grid, fixes, cfg, None);
     let mut states = rts_smooth(&fw.nodes);

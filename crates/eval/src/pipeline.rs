@@ -4,7 +4,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use aoifusion_core::{Recording, Vec3};
+use aoifusion_core::{Sensors, Vec3};
 use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
@@ -178,7 +178,11 @@ pub enum PipelineError {
 
 /// Builds the grid, runs multilateration and, with an IMU, calibrates, integrates and
 /// bias-corrects the accelerations and attaches them to the grid.
-pub fn prepare(rec: &Recording, cfg: &PipelineConfig) -> Result<Prepared, PipelineError> {
+pub fn prepare<'a>(
+    rec: impl Into<Sensors<'a>>,
+    cfg: &PipelineConfig,
+) -> Result<Prepared, PipelineError> {
+    let rec: Sensors = rec.into();
     let mut grid = TimeGrid::from_recording(rec, cfg.grid)?;
     let uwb = uwb_only(&grid, &cfg.multilateration);
     let split = SequenceSplit::new(grid.len(), cfg.split)?;
@@ -219,7 +223,7 @@ fn fix_times(grid: &TimeGrid, uwb: &UwbOnly) -> Vec<(f64, Vec3)> {
 
 /// Calibration, heading, strapdown and bias optimization.
 fn imu_navigation(
-    rec: &Recording,
+    rec: Sensors<'_>,
     grid: &TimeGrid,
     uwb: &UwbOnly,
     cfg: &PipelineConfig,
@@ -229,8 +233,8 @@ fn imu_navigation(
         Some(y) => (y, true),
         None => (estimate_yaw(rec, &fixes, cfg)?, false),
     };
-    let cal = calibrate(&rec.imu, yaw0, &cfg.rest)?;
-    let mut nav = strapdown(&rec.imu, &cal);
+    let cal = calibrate(rec.imu, yaw0, &cfg.rest)?;
+    let mut nav = strapdown(rec.imu, &cal);
     let (bias, bias_skipped) = match fit_bias(rec, &nav, &cal, &fixes, cfg) {
         Ok(fit) => (Some(fit), None),
         Err(why) => (None, Some(why)),
@@ -255,12 +259,12 @@ fn imu_navigation(
 /// Heading from UWB fixes when the recording does not declare it: the yaw that best aligns
 /// the yaw-0 strapdown displacements with the fixes' displacements over the first 60 s of fixes.
 fn estimate_yaw(
-    rec: &Recording,
+    rec: Sensors<'_>,
     fixes: &[(f64, Vec3)],
     cfg: &PipelineConfig,
 ) -> Result<f64, PipelineError> {
-    let cal = calibrate(&rec.imu, 0.0, &cfg.rest)?;
-    let nav = strapdown(&rec.imu, &cal);
+    let cal = calibrate(rec.imu, 0.0, &cfg.rest)?;
+    let nav = strapdown(rec.imu, &cal);
     let Some(&(t_first, p_first)) = fixes.first() else {
         return Ok(0.0);
     };
@@ -278,13 +282,13 @@ fn estimate_yaw(
 /// rest, with the displacement between the mean of the first and of the last
 /// `cfg.bias_fixes` fixes inside that window.
 fn fit_bias(
-    rec: &Recording,
+    rec: Sensors<'_>,
     nav: &[NavSample],
     cal: &ImuCalibration,
     fixes: &[(f64, Vec3)],
     cfg: &PipelineConfig,
 ) -> Result<AccelBiasFit, String> {
-    let trailing = cfg.rest.trailing_rest(&rec.imu);
+    let trailing = cfg.rest.trailing_rest(rec.imu);
     if trailing == 0 {
         return Err("no rest at the end of the IMU data".into());
     }
@@ -321,12 +325,13 @@ fn fit_bias(
 }
 
 /// Runs the chosen methods on the prepared recording `rec`.
-pub fn run_methods(
-    rec: &Recording,
+pub fn run_methods<'a>(
+    rec: impl Into<Sensors<'a>>,
     prep: &Prepared,
     methods: &[Method],
     cfg: &PipelineConfig,
 ) -> Result<Vec<Estimate>, PipelineError> {
+    let rec: Sensors = rec.into();
     // computed once, on first use: `uwb-robust` itself and the first fix of the tightly
     // coupled filters
     let robust = std::cell::OnceCell::new();

@@ -4,7 +4,7 @@
 //! the learned ones train a network ([`crate::learned::Network`]).
 
 use anyhow::Result;
-use aoifusion_core::Recording;
+use aoifusion_core::Sensors;
 use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::{run_methods, Method, PipelineConfig};
 
@@ -38,8 +38,9 @@ pub trait Predictor {
 /// the range-only filters' choice of process noise.
 #[derive(Debug, Clone)]
 pub struct Classical<'r> {
-    /// The raw recording (the tightly coupled filters use each range at its own time).
-    pub rec: &'r Recording,
+    /// The recording's sensors (the tightly coupled filters use each range at its own time;
+    /// no reference).
+    pub rec: Sensors<'r>,
     /// The methods, in output order.
     pub methods: Vec<Method>,
     /// Their settings.

@@ -154,7 +154,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         .collect();
     stage(3, 5, &format!("estimating: {}", names.join(", ")), &start);
     let classical = Classical {
-        rec: &rec,
+        rec: rec.sensors(),
         methods: classical,
         cfg: pcfg,
     };

@@ -45,7 +45,7 @@ fn classical_fit_changes_nothing_and_predict_is_the_estimators_output() {
     let main = Labeled::prepare(&rec, &cfg).unwrap();
     let methods = vec![Method::UwbRobust, Method::RangeRts, Method::TcRts];
     let params = Classical {
-        rec: &rec,
+        rec: rec.sensors(),
         methods: methods.clone(),
         cfg,
     };

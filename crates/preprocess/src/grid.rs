@@ -5,7 +5,7 @@
 //! Step k has time t_k = t_start + k dt and collects the samples in (t_k - dt, t_k], so
 //! everything at step k is known by time t_k (causal). Shapes are `[step][anchor]`.
 
-use aoifusion_core::{AnchorId, Recording, Vec3};
+use aoifusion_core::{AnchorId, Sensors, Vec3};
 
 use crate::imu::NavSample;
 use crate::PreprocessError;
@@ -67,7 +67,11 @@ pub struct TimeGrid {
 
 impl TimeGrid {
     /// Builds the grid over the recording's sensor span from its UWB ranges.
-    pub fn from_recording(rec: &Recording, cfg: GridConfig) -> Result<Self, PreprocessError> {
+    pub fn from_recording<'a>(
+        rec: impl Into<Sensors<'a>>,
+        cfg: GridConfig,
+    ) -> Result<Self, PreprocessError> {
+        let rec: Sensors = rec.into();
         if !(cfg.rate_hz.is_finite() && cfg.rate_hz > 0.0) {
             return Err(PreprocessError::InvalidParameter(format!(
                 "grid rate {} Hz must be > 0",
@@ -87,7 +91,7 @@ impl TimeGrid {
         let na = rec.anchors.len();
         let mut sum = vec![vec![0.0; na]; n];
         let mut count = vec![vec![0u32; na]; n];
-        for r in &rec.uwb {
+        for r in rec.uwb {
             let Some(a) = rec.anchor_index(r.anchor_id) else {
                 continue;
             };
@@ -226,7 +230,9 @@ fn causal_fill(range_m: &[Vec<f64>], mask: &[Vec<bool>]) -> (Vec<Vec<u32>>, Vec<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use aoifusion_core::{Anchor, RangeSample, RecordingMeta, SensorRates, TruthSample, Units};
+    use aoifusion_core::{
+        Anchor, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample, Units,
+    };
 
     fn recording(uwb: Vec<RangeSample>) -> Recording {
         Recording {
