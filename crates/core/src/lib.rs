@@ -21,6 +21,22 @@ pub use recording::{
 };
 pub use trajectory::Trajectory;
 
+/// Every method's name, in table order: the one method order (the typed registry
+/// `aoifusion_pipeline::MethodId` names its methods from it; the report colours by it).
+/// Options append suffixes (`+z`, `+bias`) to a name.
+pub const METHOD_NAMES: [&str; 10] = [
+    "uwb-only",
+    "uwb-robust",
+    "lc-akf",
+    "range-ekf",
+    "range-rts",
+    "tc-eskf",
+    "tc-rts",
+    "lc-bilstm",
+    "aoi-fusionnet",
+    "aoi-fusionnet-dgan",
+];
+
 /// A 3-vector of f64 (position in m, velocity in m/s, ... as the name of the field says).
 pub type Vec3 = nalgebra::Vector3<f64>;
 /// A 3x3 matrix of f64 (rotations, covariances).

@@ -53,17 +53,10 @@ impl Method {
         Method::TcRts,
     ];
 
-    /// Output name.
+    /// Output name (without option suffixes): its entry of [`aoifusion_core::METHOD_NAMES`],
+    /// whose first seven are the classical methods in this order.
     pub fn name(&self) -> &'static str {
-        match self {
-            Method::UwbOnly => "uwb-only",
-            Method::UwbRobust => "uwb-robust",
-            Method::LcAkf => "lc-akf",
-            Method::RangeEkf => "range-ekf",
-            Method::RangeRts => "range-rts",
-            Method::TcEskf => "tc-eskf",
-            Method::TcRts => "tc-rts",
-        }
+        aoifusion_core::METHOD_NAMES[*self as usize]
     }
 }
 

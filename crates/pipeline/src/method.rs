@@ -92,20 +92,10 @@ impl MethodId {
         MethodId::AoiFusionNet,
     ];
 
-    /// The name `--methods` reads (without option suffixes).
+    /// The name `--methods` reads (without option suffixes): its entry of
+    /// [`aoifusion_core::METHOD_NAMES`], whose order is [`MethodId::ALL`]'s.
     pub fn name(self) -> &'static str {
-        match self {
-            MethodId::UwbOnly => "uwb-only",
-            MethodId::UwbRobust => "uwb-robust",
-            MethodId::LcAkf => "lc-akf",
-            MethodId::RangeEkf => "range-ekf",
-            MethodId::RangeRts => "range-rts",
-            MethodId::TcEskf => "tc-eskf",
-            MethodId::TcRts => "tc-rts",
-            MethodId::LcBiLstm => "lc-bilstm",
-            MethodId::AoiFusionNet => "aoi-fusionnet",
-            MethodId::AoiFusionNetDgan => "aoi-fusionnet-dgan",
-        }
+        aoifusion_core::METHOD_NAMES[self as usize]
     }
 
     /// The classical estimator behind this method, if it is one.
@@ -239,6 +229,15 @@ mod tests {
             err.contains("uwb-only") && err.contains("aoi-fusionnet-dgan"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn the_registry_follows_the_one_method_order() {
+        let names: Vec<&str> = MethodId::ALL.into_iter().map(MethodId::name).collect();
+        assert_eq!(names, aoifusion_core::METHOD_NAMES);
+        for (i, m) in MethodId::ALL.into_iter().enumerate() {
+            assert_eq!(m as usize, i);
+        }
     }
 
     #[test]

@@ -82,3 +82,34 @@ fn the_registry_s_needs_are_what_refuses_a_method() {
         }
     }
 }
+
+#[test]
+fn every_classical_estimate_is_named_as_the_registry_says() {
+    let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let rec = aoifusion_sim::simulate(&scenario, 5).unwrap();
+    for (height, bias) in [
+        (false, aoifusion_pipeline::config::RangeBias::None),
+        (true, aoifusion_pipeline::config::RangeBias::Common),
+        (true, aoifusion_pipeline::config::RangeBias::Anchor),
+    ] {
+        let mut config = RunConfig::default();
+        if height {
+            config.ranges.height_prior = Some(aoifusion_pipeline::config::HeightPrior {
+                z_m: 70.0,
+                sigma_m: 30.0,
+            });
+        }
+        config.range_filter.bias = bias;
+        let cfg = config.pipeline(Some(&rec));
+        let main = Labeled::prepare(&rec, &cfg).unwrap();
+        let ids: Vec<MethodId> = MethodId::ALL
+            .into_iter()
+            .filter(|m| !m.is_learned())
+            .collect();
+        let methods: Vec<Method> = ids.iter().filter_map(|m| m.classical()).collect();
+        let est = run_methods(&rec, &main.prep, &methods, &cfg).unwrap();
+        for (id, e) in ids.iter().zip(&est) {
+            assert_eq!(e.method, id.output_name(&config), "{id} {height} {bias}");
+        }
+    }
+}

@@ -68,21 +68,6 @@ pub struct Figure {
     pub kind: Kind,
 }
 
-/// Methods in a fixed order, so each keeps one colour across all figures and runs.
-const METHOD_ORDER: [&str; 12] = [
-    "uwb-only",
-    "uwb-robust",
-    "lc-akf",
-    "lc-bilstm",
-    "aoi-fusionnet",
-    "aoi-fusionnet-dgan",
-    "range-ekf",
-    "range-rts",
-    "tc-eskf",
-    "tc-rts",
-    "uwb-robust+z",
-    "range-rts+z",
-];
 const PALETTE: [RGBColor; 12] = [
     RGBColor(228, 26, 28),
     RGBColor(255, 127, 0),
@@ -98,11 +83,13 @@ const PALETTE: [RGBColor; 12] = [
     RGBColor(120, 200, 220),
 ];
 
-/// The colour of a method (stable across figures and runs).
+/// The colour of a method, by its place in the one method order (stable across figures and
+/// runs; a method with option suffixes, `uwb-robust+z`, keeps its base's colour).
 pub fn method_color(method: &str) -> RGBColor {
-    let i = METHOD_ORDER
+    let base = method.split('+').next().unwrap_or(method);
+    let i = aoifusion_core::METHOD_NAMES
         .iter()
-        .position(|m| *m == method)
+        .position(|m| *m == base)
         .unwrap_or_else(|| method.bytes().map(usize::from).sum::<usize>() % PALETTE.len());
     PALETTE[i]
 }
