@@ -102,13 +102,32 @@ use aoifusion_core::stats::percentile;
 pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
     let mut figs = Vec::new();
     let mut skipped = Vec::new();
+    error_figures(run, &mut figs);
+    uwb_z_figure(run, &mut figs, &mut skipped);
+    imu_figures(run, &mut figs, &mut skipped);
+    trajectory_figures(run, &mut figs);
+    learned_figures(run, &mut figs, &mut skipped);
+    skipped.push((
+        "residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations"
+            .into(),
+        "written by `aoifusion residual-models` into its own folder (fig_residual_cdf, fig_residual_absdev, fidelity.md), not part of a run".into(),
+    ));
+    skipped.push((
+        "ablation table (ATT x AoI)".into(),
+        "written by `aoifusion ablation` into its own folder (ablation.md), not part of a run"
+            .into(),
+    ));
+    (figs, skipped)
+}
+
+/// The error figures: box plot, CDF, RMSE/MAE and percentile bars (absolute protocol).
+fn error_figures(run: &RunData, figs: &mut Vec<Figure>) {
     let methods = run.methods();
     let abs_rows: Vec<_> = run
         .rows
         .iter()
         .filter(|r| r.protocol == "absolute")
         .collect();
-
     // box plot and CDF of the absolute error per method
     let mut boxes = Vec::new();
     let mut cdf = Vec::new();
@@ -209,6 +228,10 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             },
         });
     }
+}
+
+/// UWB-only against the reference along z over time.
+fn uwb_z_figure(run: &RunData, figs: &mut Vec<Figure>, skipped: &mut Vec<(String, String)>) {
     if !run.evaluated() {
         skipped.push((
             "error box plot, CDF, RMSE/MAE and percentile bars, UWB-only vs reference along Z"
@@ -230,6 +253,10 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             "the run has no uwb-only method".into(),
         ));
     }
+}
+
+/// The calibrated accelerometer and gyroscope.
+fn imu_figures(run: &RunData, figs: &mut Vec<Figure>, skipped: &mut Vec<(String, String)>) {
     // calibrated IMU
     match &run.imu {
         Some(imu) => {
@@ -272,6 +299,10 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             "the recording has no IMU".into(),
         )),
     }
+}
+
+/// Anchors ranged over time, and the trajectories in plan and height.
+fn trajectory_figures(run: &RunData, figs: &mut Vec<Figure>) {
     if let Some((_, tr)) = run.tracks.first() {
         let t0 = tr.t_s.first().copied().unwrap_or(0.0);
         figs.push(Figure {
@@ -345,6 +376,10 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             },
         });
     }
+}
+
+/// The learned methods' losses and gate weights.
+fn learned_figures(run: &RunData, figs: &mut Vec<Figure>, skipped: &mut Vec<(String, String)>) {
     for (m, log) in &run.training {
         let series = vec![
             Series {
@@ -423,17 +458,6 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
             "need a learned method (not in this run)".into(),
         ));
     }
-    skipped.push((
-        "residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations"
-            .into(),
-        "written by `aoifusion residual-models` into its own folder (fig_residual_cdf, fig_residual_absdev, fidelity.md), not part of a run".into(),
-    ));
-    skipped.push((
-        "ablation table (ATT x AoI)".into(),
-        "written by `aoifusion ablation` into its own folder (ablation.md), not part of a run"
-            .into(),
-    ));
-    (figs, skipped)
 }
 
 static FONT: Once = Once::new();
