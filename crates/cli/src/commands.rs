@@ -107,6 +107,27 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         Command::Config {
             action: ConfigAction::Show { settings },
         } => emit!("{}", settings.resolve()?.to_toml()),
+        Command::Export { run, format: _ } => {
+            let written = aoifusion_pipeline::export::export_tum(&run)?;
+            emitln!("wrote {} TUM files into {}", written.len(), run.display());
+        }
+        Command::Report { run } => {
+            let files = aoifusion_report::write_report(&run)?;
+            emitln!(
+                "wrote {} ({} figures)",
+                files.index.display(),
+                files.figures.len()
+            );
+        }
+        other => estimate(other)?,
+    }
+    Ok(())
+}
+
+/// The commands that estimate: run, reproduce, bench, train, predict, the ablations, the
+/// residual models and the sweep.
+fn estimate(command: Command) -> Result<()> {
+    match command {
         Command::Run {
             source,
             seed,
@@ -146,18 +167,6 @@ pub fn dispatch(cli: Cli) -> Result<()> {
             if let Some(index) = outcome.report_index {
                 emitln!("report: {}", index.display());
             }
-        }
-        Command::Export { run, format: _ } => {
-            let written = aoifusion_pipeline::export::export_tum(&run)?;
-            emitln!("wrote {} TUM files into {}", written.len(), run.display());
-        }
-        Command::Report { run } => {
-            let files = aoifusion_report::write_report(&run)?;
-            emitln!(
-                "wrote {} ({} figures)",
-                files.index.display(),
-                files.figures.len()
-            );
         }
         Command::Bench {
             target: BenchTarget::Estimators,
@@ -298,6 +307,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
         }
+        other => anyhow::bail!("`{other:?}` is not a command that estimates"),
     }
     Ok(())
 }
