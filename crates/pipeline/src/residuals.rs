@@ -58,6 +58,12 @@ pub fn residuals(source: ResidualSource, bin_m: f64, json: Option<&Path>) -> Res
     let (res, note) = match source {
         ResidualSource::Recording { dir, lag_s } => {
             let rec = load_recording(dir)?;
+            if rec.truth.is_empty() {
+                bail!(
+                    "{} has no reference trajectory (truth.csv): a residual is a range minus the reference distance",
+                    dir.display()
+                );
+            }
             let (res, outside) = recording_residuals(&rec, lag_s);
             (
                 res,
