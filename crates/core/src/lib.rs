@@ -16,8 +16,8 @@ pub mod units;
 
 pub use method_info::MethodInfo;
 pub use recording::{
-    Anchor, AnchorId, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint, SensorRates,
-    Sensors, TwrRaw, Units,
+    Anchor, AnchorId, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint,
+    SensorRates, Sensors, Tag, TagId, TwrRaw, Units,
 };
 pub use trajectory::Trajectory;
 
@@ -47,6 +47,10 @@ pub type Mat3 = nalgebra::Matrix3<f64>;
 pub struct TruthSample {
     /// Time, s.
     pub t_s: f64,
-    /// Position of the UWB antenna, local ENU, m.
+    /// Position of the platform's reference point (the body origin; the UWB antenna when the
+    /// recording has no `tags.csv`), local ENU, m.
     pub pos_m: Vec3,
+    /// Attitude, body to local frame, as a unit quaternion `[x, y, z, w]`, when the reference
+    /// has one (`truth.csv`'s optional `qx, qy, qz, qw`).
+    pub attitude_xyzw: Option<[f64; 4]>,
 }

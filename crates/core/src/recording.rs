@@ -16,6 +16,18 @@ pub struct Anchor {
     pub pos_m: Vec3,
 }
 
+/// UWB tag identifier: a non-negative integer, unique within a recording.
+pub type TagId = u32;
+
+/// A UWB tag (antenna) on the platform, at a lever arm from the body origin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tag {
+    /// Identifier used in `uwb.csv`'s `tag_id` column.
+    pub id: TagId,
+    /// Antenna position in the body frame, m.
+    pub lever_arm_b_m: Vec3,
+}
+
 /// Raw AltDS-TWR durations of one exchange (Neirynck et al.), seconds.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TwrRaw {
@@ -40,6 +52,9 @@ pub struct RangeSample {
     pub range_m: f64,
     /// Optional raw AltDS-TWR durations behind `range_m`.
     pub raw: Option<TwrRaw>,
+    /// The tag that ranged, when the recording names its tags (`tags.csv`); `None`: the one
+    /// tag at the body origin.
+    pub tag_id: Option<TagId>,
 }
 
 /// One IMU sample in the body frame.
@@ -88,6 +103,21 @@ impl Default for Units {
     }
 }
 
+/// Continuous-time noise of the IMU (an Allan-variance calibration), used by the IMU filters
+/// instead of their defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuNoise {
+    /// Accelerometer noise density, m/s^2/sqrt(Hz).
+    pub accel_noise_density: f64,
+    /// Gyroscope noise density, rad/s/sqrt(Hz).
+    pub gyro_noise_density: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accel_bias_walk: f64,
+    /// Gyroscope bias random walk, rad/s^2/sqrt(Hz).
+    pub gyro_bias_walk: f64,
+}
+
 /// Contents of `recording.toml`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -117,6 +147,9 @@ pub struct RecordingMeta {
     /// A dataset-specific scoring protocol to report beside ours (set by importers).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scoring: Option<ScoringHint>,
+    /// The IMU's noise, when calibrated (the IMU filters' defaults otherwise).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub imu_noise: Option<ImuNoise>,
 }
 
 /// Names a dataset's own scoring protocol, e.g. the Hanyang authors' segment rule.
@@ -136,6 +169,9 @@ pub struct Recording {
     pub meta: RecordingMeta,
     /// Anchors, in file order.
     pub anchors: Vec<Anchor>,
+    /// The platform's UWB tags with their lever arms (`tags.csv`); empty: one tag at the body
+    /// origin.
+    pub tags: Vec<Tag>,
     /// UWB ranges, non-decreasing time.
     pub uwb: Vec<RangeSample>,
     /// IMU samples, strictly increasing time (empty when `meta.has_imu` is false).
@@ -152,6 +188,8 @@ pub struct Sensors<'a> {
     pub meta: &'a RecordingMeta,
     /// Anchors, in file order.
     pub anchors: &'a [Anchor],
+    /// Tags with their lever arms (empty: one tag at the body origin).
+    pub tags: &'a [Tag],
     /// UWB ranges, non-decreasing time.
     pub uwb: &'a [RangeSample],
     /// IMU samples, strictly increasing time.
@@ -163,6 +201,7 @@ impl<'a> From<&'a Recording> for Sensors<'a> {
         Self {
             meta: &rec.meta,
             anchors: &rec.anchors,
+            tags: &rec.tags,
             uwb: &rec.uwb,
             imu: &rec.imu,
         }

@@ -81,6 +81,7 @@ mod tests {
             .map(|k| TruthSample {
                 t_s: k as f64,
                 pos_m: Vec3::new(60.0 - k as f64, 4.0, 1.0),
+                attitude_xyzw: None,
             })
             .collect();
         assert_eq!(segment(&truth, "A"), Some((0.0, 48.0)));

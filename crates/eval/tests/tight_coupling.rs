@@ -74,13 +74,18 @@ fn model_recording_with_q(seed: u64, q: f64) -> (Recording, Vec<(Vec3, Vec3)>) {
             v += z1 * l21 + z2 * l22;
         }
         states.push((p, v));
-        truth.push(TruthSample { t_s: t, pos_m: p });
+        truth.push(TruthSample {
+            t_s: t,
+            pos_m: p,
+            attitude_xyzw: None,
+        });
         for a in &anchors {
             uwb.push(RangeSample {
                 t_s: t,
                 anchor_id: a.id,
                 range_m: (p - a.pos_m).norm() + SIGMA_R * g(),
                 raw: None,
+                tag_id: None,
             });
         }
     }
@@ -98,6 +103,7 @@ fn model_recording_with_q(seed: u64, q: f64) -> (Recording, Vec<(Vec3, Vec3)>) {
         imu_yaw0_rad: None,
         source: String::new(),
         scoring: None,
+        imu_noise: None,
     };
     (
         Recording {
@@ -106,6 +112,7 @@ fn model_recording_with_q(seed: u64, q: f64) -> (Recording, Vec<(Vec3, Vec3)>) {
             uwb,
             imu: vec![],
             truth,
+            tags: Vec::new(),
         },
         states,
     )

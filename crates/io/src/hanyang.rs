@@ -289,6 +289,7 @@ pub fn import_dynamic_run(
                 anchor_id: id,
                 range_m: v[5],
                 raw: None,
+                tag_id: None,
             });
         }
         if anchors.iter().any(|a: &Anchor| a.id == id) {
@@ -320,6 +321,7 @@ pub fn import_dynamic_run(
                         r.values[2],
                         r.values[3] + TAG_HEIGHT_ABOVE_REFERENCE_M,
                     ),
+                    attitude_xyzw: None,
                 })
                 .collect()
         }
@@ -349,6 +351,7 @@ pub fn import_dynamic_run(
         imu_yaw0_rad: None,
         source: format!("aoifusion import hanyang --run {} (Hanyang outdoor UWB dataset, Apache-2.0; the IMU of the original is not available here; reference z includes the 1.0 m antenna height)", dir.display()),
         scoring: Some(ScoringHint { protocol: "hanyang".into(), variant: letter.clone() }),
+        imu_noise: None,
     };
     Ok(ImportedRun {
         recording: Recording {
@@ -357,6 +360,7 @@ pub fn import_dynamic_run(
             uwb,
             imu: Vec::new(),
             truth,
+            tags: Vec::new(),
         },
         trajectory: letter,
         ranges_per_anchor,

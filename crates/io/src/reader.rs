@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use aoifusion_core::{
-    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, TruthSample, TwrRaw, Units, Vec3,
+    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, Tag, TruthSample, TwrRaw, Units, Vec3,
 };
 
 use crate::error::{InputError, RecordingError, Warning};
@@ -20,6 +20,8 @@ pub const UWB_FILE: &str = "uwb.csv";
 pub const IMU_FILE: &str = "imu.csv";
 /// Reference trajectory.
 pub const TRUTH_FILE: &str = "truth.csv";
+/// Optional: the platform's UWB tags and their lever arms.
+pub const TAGS_FILE: &str = "tags.csv";
 
 /// A recording read without errors, with what was noticed on the way.
 #[derive(Debug, Clone)]
@@ -43,7 +45,13 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
     }
     let meta = read_meta(&dir.join(META_FILE), &mut problems);
     let anchors = read_anchors(&dir.join(ANCHORS_FILE), &mut problems);
-    let uwb = read_uwb(&dir.join(UWB_FILE), &anchors, &mut problems);
+    let tags_path = dir.join(TAGS_FILE);
+    let tags = if tags_path.exists() {
+        read_tags(&tags_path, &mut problems)
+    } else {
+        Vec::new()
+    };
+    let uwb = read_uwb(&dir.join(UWB_FILE), &anchors, &tags, &mut problems);
     let has_imu = meta.as_ref().map(|m| m.has_imu).unwrap_or(true);
     let imu_path = dir.join(IMU_FILE);
     let imu = if has_imu {
@@ -87,6 +95,7 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         recording: Recording {
             meta,
             anchors,
+            tags,
             uwb,
             imu,
             truth,
@@ -155,6 +164,24 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
             });
         }
     }
+    if let Some(n) = &meta.imu_noise {
+        let fields = [
+            ("imu_noise.accel_noise_density", n.accel_noise_density),
+            ("imu_noise.gyro_noise_density", n.gyro_noise_density),
+            ("imu_noise.accel_bias_walk", n.accel_bias_walk),
+            ("imu_noise.gyro_bias_walk", n.gyro_bias_walk),
+        ];
+        for (field, v) in fields {
+            if !(v.is_finite() && v > 0.0) {
+                problems.push(InputError {
+                    file: path.into(),
+                    line: None,
+                    column: Some(field.into()),
+                    message: format!("noise {v} must be a finite number > 0"),
+                });
+            }
+        }
+    }
     (problems.len() == before).then_some(meta)
 }
 
@@ -194,18 +221,23 @@ fn read_anchors(path: &Path, problems: &mut Vec<InputError>) -> Vec<Anchor> {
 }
 
 /// Reads `uwb.csv`: t, anchor_id, range_m and optional raw AltDS-TWR durations.
-fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> Vec<RangeSample> {
+fn read_uwb(
+    path: &Path,
+    anchors: &[Anchor],
+    tags: &[Tag],
+    problems: &mut Vec<InputError>,
+) -> Vec<RangeSample> {
     let Some(table) = read_numeric_table(
         path,
         &["t", "anchor_id", "range_m"],
-        &["ra_s", "rb_s", "da_s", "db_s"],
+        &["ra_s", "rb_s", "da_s", "db_s", "tag_id"],
         problems,
     ) else {
         return Vec::new();
     };
     check_time_order(path, "t", &table.rows, false, problems);
     check_time_span(path, "t", &table.rows, problems);
-    let has_raw = table.present.iter().all(|&p| p);
+    let has_raw = table.present[..4].iter().all(|&p| p);
     let mut out = Vec::with_capacity(table.rows.len());
     for row in &table.rows {
         let v = &row.values;
@@ -248,6 +280,35 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
             ));
             continue;
         }
+        let tag_id = match v[7] {
+            t if t.is_nan() => None,
+            t => match as_id(t) {
+                Some(id) if tags.iter().any(|g| g.id == id) => Some(id),
+                Some(id) => {
+                    let why = if tags.is_empty() {
+                        "the recording has no tags.csv to give its lever arm".to_string()
+                    } else {
+                        "not in tags.csv".to_string()
+                    };
+                    problems.push(InputError::at(
+                        path,
+                        row.line,
+                        "tag_id",
+                        format!("unknown tag {id} ({why})"),
+                    ));
+                    continue;
+                }
+                None => {
+                    problems.push(InputError::at(
+                        path,
+                        row.line,
+                        "tag_id",
+                        format!("tag id {t} is not a non-negative integer"),
+                    ));
+                    continue;
+                }
+            },
+        };
         let raw = (has_raw && v[3..7].iter().all(|x| x.is_finite())).then(|| TwrRaw {
             ra_s: v[3],
             rb_s: v[4],
@@ -259,6 +320,7 @@ fn read_uwb(path: &Path, anchors: &[Anchor], problems: &mut Vec<InputError>) -> 
             anchor_id,
             range_m: v[2],
             raw,
+            tag_id,
         });
     }
     out
@@ -341,23 +403,108 @@ fn check_imu_units(path: &Path, table: &NumTable, problems: &mut Vec<InputError>
     }
 }
 
-/// Reads `truth.csv`: t, x, y, z (a header without rows is a recording without reference).
+/// Largest accepted difference of a reference attitude quaternion's norm from 1.
+pub const QUATERNION_NORM_TOLERANCE: f64 = 1e-3;
+
+/// Reads `truth.csv`: t, x, y, z and optionally the attitude qx, qy, qz, qw (all four or
+/// none; a unit quaternion, body to local); a header without rows is a recording without
+/// reference.
 fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
-    let Some(table) = crate::table::read_table(path, &["t", "x", "y", "z"], &[], problems, true)
-    else {
+    let Some(table) = crate::table::read_table(
+        path,
+        &["t", "x", "y", "z"],
+        &["qx", "qy", "qz", "qw"],
+        problems,
+        true,
+    ) else {
         return Vec::new();
     };
     check_time_order(path, "t", &table.rows, true, problems);
     check_time_span(path, "t", &table.rows, problems);
-    table
-        .rows
-        .iter()
-        .map(|r| TruthSample {
-            t_s: r.values[0],
-            pos_m: Vec3::new(r.values[1], r.values[2], r.values[3]),
-        })
-        .collect()
+    let has_attitude = table.present.iter().any(|&p| p);
+    if has_attitude && !table.present.iter().all(|&p| p) {
+        problems.push(InputError {
+            file: path.into(),
+            line: Some(1),
+            column: Some("qx/qy/qz/qw".into()),
+            message: "an attitude needs all four columns qx, qy, qz, qw".into(),
+        });
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(table.rows.len());
+    for r in &table.rows {
+        let v = &r.values;
+        let attitude_xyzw = if has_attitude && v[4..8].iter().all(|x| x.is_finite()) {
+            let q = [v[4], v[5], v[6], v[7]];
+            let norm = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+            if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
+                problems.push(InputError::at(
+                    path,
+                    r.line,
+                    "qx/qy/qz/qw",
+                    format!("attitude quaternion has norm {norm:.6}, not 1"),
+                ));
+                continue;
+            }
+            Some(q)
+        } else {
+            None
+        };
+        out.push(TruthSample {
+            t_s: v[0],
+            pos_m: Vec3::new(v[1], v[2], v[3]),
+            attitude_xyzw,
+        });
+    }
+    out
 }
+
+/// Reads `tags.csv`: id, lx, ly, lz (the antenna in the body frame, m); ids unique.
+fn read_tags(path: &Path, problems: &mut Vec<InputError>) -> Vec<Tag> {
+    let Some(table) = read_numeric_table(path, &["id", "lx", "ly", "lz"], &[], problems) else {
+        return Vec::new();
+    };
+    let mut tags: Vec<Tag> = Vec::new();
+    for row in &table.rows {
+        let v = &row.values;
+        let Some(id) = as_id(v[0]) else {
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "id",
+                format!("tag id {} is not a non-negative integer", v[0]),
+            ));
+            continue;
+        };
+        if tags.iter().any(|t| t.id == id) {
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "id",
+                format!("duplicate tag id {id}"),
+            ));
+            continue;
+        }
+        let arm = Vec3::new(v[1], v[2], v[3]);
+        if arm.norm() > MAX_LEVER_ARM_M {
+            problems.push(InputError::at(
+                path,
+                row.line,
+                "lx/ly/lz",
+                format!("lever arm {:.3} m is above {MAX_LEVER_ARM_M} m: not a plausible antenna offset (in mm?)", arm.norm()),
+            ));
+            continue;
+        }
+        tags.push(Tag {
+            id,
+            lever_arm_b_m: arm,
+        });
+    }
+    tags
+}
+
+/// Largest accepted lever arm of a tag, m.
+pub const MAX_LEVER_ARM_M: f64 = 10.0;
 
 /// Largest accepted range, m: UWB two-way ranging reaches a few hundred metres.
 pub const MAX_RANGE_M: f64 = 10_000.0;

@@ -38,6 +38,9 @@ pub struct RecordingSummary {
     pub truth: StreamStats,
     /// Anchors with their number of ranges.
     pub anchors: Vec<(AnchorId, [f64; 3], usize)>,
+    /// Tags with their lever arm (body frame, m) and number of ranges (empty: one tag at the
+    /// body origin).
+    pub tags: Vec<(u32, [f64; 3], usize)>,
     /// Epoch length used to count visible anchors, s (1 / uwb rate).
     pub epoch_s: f64,
     /// Share of epochs with k distinct anchors ranged, k = 0..=number of anchors.
@@ -124,6 +127,15 @@ pub fn summarize(rec: &Recording) -> RecordingSummary {
             rate_hz: rate(truth_t.len(), span(&truth_t)),
         },
         anchors,
+        tags: rec
+            .tags
+            .iter()
+            .map(|t| {
+                let l = t.lever_arm_b_m;
+                let n = rec.uwb.iter().filter(|r| r.tag_id == Some(t.id)).count();
+                (t.id, [l.x, l.y, l.z], n)
+            })
+            .collect(),
         epoch_s,
         visible_share,
         gaps,
@@ -179,6 +191,13 @@ impl fmt::Display for RecordingSummary {
                 f,
                 "    {id:>4}  ({:9.3}, {:9.3}, {:8.3}) m  {n} ranges",
                 p[0], p[1], p[2]
+            )?;
+        }
+        for (id, l, n) in &self.tags {
+            writeln!(
+                f,
+                "  tag {id:>4}        lever arm ({:6.3}, {:6.3}, {:6.3}) m, {n} ranges",
+                l[0], l[1], l[2]
             )?;
         }
         writeln!(

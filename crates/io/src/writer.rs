@@ -7,7 +7,7 @@ use std::path::Path;
 
 use aoifusion_core::Recording;
 
-use crate::reader::{ANCHORS_FILE, IMU_FILE, META_FILE, TRUTH_FILE, UWB_FILE};
+use crate::reader::{ANCHORS_FILE, IMU_FILE, META_FILE, TAGS_FILE, TRUTH_FILE, UWB_FILE};
 
 /// Writes `rec` into `dir` (created if needed), replacing the five files.
 pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
@@ -25,19 +25,42 @@ pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
     }
     w.flush()?;
 
+    let tags_path = dir.join(TAGS_FILE);
+    if rec.tags.is_empty() {
+        let _ = fs::remove_file(&tags_path);
+    } else {
+        let mut w = buffered(&tags_path)?;
+        writeln!(w, "id,lx,ly,lz")?;
+        for t in &rec.tags {
+            let l = t.lever_arm_b_m;
+            writeln!(w, "{},{},{},{}", t.id, l.x, l.y, l.z)?;
+        }
+        w.flush()?;
+    }
+
     let mut w = buffered(&dir.join(UWB_FILE))?;
     let has_raw = rec.uwb.iter().any(|s| s.raw.is_some());
+    let has_tag = rec.uwb.iter().any(|s| s.tag_id.is_some());
+    write!(w, "t,anchor_id,range_m")?;
     if has_raw {
-        writeln!(w, "t,anchor_id,range_m,ra_s,rb_s,da_s,db_s")?;
-    } else {
-        writeln!(w, "t,anchor_id,range_m")?;
+        write!(w, ",ra_s,rb_s,da_s,db_s")?;
     }
+    if has_tag {
+        write!(w, ",tag_id")?;
+    }
+    writeln!(w)?;
     for s in &rec.uwb {
         write!(w, "{},{},{}", s.t_s, s.anchor_id, s.range_m)?;
         if has_raw {
             match s.raw {
                 Some(r) => write!(w, ",{},{},{},{}", r.ra_s, r.rb_s, r.da_s, r.db_s)?,
                 None => write!(w, ",,,,")?,
+            }
+        }
+        if has_tag {
+            match s.tag_id {
+                Some(t) => write!(w, ",{t}")?,
+                None => write!(w, ",")?,
             }
         }
         writeln!(w)?;
@@ -64,9 +87,21 @@ pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
         return Ok(());
     }
     let mut w = buffered(&dir.join(TRUTH_FILE))?;
-    writeln!(w, "t,x,y,z")?;
+    let has_attitude = rec.truth.iter().any(|s| s.attitude_xyzw.is_some());
+    writeln!(
+        w,
+        "t,x,y,z{}",
+        if has_attitude { ",qx,qy,qz,qw" } else { "" }
+    )?;
     for s in &rec.truth {
-        writeln!(w, "{},{},{},{}", s.t_s, s.pos_m.x, s.pos_m.y, s.pos_m.z)?;
+        write!(w, "{},{},{},{}", s.t_s, s.pos_m.x, s.pos_m.y, s.pos_m.z)?;
+        if has_attitude {
+            match s.attitude_xyzw {
+                Some([x, y, z, qw]) => write!(w, ",{x},{y},{z},{qw}")?,
+                None => write!(w, ",,,,")?,
+            }
+        }
+        writeln!(w)?;
     }
     w.flush()
 }

@@ -37,6 +37,7 @@ fn sample_recording() -> Recording {
                 da_s: 3.0e-4,
                 db_s: 2.9e-4 + k as f64 * 1e-12,
             }),
+            tag_id: None,
         });
         if k % 3 != 0 {
             uwb.push(RangeSample {
@@ -44,6 +45,7 @@ fn sample_recording() -> Recording {
                 anchor_id: 4,
                 range_m: 7.5 - 0.1 / 3.0 * k as f64,
                 raw: None,
+                tag_id: None,
             });
         }
     }
@@ -58,6 +60,7 @@ fn sample_recording() -> Recording {
         .map(|k| TruthSample {
             t_s: k as f64 * 0.1,
             pos_m: Vec3::new(0.1 * k as f64, 1.0 / 3.0, 0.0),
+            attitude_xyzw: None,
         })
         .collect();
     let meta = RecordingMeta {
@@ -74,6 +77,7 @@ fn sample_recording() -> Recording {
         imu_yaw0_rad: Some(0.25),
         source: "test".into(),
         scoring: None,
+        imu_noise: None,
     };
     Recording {
         meta,
@@ -81,6 +85,7 @@ fn sample_recording() -> Recording {
         uwb,
         imu,
         truth,
+        tags: Vec::new(),
     }
 }
 
@@ -477,4 +482,113 @@ fn every_problem_is_reported_not_only_the_first() {
     set_line(&dir.path().join("imu.csv"), 5, "0.0075,0.01,abc,9.81,0,0,0");
     let err = errors(dir.path());
     assert!(err.problems.len() >= 3, "{err}");
+}
+
+/// The sample with two tags at lever arms, each range naming its tag, a reference attitude and
+/// a calibrated IMU noise.
+fn tagged_recording() -> Recording {
+    let mut rec = sample_recording();
+    rec.tags = vec![
+        aoifusion_core::Tag {
+            id: 10,
+            lever_arm_b_m: Vec3::new(0.13, -0.17, -0.05),
+        },
+        aoifusion_core::Tag {
+            id: 11,
+            lever_arm_b_m: Vec3::new(-0.175, 0.157, -0.053),
+        },
+    ];
+    for (i, r) in rec.uwb.iter_mut().enumerate() {
+        r.tag_id = Some(if i % 2 == 0 { 10 } else { 11 });
+    }
+    for (k, s) in rec.truth.iter_mut().enumerate() {
+        let half = 0.01 * k as f64;
+        s.attitude_xyzw = Some([0.0, 0.0, half.sin(), half.cos()]);
+    }
+    rec.meta.imu_noise = Some(aoifusion_core::ImuNoise {
+        accel_noise_density: 0.0024,
+        gyro_noise_density: 0.00055,
+        accel_bias_walk: 0.00023,
+        gyro_bias_walk: 3.6e-5,
+    });
+    rec
+}
+
+#[test]
+fn tags_lever_arms_attitude_and_imu_noise_round_trip() {
+    let rec = tagged_recording();
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(dir.path(), &rec).unwrap();
+    assert!(dir.path().join("tags.csv").is_file());
+    assert_eq!(read_recording(dir.path()).unwrap().recording, rec);
+    // without them the files are as before: no tags.csv, no tag_id or attitude columns
+    let plain = written();
+    assert!(!plain.path().join("tags.csv").exists());
+    let header = fs::read_to_string(plain.path().join("uwb.csv")).unwrap();
+    assert!(!header.lines().next().unwrap().contains("tag_id"));
+}
+
+#[test]
+fn bad_tags_attitudes_and_noise_name_file_line_and_column() {
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(dir.path(), &tagged_recording()).unwrap();
+    let uwb = dir.path().join("uwb.csv");
+    let line2 = fs::read_to_string(&uwb)
+        .unwrap()
+        .lines()
+        .nth(1)
+        .unwrap()
+        .to_string();
+    let (head, _) = line2.rsplit_once(',').unwrap();
+    set_line(&uwb, 2, &format!("{head},12"));
+    set_line(
+        &dir.path().join("truth.csv"),
+        3,
+        "0.1,0.1,0.3333333333333333,0,0,0,0.5,0.5",
+    );
+    set_line(&dir.path().join("tags.csv"), 3, "10,0,0,0");
+    let err = errors(dir.path());
+    assert_problem(
+        &err,
+        "uwb.csv",
+        Some(2),
+        Some("tag_id"),
+        "unknown tag 12 (not in tags.csv)",
+    );
+    assert_problem(
+        &err,
+        "truth.csv",
+        Some(3),
+        Some("qx/qy/qz/qw"),
+        "norm 0.707",
+    );
+    assert_problem(&err, "tags.csv", Some(3), Some("id"), "duplicate tag id 10");
+    // a tag id without a tags.csv
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(dir.path(), &tagged_recording()).unwrap();
+    fs::remove_file(dir.path().join("tags.csv")).unwrap();
+    assert_problem(
+        &errors(dir.path()),
+        "uwb.csv",
+        Some(2),
+        Some("tag_id"),
+        "no tags.csv",
+    );
+    // a noise that is not a positive number
+    let dir = tempfile::tempdir().unwrap();
+    write_recording(dir.path(), &tagged_recording()).unwrap();
+    let meta = dir.path().join("recording.toml");
+    let text = fs::read_to_string(&meta).unwrap();
+    fs::write(
+        &meta,
+        text.replace("gyro_noise_density = 0.00055", "gyro_noise_density = -1.0"),
+    )
+    .unwrap();
+    assert_problem(
+        &errors(dir.path()),
+        "recording.toml",
+        None,
+        Some("imu_noise.gyro_noise_density"),
+        "must be a finite number > 0",
+    );
 }

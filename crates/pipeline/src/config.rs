@@ -395,6 +395,13 @@ impl RunConfig {
         cfg.range.ranges.sigma_range_m = self.ranges.sigma_m;
         cfg.eskf.ranges.sigma_range_m = self.ranges.sigma_m;
         cfg.range.smoother_passes = self.range_filter.passes;
+        // a calibrated IMU's noise replaces the IMU filter's defaults
+        if let Some(n) = rec.and_then(|r| r.meta.imu_noise) {
+            cfg.eskf.accel_noise_density = n.accel_noise_density;
+            cfg.eskf.gyro_noise_density = n.gyro_noise_density;
+            cfg.eskf.accel_bias_walk = n.accel_bias_walk;
+            cfg.eskf.gyro_bias_walk = n.gyro_bias_walk;
+        }
         cfg
     }
 }

@@ -250,6 +250,7 @@ mod tests {
                 imu_yaw0_rad: None,
                 source: String::new(),
                 scoring: None,
+                imu_noise: None,
             },
             anchors: vec![
                 Anchor {
@@ -267,12 +268,15 @@ mod tests {
                 TruthSample {
                     t_s: 0.0,
                     pos_m: Vec3::zeros(),
+                    attitude_xyzw: None,
                 },
                 TruthSample {
                     t_s: 1.0,
                     pos_m: Vec3::new(1.0, 0.0, 0.0),
+                    attitude_xyzw: None,
                 },
             ],
+            tags: Vec::new(),
         }
     }
 
@@ -283,6 +287,7 @@ mod tests {
             anchor_id: a,
             range_m: d,
             raw: None,
+            tag_id: None,
         };
         // anchor 7 at steps 0 and 3, anchor 9 first at step 2; 10 Hz grid from t = 0
         let rec = recording(vec![
@@ -312,6 +317,7 @@ mod tests {
             anchor_id: 7,
             range_m: d,
             raw: None,
+            tag_id: None,
         };
         let rec = recording(vec![r(0.0, 1.0), r(0.11, 2.0), r(0.15, 4.0)]);
         let g = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 10.0 }).unwrap();

@@ -54,6 +54,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
             scenario.name
         ),
         scoring: None,
+        imu_noise: None,
     };
     Ok(Recording {
         meta,
@@ -61,6 +62,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         uwb,
         imu,
         truth,
+        tags: Vec::new(),
     })
 }
 
@@ -142,6 +144,7 @@ fn run_uwb(
                 anchor_id: anchors[i].id,
                 range_m: range_m.max(0.0),
                 raw,
+                tag_id: None,
             });
         }
     }
@@ -274,6 +277,7 @@ fn run_reference(s: &Scenario, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec
             TruthSample {
                 t_s,
                 pos_m: path.position(t_s) + noise,
+                attitude_xyzw: None,
             }
         })
         .collect()
