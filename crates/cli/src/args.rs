@@ -270,6 +270,22 @@ pub enum BenchTarget {
 
 #[derive(Subcommand, Debug)]
 pub enum ImportDataset {
+    /// One drone of a MILUV experiment (UWB ranges of both tags, the PX4 IMU and its noise,
+    /// motion capture as the reference with attitude, anchors, lever arms).
+    Miluv {
+        /// The experiment folder, e.g. ../shared/data/miluv-cirobstacles.
+        #[arg(long)]
+        dir: PathBuf,
+        /// The drone: ifo001, ifo002 or ifo003.
+        #[arg(long)]
+        drone: String,
+        /// The anchor constellation of config/anchors.yaml.
+        #[arg(long, default_value = aoifusion_io::miluv::DEFAULT_CONSTELLATION)]
+        constellation: String,
+        /// Output recording folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// One dynamic run of the Hanyang outdoor UWB dataset (ranges and RTK reference, no IMU).
     Hanyang {
         /// The run folder, e.g. ../shared/data/hanyang-outdoor/Dynamic_measurements/LOS/Trajectory_A/Case_1.

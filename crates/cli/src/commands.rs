@@ -98,6 +98,21 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 eprintln!("{line}");
             }
         }
+        Command::Import {
+            dataset:
+                ImportDataset::Miluv {
+                    dir,
+                    drone,
+                    constellation,
+                    out,
+                },
+        } => {
+            for line in
+                aoifusion_pipeline::import::import_miluv(&dir, &drone, &constellation, &out)?
+            {
+                eprintln!("{line}");
+            }
+        }
         Command::Scenario {
             action: ScenarioAction::Show { name },
         } => emit!("{}", Scenario::builtin_toml(&name)?),

@@ -10,6 +10,7 @@
 
 pub mod error;
 pub mod hanyang;
+pub mod miluv;
 pub mod reader;
 pub mod run_files;
 pub mod summary;

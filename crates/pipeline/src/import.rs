@@ -45,3 +45,35 @@ pub fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Resul
     }
     Ok(lines)
 }
+
+/// Imports one drone of a MILUV experiment into `out`; returns the summary lines (what was
+/// kept, what was left out, and the DS-TWR formula checked on the real stamps).
+pub fn import_miluv(
+    dir: &Path,
+    drone: &str,
+    constellation: &str,
+    out: &Path,
+) -> Result<Vec<String>> {
+    let imported = aoifusion_io::miluv::import_miluv(dir, drone, constellation)
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_recording(out, &imported.recording)
+        .with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    let rec = &imported.recording;
+    let t = &imported.tof;
+    Ok(vec![
+        format!(
+            "wrote {} ({} tag-to-anchor ranges from tags {}, {} IMU samples, {} reference poses with attitude, {} anchors)",
+            out.display(),
+            imported.tag_to_anchor,
+            rec.tags.iter().map(|t| t.id.to_string()).collect::<Vec<_>>().join(" and "),
+            rec.imu.len(),
+            rec.truth.len(),
+            rec.anchors.len()
+        ),
+        format!("left out: {} drone-to-drone ranges (the recording format has fixed anchors only)", imported.drone_to_drone),
+        format!(
+            "DS-TWR check on {} ranges: c * ToF of the raw stamps minus the raw range: mean {:+.4} m, max |.| {:.4} m; of the corrected stamps minus the calibrated range: mean {:+.4} m, max |.| {:.4} m; calibrated minus raw range: mean {:+.3} m, max |.| {:.3} m",
+            t.n, t.raw.mean_m, t.raw.max_abs_m, t.calibrated.mean_m, t.calibrated.max_abs_m, t.calibration.mean_m, t.calibration.max_abs_m
+        ),
+    ])
+}
