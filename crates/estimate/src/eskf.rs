@@ -352,12 +352,29 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             };
             let bias = cfg.ranges.bias.index(a).map_or(0.0, |j| x.br[j]);
             let mut h = DVector::zeros(n);
-            h.fixed_rows_mut::<3>(P)
-                .copy_from(&models[a].jacobian_position(&x.p));
+            // the range is from the tag's antenna, at its lever arm from the body origin
+            let lever = r
+                .tag_id
+                .and_then(|id| rec.tags.iter().find(|t| t.id == id))
+                .map(|t| t.lever_arm_b_m)
+                .filter(|l| *l != Vec3::zeros());
+            let predicted = match lever {
+                None => {
+                    h.fixed_rows_mut::<3>(P)
+                        .copy_from(&models[a].jacobian_position(&x.p));
+                    models[a].predict(&x.p, bias)
+                }
+                Some(l) => {
+                    let (dp, dth) = models[a].jacobian_lever(&x.p, &x.rot, &l);
+                    h.fixed_rows_mut::<3>(P).copy_from(&dp);
+                    h.fixed_rows_mut::<3>(TH).copy_from(&dth);
+                    models[a].predict_lever(&x.p, &x.rot, &l, bias)
+                }
+            };
             if let Some(j) = cfg.ranges.bias.index(a) {
                 h[CORE_DIM + j] = 1.0;
             }
-            let nu = r.range_m - models[a].predict(&x.p, bias);
+            let nu = r.range_m - predicted;
             let r0 = cfg.ranges.sigma_range_m.powi(2);
             let s = h.dot(&(&p * &h)) + r0;
             // the error state also has position at 0..3 and velocity at 3..6, as the range-only

@@ -3,6 +3,7 @@
 //! model (chi-square gate plus Huber weighting) that wraps a plain Gaussian one.
 
 use aoifusion_core::Vec3;
+use nalgebra::Rotation3;
 
 /// A range to a fixed anchor, h(p, b) = |p - a| + b, with Gaussian noise sigma.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -23,6 +24,28 @@ impl RangeModel {
     pub fn jacobian_position(&self, p: &Vec3) -> Vec3 {
         let d = p - self.anchor_m;
         d / d.norm().max(1e-9)
+    }
+
+    /// Predicted range from an antenna at lever arm `lever_b_m` (body frame) of a body at
+    /// `p` with attitude `rot` (body to local): |p + R l - a| + b, m.
+    pub fn predict_lever(
+        &self,
+        p: &Vec3,
+        rot: &Rotation3<f64>,
+        lever_b_m: &Vec3,
+        bias_m: f64,
+    ) -> f64 {
+        self.predict(&(p + rot * lever_b_m), bias_m)
+    }
+
+    /// The Jacobians of [`RangeModel::predict_lever`]: with respect to the position, u^T
+    /// (u the unit line of sight from the anchor to the antenna), and to a body-frame
+    /// attitude error (R' = R exp(dtheta)): -u^T R [l]x.
+    pub fn jacobian_lever(&self, p: &Vec3, rot: &Rotation3<f64>, lever_b_m: &Vec3) -> (Vec3, Vec3) {
+        let u = self.jacobian_position(&(p + rot * lever_b_m));
+        // -u^T R (l x dtheta) = -(R^T u) . (l x dtheta) = -((R^T u) x l) . dtheta
+        let w = rot.matrix().transpose() * u;
+        (u, -w.cross(lever_b_m))
     }
 }
 
@@ -156,5 +179,52 @@ mod tests {
             }
         );
         assert_eq!(r.decide(4.0, 1.0), RobustDecision::Reject);
+    }
+}
+
+#[cfg(test)]
+mod lever_arm_tests {
+    use super::*;
+
+    #[test]
+    fn the_lever_arm_jacobians_match_a_numerical_derivative() {
+        let m = RangeModel {
+            anchor_m: Vec3::new(3.2, -2.9, 1.9),
+            sigma_m: 0.1,
+        };
+        let p = Vec3::new(0.4, 0.7, 1.1);
+        let rot = Rotation3::from_euler_angles(0.2, -0.3, 1.4);
+        let l = Vec3::new(0.13, -0.17, -0.05);
+        let (dp, dth) = m.jacobian_lever(&p, &rot, &l);
+        let h = 1e-6;
+        for i in 0..3 {
+            let mut e = Vec3::zeros();
+            e[i] = h;
+            let num_p = (m.predict_lever(&(p + e), &rot, &l, 0.0)
+                - m.predict_lever(&(p - e), &rot, &l, 0.0))
+                / (2.0 * h);
+            let plus = rot * Rotation3::from_scaled_axis(e);
+            let minus = rot * Rotation3::from_scaled_axis(-e);
+            let num_th = (m.predict_lever(&p, &plus, &l, 0.0)
+                - m.predict_lever(&p, &minus, &l, 0.0))
+                / (2.0 * h);
+            assert!(
+                (num_p - dp[i]).abs() < 1e-8,
+                "position {i}: {num_p} vs {}",
+                dp[i]
+            );
+            assert!(
+                (num_th - dth[i]).abs() < 1e-8,
+                "attitude {i}: {num_th} vs {}",
+                dth[i]
+            );
+        }
+        // without a lever arm the attitude does not enter
+        let (_, zero) = m.jacobian_lever(&p, &rot, &Vec3::zeros());
+        assert_eq!(zero, Vec3::zeros());
+        assert_eq!(
+            m.predict_lever(&p, &rot, &Vec3::zeros(), 0.2),
+            m.predict(&p, 0.2)
+        );
     }
 }

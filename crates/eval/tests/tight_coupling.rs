@@ -379,3 +379,51 @@ fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
         "tc-rts {rts} vs lc-akf {akf} (sums over three seeds)"
     );
 }
+
+/// Ranges from an antenna 0.5 m from the body origin: `tc-rts` told the lever arm
+/// (`tags.csv`, each range naming its tag) tracks the body better than taking every range from
+/// the body origin.
+#[test]
+fn the_lever_arm_in_the_range_model_recovers_the_body_position() {
+    let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let path = aoifusion_sim::path::CableCarPath::new(&s.path);
+    let lever = Vec3::new(0.3, -0.4, 0.1);
+    let mut rec = aoifusion_sim::simulate(&s, 3).unwrap();
+    // the simulated ranges are from the body origin: move each to the antenna
+    for r in rec.uwb.iter_mut() {
+        let a = rec
+            .anchors
+            .iter()
+            .find(|a| a.id == r.anchor_id)
+            .unwrap()
+            .pos_m;
+        let (p, rot) = (path.position(r.t_s), path.attitude(r.t_s));
+        r.range_m += (p + rot * lever - a).norm() - (p - a).norm();
+        r.tag_id = Some(7);
+    }
+    let unmodelled = rec.clone();
+    rec.tags = vec![aoifusion_core::Tag {
+        id: 7,
+        lever_arm_b_m: lever,
+    }];
+    let cfg = PipelineConfig::default();
+    let rmse = |rec: &Recording| {
+        let prep = prepare(rec, &cfg).unwrap();
+        let reference = aoifusion_eval::Reference::of(rec, &prep.grid).unwrap();
+        let est = run_methods(rec, &prep, &[Method::TcRts], &cfg).unwrap();
+        evaluate(
+            &est[0],
+            &reference.on_grid,
+            prep.split.test.clone(),
+            Protocol::Absolute,
+        )
+        .0
+        .rmse_m
+    };
+    let (with, without) = (rmse(&rec), rmse(&unmodelled));
+    eprintln!("tc-rts test-segment RMSE with the lever arm {with:.3} m, without {without:.3} m");
+    assert!(
+        with < 0.8 * without,
+        "with the lever arm {with}, without {without}"
+    );
+}
