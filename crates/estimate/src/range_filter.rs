@@ -126,8 +126,9 @@ impl Default for RangeFilterConfig {
     }
 }
 
-/// The process-noise PSDs that [`select_q_accel`] compares, m^2/s^3: factors of two from
-/// 1/64 to 16, wide enough for a cable car at cruise and a vehicle that brakes hard.
+/// The process-noise PSDs that [`select_q_accel`] compares first, m^2/s^3: factors of two
+/// from 1/64 to 16, wide enough for a cable car at cruise and a vehicle that brakes hard; a
+/// best value at an edge extends the set on that side.
 pub const Q_ACCEL_CANDIDATES_M2_PER_S3: [f64; 11] = [
     0.015625, 0.03125, 0.0625, 0.125, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0,
 ];
@@ -137,8 +138,8 @@ pub const Q_ACCEL_CANDIDATES_M2_PER_S3: [f64; 11] = [
 pub struct QSelection {
     /// The chosen white-noise acceleration PSD, m^2/s^3.
     pub q_accel: f64,
-    /// (candidate q, robust negative log-likelihood of the range innovations), in the order
-    /// of [`Q_ACCEL_CANDIDATES_M2_PER_S3`].
+    /// (candidate q, robust negative log-likelihood of the range innovations), by q: the
+    /// [`Q_ACCEL_CANDIDATES_M2_PER_S3`] and any added beyond an edge.
     pub scores: Vec<(f64, f64)>,
 }
 
@@ -154,34 +155,57 @@ pub fn select_q_accel<'a>(
     cfg: &RangeFilterConfig,
 ) -> QSelection {
     let rec: Sensors = rec.into();
-    // the candidates are independent: one thread each (the same numbers in any order)
-    let scores: Vec<(f64, f64)> = std::thread::scope(|scope| {
-        let runs: Vec<_> = Q_ACCEL_CANDIDATES_M2_PER_S3
-            .iter()
-            .map(|&q| {
-                scope.spawn(move || {
-                    let c = RangeFilterConfig { q_accel: q, ..*cfg };
-                    (
-                        q,
-                        forward(rec, grid, fixes, &c, None)
-                            .counts
-                            .neg_log_likelihood,
-                    )
+    let score = |candidates: &[f64]| -> Vec<(f64, f64)> {
+        // the candidates are independent: one thread each (the same numbers in any order)
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = candidates
+                .iter()
+                .map(|&q| {
+                    scope.spawn(move || {
+                        let c = RangeFilterConfig { q_accel: q, ..*cfg };
+                        (
+                            q,
+                            forward(rec, grid, fixes, &c, None)
+                                .counts
+                                .neg_log_likelihood,
+                        )
+                    })
                 })
-            })
-            .collect();
-        runs.into_iter()
-            .map(|h| h.join().expect("a q candidate's forward pass panicked"))
-            .collect()
-    });
+                .collect();
+            runs.into_iter()
+                .map(|h| h.join().expect("a q candidate's forward pass panicked"))
+                .collect()
+        })
+    };
     // `min_by` keeps the first of equal minima, i.e. the smaller q
-    let q_accel = scores
-        .iter()
-        .filter(|(_, nll)| nll.is_finite())
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map_or(cfg.q_accel, |&(q, _)| q);
+    let best = |scores: &[(f64, f64)]| {
+        scores
+            .iter()
+            .filter(|(_, nll)| nll.is_finite())
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|&(q, _)| q)
+    };
+    let mut scores = score(&Q_ACCEL_CANDIDATES_M2_PER_S3);
+    // a best candidate at an edge of the set says the set is too narrow: extend it by
+    // factors of two on that side until the best lies inside (or the bound is reached)
+    while let Some(q) = best(&scores) {
+        let (lo, hi) = (scores[0].0, scores[scores.len() - 1].0);
+        let next = if q == hi && hi * 2.0 <= Q_ACCEL_BOUNDS_M2_PER_S3.1 {
+            [hi * 2.0, hi * 4.0]
+        } else if q == lo && lo / 2.0 >= Q_ACCEL_BOUNDS_M2_PER_S3.0 {
+            [lo / 4.0, lo / 2.0]
+        } else {
+            break;
+        };
+        scores.extend(score(&next));
+        scores.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let q_accel = best(&scores).unwrap_or(cfg.q_accel);
     QSelection { q_accel, scores }
 }
+
+/// The widest the candidate set of [`select_q_accel`] grows, m^2/s^3.
+pub const Q_ACCEL_BOUNDS_M2_PER_S3: (f64, f64) = (1.0 / 4096.0, 4096.0);
 
 /// A range-only configuration with its process noise settled (chosen or fixed), and the
 /// `run.json` lines that say which: what [`range_ekf_resolved`] and [`range_rts_resolved`]

@@ -171,6 +171,31 @@ fn maximum_likelihood_process_noise_recovers_the_simulated_one() {
     }
 }
 
+#[test]
+fn a_process_noise_beyond_the_first_candidates_is_found_not_clamped_to_the_edge() {
+    for (q_true, seed) in [(128.0, 0), (1.0 / 512.0, 1)] {
+        let (rec, states) = model_recording_with_q(seed, q_true);
+        let grid = TimeGrid::from_recording(&rec, GridConfig { rate_hz: 20.0 }).unwrap();
+        let fixes = initial_fix(&grid, states[0].0, seed);
+        let sel = select_q_accel(&rec, &grid, &fixes, &gaussian_config());
+        let qs: Vec<f64> = sel.scores.iter().map(|s| s.0).collect();
+        assert!(qs.len() > Q_ACCEL_CANDIDATES_M2_PER_S3.len(), "{qs:?}");
+        assert!(qs.windows(2).all(|w| w[0] < w[1]), "{qs:?}");
+        // the choice lies inside the set that was searched, near the truth
+        assert!(
+            sel.q_accel > qs[0] && sel.q_accel < qs[qs.len() - 1],
+            "{:?}",
+            sel.scores
+        );
+        let ratio = sel.q_accel / q_true;
+        assert!(
+            (0.24..=4.01).contains(&ratio),
+            "q {q_true}: chose {}",
+            sel.q_accel
+        );
+    }
+}
+
 /// The initial fix: truth plus N(0, 0.5^2) per axis, matching the filter's initial P.
 fn initial_fix(grid: &TimeGrid, p0: Vec3, seed: u64) -> Vec<Option<Fix>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xfeed);
