@@ -16,8 +16,8 @@ pub mod units;
 
 pub use method_info::MethodInfo;
 pub use recording::{
-    Anchor, AnchorId, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, ScoringHint,
-    SensorRates, Sensors, Tag, TagId, TwrRaw, Units,
+    Anchor, AnchorId, HeightSample, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta,
+    ScoringHint, SensorRates, Sensors, Tag, TagId, TwrRaw, Units,
 };
 pub use trajectory::Trajectory;
 

@@ -68,6 +68,16 @@ pub struct ImuSample {
     pub gyro_b_radps: Vec3,
 }
 
+/// One reading of a downward rangefinder: the distance to the floor along the body's down
+/// axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeightSample {
+    /// Time, s.
+    pub t_s: f64,
+    /// Distance to the floor, m.
+    pub range_m: f64,
+}
+
 /// Nominal sensor rates, Hz (0 where a sensor is absent).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SensorRates {
@@ -176,6 +186,9 @@ pub struct Recording {
     pub uwb: Vec<RangeSample>,
     /// IMU samples, strictly increasing time (empty when `meta.has_imu` is false).
     pub imu: Vec<ImuSample>,
+    /// Downward rangefinder readings (`height.csv`), strictly increasing time; empty without
+    /// one.
+    pub height: Vec<HeightSample>,
     /// Reference positions, strictly increasing time.
     pub truth: Vec<TruthSample>,
 }
@@ -194,6 +207,8 @@ pub struct Sensors<'a> {
     pub uwb: &'a [RangeSample],
     /// IMU samples, strictly increasing time.
     pub imu: &'a [ImuSample],
+    /// Downward rangefinder readings (empty without one).
+    pub height: &'a [HeightSample],
 }
 
 impl<'a> From<&'a Recording> for Sensors<'a> {
@@ -204,6 +219,7 @@ impl<'a> From<&'a Recording> for Sensors<'a> {
             tags: &rec.tags,
             uwb: &rec.uwb,
             imu: &rec.imu,
+            height: &rec.height,
         }
     }
 }

@@ -113,6 +113,7 @@ fn model_recording_with_q(seed: u64, q: f64) -> (Recording, Vec<(Vec3, Vec3)>) {
             imu: vec![],
             truth,
             tags: Vec::new(),
+            height: Vec::new(),
         },
         states,
     )

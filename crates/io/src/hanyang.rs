@@ -361,6 +361,7 @@ pub fn import_dynamic_run(
             imu: Vec::new(),
             truth,
             tags: Vec::new(),
+            height: Vec::new(),
         },
         trajectory: letter,
         ranges_per_anchor,

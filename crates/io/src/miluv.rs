@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 
 use aoifusion_core::units::SPEED_OF_LIGHT_MPS;
 use aoifusion_core::{
-    Anchor, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, Tag,
-    TruthSample, Units, Vec3,
+    Anchor, HeightSample, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates,
+    Tag, TruthSample, Units, Vec3,
 };
 use yaml_rust2::{Yaml, YamlLoader};
 
@@ -283,6 +283,19 @@ pub fn import_miluv(
         })
         .collect();
 
+    let height_path = drone_dir.join("height.csv");
+    let height = if height_path.exists() {
+        let rows = columns(&height_path, &["timestamp", "range"])?;
+        check_increasing(&height_path, &rows)?;
+        rows.iter()
+            .map(|(_, v)| HeightSample {
+                t_s: v[0],
+                range_m: v[1],
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
     let uwb_path = drone_dir.join("uwb_range.csv");
     let uwb_cols = [
         "timestamp",
@@ -376,6 +389,7 @@ pub fn import_miluv(
             uwb,
             imu,
             truth,
+            height,
         },
         tag_to_anchor: tof.n,
         drone_to_drone,

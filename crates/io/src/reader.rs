@@ -4,7 +4,8 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use aoifusion_core::{
-    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, Tag, TruthSample, TwrRaw, Units, Vec3,
+    Anchor, HeightSample, ImuSample, RangeSample, Recording, RecordingMeta, Tag, TruthSample,
+    TwrRaw, Units, Vec3,
 };
 
 use crate::error::{InputError, RecordingError, Warning};
@@ -22,6 +23,8 @@ pub const IMU_FILE: &str = "imu.csv";
 pub const TRUTH_FILE: &str = "truth.csv";
 /// Optional: the platform's UWB tags and their lever arms.
 pub const TAGS_FILE: &str = "tags.csv";
+/// Optional: a downward rangefinder.
+pub const HEIGHT_FILE: &str = "height.csv";
 
 /// A recording read without errors, with what was noticed on the way.
 #[derive(Debug, Clone)]
@@ -65,6 +68,12 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
         }
         Vec::new()
     };
+    let height_path = dir.join(HEIGHT_FILE);
+    let height = if height_path.exists() {
+        read_height(&height_path, &mut problems)
+    } else {
+        Vec::new()
+    };
     let truth_path = dir.join(TRUTH_FILE);
     let truth = if truth_path.exists() {
         read_truth(&truth_path, &mut problems)
@@ -99,6 +108,7 @@ pub fn read_recording(dir: &Path) -> Result<ReadOutcome, RecordingError> {
             uwb,
             imu,
             truth,
+            height,
         },
         warnings,
     })
@@ -454,6 +464,34 @@ fn read_truth(path: &Path, problems: &mut Vec<InputError>) -> Vec<TruthSample> {
             t_s: v[0],
             pos_m: Vec3::new(v[1], v[2], v[3]),
             attitude_xyzw,
+        });
+    }
+    out
+}
+
+/// Reads `height.csv`: t, range_m (the distance to the floor along the body's down axis, m;
+/// times strictly increasing, ranges not negative and below [`MAX_RANGE_M`]).
+fn read_height(path: &Path, problems: &mut Vec<InputError>) -> Vec<HeightSample> {
+    let Some(table) = read_numeric_table(path, &["t", "range_m"], &[], problems) else {
+        return Vec::new();
+    };
+    check_time_order(path, "t", &table.rows, true, problems);
+    check_time_span(path, "t", &table.rows, problems);
+    let mut out = Vec::with_capacity(table.rows.len());
+    for r in &table.rows {
+        let d = r.values[1];
+        if !(0.0..=MAX_RANGE_M).contains(&d) {
+            problems.push(InputError::at(
+                path,
+                r.line,
+                "range_m",
+                format!("distance {d} m to the floor is negative or implausibly large"),
+            ));
+            continue;
+        }
+        out.push(HeightSample {
+            t_s: r.values[0],
+            range_m: d,
         });
     }
     out

@@ -7,7 +7,9 @@ use std::path::Path;
 
 use aoifusion_core::Recording;
 
-use crate::reader::{ANCHORS_FILE, IMU_FILE, META_FILE, TAGS_FILE, TRUTH_FILE, UWB_FILE};
+use crate::reader::{
+    ANCHORS_FILE, HEIGHT_FILE, IMU_FILE, META_FILE, TAGS_FILE, TRUTH_FILE, UWB_FILE,
+};
 
 /// Writes `rec` into `dir` (created if needed), replacing the five files.
 pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
@@ -24,6 +26,18 @@ pub fn write_recording(dir: &Path, rec: &Recording) -> std::io::Result<()> {
         writeln!(w, "{},{},{},{}", a.id, a.pos_m.x, a.pos_m.y, a.pos_m.z)?;
     }
     w.flush()?;
+
+    let height_path = dir.join(HEIGHT_FILE);
+    if rec.height.is_empty() {
+        let _ = fs::remove_file(&height_path);
+    } else {
+        let mut w = buffered(&height_path)?;
+        writeln!(w, "t,range_m")?;
+        for h in &rec.height {
+            writeln!(w, "{},{}", h.t_s, h.range_m)?;
+        }
+        w.flush()?;
+    }
 
     let tags_path = dir.join(TAGS_FILE);
     if rec.tags.is_empty() {

@@ -86,6 +86,7 @@ fn sample_recording() -> Recording {
         imu,
         truth,
         tags: Vec::new(),
+        height: Vec::new(),
     }
 }
 
@@ -484,8 +485,8 @@ fn every_problem_is_reported_not_only_the_first() {
     assert!(err.problems.len() >= 3, "{err}");
 }
 
-/// The sample with two tags at lever arms, each range naming its tag, a reference attitude and
-/// a calibrated IMU noise.
+/// The sample with two tags at lever arms, each range naming its tag, a reference attitude, a
+/// downward rangefinder and a calibrated IMU noise.
 fn tagged_recording() -> Recording {
     let mut rec = sample_recording();
     rec.tags = vec![
@@ -505,6 +506,12 @@ fn tagged_recording() -> Recording {
         let half = 0.01 * k as f64;
         s.attitude_xyzw = Some([0.0, 0.0, half.sin(), half.cos()]);
     }
+    rec.height = (0..20)
+        .map(|k| aoifusion_core::HeightSample {
+            t_s: 0.1 * k as f64,
+            range_m: 0.29 + 0.01 * k as f64,
+        })
+        .collect();
     rec.meta.imu_noise = Some(aoifusion_core::ImuNoise {
         accel_noise_density: 0.0024,
         gyro_noise_density: 0.00055,
@@ -515,11 +522,11 @@ fn tagged_recording() -> Recording {
 }
 
 #[test]
-fn tags_lever_arms_attitude_and_imu_noise_round_trip() {
+fn tags_lever_arms_attitude_height_and_imu_noise_round_trip() {
     let rec = tagged_recording();
     let dir = tempfile::tempdir().unwrap();
     write_recording(dir.path(), &rec).unwrap();
-    assert!(dir.path().join("tags.csv").is_file());
+    assert!(dir.path().join("tags.csv").is_file() && dir.path().join("height.csv").is_file());
     assert_eq!(read_recording(dir.path()).unwrap().recording, rec);
     // without them the files are as before: no tags.csv, no tag_id or attitude columns
     let plain = written();
@@ -529,7 +536,7 @@ fn tags_lever_arms_attitude_and_imu_noise_round_trip() {
 }
 
 #[test]
-fn bad_tags_attitudes_and_noise_name_file_line_and_column() {
+fn bad_tags_attitudes_heights_and_noise_name_file_line_and_column() {
     let dir = tempfile::tempdir().unwrap();
     write_recording(dir.path(), &tagged_recording()).unwrap();
     let uwb = dir.path().join("uwb.csv");
@@ -547,7 +554,9 @@ fn bad_tags_attitudes_and_noise_name_file_line_and_column() {
         "0.1,0.1,0.3333333333333333,0,0,0,0.5,0.5",
     );
     set_line(&dir.path().join("tags.csv"), 3, "10,0,0,0");
+    set_line(&dir.path().join("height.csv"), 4, "0.3,-0.2");
     let err = errors(dir.path());
+    assert_problem(&err, "height.csv", Some(4), Some("range_m"), "negative");
     assert_problem(
         &err,
         "uwb.csv",

@@ -277,6 +277,7 @@ mod tests {
                 },
             ],
             tags: Vec::new(),
+            height: Vec::new(),
         }
     }
 

@@ -63,6 +63,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         imu,
         truth,
         tags: Vec::new(),
+        height: Vec::new(),
     })
 }
 
