@@ -121,7 +121,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         } => emitln!("nordkette  the AvaRange cable-car experiment (default)"),
         Command::Config {
             action: ConfigAction::Show { settings },
-        } => emit!("{}", settings.resolve()?.to_toml()),
+        } => emit!("{}", settings.resolve()?.to_documented_toml()),
         Command::Export { run, format: _ } => {
             let written = aoifusion_pipeline::export::export_tum(&run)?;
             emitln!("wrote {} TUM files into {}", written.len(), run.display());

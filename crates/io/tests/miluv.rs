@@ -48,7 +48,11 @@ fn every_drone_imports_with_its_tags_imu_noise_and_attitude_and_round_trips() {
         assert!(imported.drone_to_drone > 70, "{drone}");
         assert!(rec.imu.len() > 15_000 && rec.truth.len() > 7_000);
         assert!(rec.truth.iter().all(|s| s.attitude_xyzw.is_some()));
-        assert!(rec.height.len() > 1_000, "{drone}: {} height readings", rec.height.len());
+        assert!(
+            rec.height.len() > 1_000,
+            "{drone}: {} height readings",
+            rec.height.len()
+        );
         let noise = rec.meta.imu_noise.unwrap();
         assert!(noise.accel_noise_density > 1e-4 && noise.gyro_noise_density > 1e-5);
         // the DS-TWR formula reproduces the dataset's ranges from the real stamps

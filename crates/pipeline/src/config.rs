@@ -309,6 +309,20 @@ impl RunConfig {
         toml::to_string(self).expect("a run configuration always serializes")
     }
 
+    /// The configuration as TOML with a header saying what the optional keys mean when they
+    /// are absent (what `aoifusion config show` prints; it reads back as the same config).
+    pub fn to_documented_toml(&self) -> String {
+        let header = "\
+# aoifusion run configuration (aoifusion run --config FILE; flags override it).
+# Optional keys, absent unless set:
+#   [grid] rate_hz = 10.0                         default: the recording's UWB rate (20 Hz without one)
+#   [ranges] height_prior = { z_m = 1.0, sigma_m = 0.3 }   default: no height prior
+#   [learning] train_rides = 8                    default: 8 for a scenario, 0 for a recording
+#   [learning] val_rides = 2                      default: 2 when at least 6 extra rides
+";
+        format!("{header}\n{}", self.to_toml())
+    }
+
     /// Checks every value's range.
     pub fn validate(&self) -> Result<()> {
         let positive = |v: f64| v.is_finite() && v > 0.0;
@@ -553,6 +567,14 @@ mod tests {
         cfg.learning.train_rides = Some(3);
         let text = cfg.to_toml();
         assert_eq!(RunConfig::from_toml(&text).unwrap(), cfg, "{text}");
+    }
+
+    #[test]
+    fn the_documented_toml_reads_back_as_the_same_config() {
+        let cfg = RunConfig::default();
+        let text = cfg.to_documented_toml();
+        assert!(text.starts_with("# aoifusion run configuration"));
+        assert_eq!(RunConfig::from_toml(&text).unwrap(), cfg);
     }
 
     #[test]
