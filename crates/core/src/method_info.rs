@@ -23,6 +23,10 @@ pub struct MethodInfo {
     /// Their gyro bias there, body frame, rad/s.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub final_gyro_bias_b_radps: Option<[f64; 3]>,
+    /// Times an IMU-driven filter took its track as lost (most recent ranges rejected) and
+    /// started again from a fix.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reinitializations: Option<usize>,
     /// A learned method's training.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub training: Option<TrainingReport>,

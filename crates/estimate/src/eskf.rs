@@ -199,6 +199,78 @@ struct Forward {
     nodes: Vec<SmootherNode<NavState>>,
     grid_node: Vec<Option<usize>>,
     counts: RangeCounts,
+    /// Times the track was started again from a fix ([`RecentRanges::lost`]).
+    reinitializations: usize,
+}
+
+/// A track is taken as lost when more than a third of the ranges of the last
+/// [`LOST_WINDOW_S`] (at least [`LOST_MIN_RANGES`] of them) were rejected.
+pub const LOST_WINDOW_S: f64 = 3.0;
+/// See [`LOST_WINDOW_S`].
+pub const LOST_MIN_RANGES: usize = 6;
+/// Standard deviation of the fix a lost track starts again from, m.
+const REINIT_SIGMA_M: f64 = 0.5;
+/// How old the fix a lost track starts again from may be, s.
+const REINIT_FIX_AGE_S: f64 = 1.0;
+
+/// The decisions on the last [`LOST_WINDOW_S`] of ranges.
+#[derive(Default)]
+struct RecentRanges(std::collections::VecDeque<(f64, bool)>);
+
+impl RecentRanges {
+    /// Records the decision on a range at `t_s` (`rejected` or used); true when the track is
+    /// lost, after which the window starts empty.
+    fn lost(&mut self, t_s: f64, rejected: bool) -> bool {
+        self.0.push_back((t_s, rejected));
+        while self
+            .0
+            .front()
+            .is_some_and(|&(t, _)| t_s - t > LOST_WINDOW_S)
+        {
+            self.0.pop_front();
+        }
+        let n_rejected = self.0.iter().filter(|e| e.1).count();
+        let lost = self.0.len() >= LOST_MIN_RANGES && 3 * n_rejected > self.0.len();
+        if lost {
+            self.0.clear();
+        }
+        lost
+    }
+}
+
+/// The latest fix at a grid step before `k` and at most [`REINIT_FIX_AGE_S`] before `t_s`.
+fn latest_fix(fixes: &[Option<Fix>], grid: &TimeGrid, k: usize, t_s: f64) -> Option<Fix> {
+    (0..k.min(fixes.len()))
+        .rev()
+        .take_while(|&j| t_s - grid.t_s[j] <= REINIT_FIX_AGE_S)
+        .find_map(|j| fixes[j])
+}
+
+/// Starts the track again at `pos_m`: the position and velocity uncertainty inflated as for a
+/// lost track (into the process noise too, so that the smoother stays consistent), then the
+/// position updated with the fix.
+fn reinitialize(x: &mut NavState, p: &mut DMatrix<f64>, q_acc: &mut DMatrix<f64>, pos_m: &Vec3) {
+    let n = p.nrows();
+    let mut extra = DMatrix::zeros(n, n);
+    for i in 0..3 {
+        extra[(P + i, P + i)] = 4.0;
+        extra[(V + i, V + i)] = 1.0;
+    }
+    *p += &extra;
+    *q_acc += extra;
+    for axis in 0..3 {
+        let mut h = DVector::zeros(n);
+        h[P + axis] = 1.0;
+        let mut dx = DVector::zeros(n);
+        scalar_update(
+            &mut dx,
+            p,
+            &h,
+            pos_m[axis] - x.p[axis],
+            REINIT_SIGMA_M.powi(2),
+        );
+        *x = x.boxplus(&dx);
+    }
 }
 
 /// Inputs of the tightly coupled filter.
@@ -248,7 +320,9 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         nodes: Vec::new(),
         grid_node: vec![None; grid.len()],
         counts: RangeCounts::default(),
+        reinitializations: 0,
     };
+    let mut recent = RecentRanges::default();
     let Some(k0) = inp.fixes.iter().position(Option::is_some) else {
         return Ok(fw);
     };
@@ -382,7 +456,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let mut dx = DVector::zeros(n);
             let decision = cfg.ranges.robust.decide(nu, s);
             let reset = cfg.reject_streak_reset;
-            if robust_range_update(
+            let used = robust_range_update(
                 &mut fw.counts,
                 decision,
                 reset,
@@ -392,9 +466,19 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
                 &h,
                 nu,
                 r0,
-            ) {
+            );
+            if used {
                 x = x.boxplus(&dx);
                 updated = true;
+            }
+            if recent.lost(r.t_s, !used) {
+                // most recent ranges disagree with the track: start again from the latest
+                // robust multilateration fix instead of coasting on the IMU
+                if let Some(fix) = latest_fix(inp.fixes, grid, k, r.t_s) {
+                    reinitialize(&mut x, &mut p, &mut q_acc, &fix.pos_m);
+                    fw.reinitializations += 1;
+                    updated = true;
+                }
             }
         }
         let at_grid = t >= grid.t_s[k];
@@ -457,6 +541,7 @@ fn output(
         .map_or(MethodInfo::default(), |(x, _)| MethodInfo {
             final_accel_bias_b_mps2: Some([x.ba.x, x.ba.y, x.ba.z]),
             final_gyro_bias_b_radps: Some([x.bg.x, x.bg.y, x.bg.z]),
+            reinitializations: Some(fw.reinitializations),
             ..MethodInfo::default()
         });
     let mut out = tight_output(method, pos, cov, biases, &fw.counts, extra);

@@ -453,3 +453,31 @@ fn the_lever_arm_in_the_range_model_recovers_the_body_position() {
         "with the lever arm {with}, without {without}"
     );
 }
+
+/// An IMU that goes wrong for 15 s (a 3 m/s^2 accelerometer step) drives `tc-eskf` off the
+/// ranges; it takes the track as lost, starts again from a fix, and ends on the ranges.
+#[test]
+fn a_lost_track_starts_again_from_a_fix() {
+    let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let mut rec = aoifusion_sim::simulate(&s, 3).unwrap();
+    let (t0, t1) = (70.0, 85.0);
+    for imu in rec.imu.iter_mut().filter(|m| m.t_s > t0 && m.t_s < t1) {
+        imu.accel_b_mps2.x += 3.0;
+    }
+    let cfg = PipelineConfig::default();
+    let prep = prepare(&rec, &cfg).unwrap();
+    let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
+    let est = run_methods(&rec, &prep, &[Method::TcEskf], &cfg).unwrap();
+    let reinit = est[0].info.reinitializations.unwrap();
+    let last_s = prep.grid.t_s[prep.grid.len() - 1];
+    let after = prep.grid.t_s.partition_point(|&t| t < t1 + 5.0)..prep.grid.len();
+    let (row, _) = evaluate(&est[0], &reference.on_grid, after, Protocol::Absolute);
+    eprintln!(
+        "reinitializations {reinit}; RMSE from {:.0} s to the end ({last_s:.0} s): {:.3} m",
+        t1 + 5.0,
+        row.rmse_m
+    );
+    assert!(reinit >= 1);
+    // without starting again the same run ends 43 m off (docs/estimators.md)
+    assert!(row.rmse_m < 1.5, "{}", row.rmse_m);
+}
