@@ -238,6 +238,37 @@ impl RecentRanges {
     }
 }
 
+/// The predicted range of `model` from state `x` and its Jacobian row over the `n` error
+/// states: from the body origin, or with a lever arm from the antenna (then the attitude
+/// enters too); `bias` is the index of the range's bias state, if estimated.
+fn range_prediction(
+    model: &RangeModel,
+    x: &NavState,
+    lever: Option<Vec3>,
+    bias: Option<usize>,
+    n: usize,
+) -> (DVector<f64>, f64) {
+    let b = bias.map_or(0.0, |j| x.br[j]);
+    let mut h = DVector::zeros(n);
+    let predicted = match lever {
+        None => {
+            h.fixed_rows_mut::<3>(P)
+                .copy_from(&model.jacobian_position(&x.p));
+            model.predict(&x.p, b)
+        }
+        Some(l) => {
+            let (dp, dth) = model.jacobian_lever(&x.p, &x.rot, &l);
+            h.fixed_rows_mut::<3>(P).copy_from(&dp);
+            h.fixed_rows_mut::<3>(TH).copy_from(&dth);
+            model.predict_lever(&x.p, &x.rot, &l, b)
+        }
+    };
+    if let Some(j) = bias {
+        h[CORE_DIM + j] = 1.0;
+    }
+    (h, predicted)
+}
+
 /// The latest fix at a grid step before `k` and at most [`REINIT_FIX_AGE_S`] before `t_s`.
 fn latest_fix(fixes: &[Option<Fix>], grid: &TimeGrid, k: usize, t_s: f64) -> Option<Fix> {
     (0..k.min(fixes.len()))
@@ -424,30 +455,14 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
             let Some(a) = rec.anchor_index(r.anchor_id) else {
                 continue;
             };
-            let bias = cfg.ranges.bias.index(a).map_or(0.0, |j| x.br[j]);
-            let mut h = DVector::zeros(n);
             // the range is from the tag's antenna, at its lever arm from the body origin
             let lever = r
                 .tag_id
                 .and_then(|id| rec.tags.iter().find(|t| t.id == id))
                 .map(|t| t.lever_arm_b_m)
                 .filter(|l| *l != Vec3::zeros());
-            let predicted = match lever {
-                None => {
-                    h.fixed_rows_mut::<3>(P)
-                        .copy_from(&models[a].jacobian_position(&x.p));
-                    models[a].predict(&x.p, bias)
-                }
-                Some(l) => {
-                    let (dp, dth) = models[a].jacobian_lever(&x.p, &x.rot, &l);
-                    h.fixed_rows_mut::<3>(P).copy_from(&dp);
-                    h.fixed_rows_mut::<3>(TH).copy_from(&dth);
-                    models[a].predict_lever(&x.p, &x.rot, &l, bias)
-                }
-            };
-            if let Some(j) = cfg.ranges.bias.index(a) {
-                h[CORE_DIM + j] = 1.0;
-            }
+            let (h, predicted) =
+                range_prediction(&models[a], &x, lever, cfg.ranges.bias.index(a), n);
             let nu = r.range_m - predicted;
             let r0 = cfg.ranges.sigma_range_m.powi(2);
             let s = h.dot(&(&p * &h)) + r0;
