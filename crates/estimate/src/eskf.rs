@@ -23,8 +23,8 @@ use nalgebra::{DMatrix, DVector, Rotation3};
 use crate::measurement::RangeModel;
 use crate::multilateration::Fix;
 use crate::range_filter::{
-    bias_estimates, robust_range_update, scalar_update, tight_output, RangeCounts,
-    RangeUpdateConfig, TightOutput,
+    bias_estimates, lost_track_inflation, robust_range_update, scalar_update, tight_output,
+    RangeCounts, RangeUpdateConfig, TightOutput,
 };
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
 use crate::EstimateError;
@@ -282,11 +282,7 @@ fn latest_fix(fixes: &[Option<Fix>], grid: &TimeGrid, k: usize, t_s: f64) -> Opt
 /// position updated with the fix.
 fn reinitialize(x: &mut NavState, p: &mut DMatrix<f64>, q_acc: &mut DMatrix<f64>, pos_m: &Vec3) {
     let n = p.nrows();
-    let mut extra = DMatrix::zeros(n, n);
-    for i in 0..3 {
-        extra[(P + i, P + i)] = 4.0;
-        extra[(V + i, V + i)] = 1.0;
-    }
+    let extra = lost_track_inflation(n);
     *p += &extra;
     *q_acc += extra;
     for axis in 0..3 {

@@ -602,13 +602,20 @@ impl RangeCounts {
             return None;
         }
         self.streak = 0;
-        let mut extra = DMatrix::zeros(dim, dim);
-        for i in 0..3 {
-            extra[(i, i)] = 4.0;
-            extra[(3 + i, 3 + i)] = 1.0;
-        }
-        Some(extra)
+        Some(lost_track_inflation(dim))
     }
+}
+
+/// What a lost track adds to the covariance of a `dim` state whose position is at 0..3 and
+/// velocity at 3..6 (the range-only filter's state and the IMU filter's error state alike):
+/// (2 m)^2 on position and (1 m/s)^2 on velocity.
+pub(crate) fn lost_track_inflation(dim: usize) -> DMatrix<f64> {
+    let mut extra = DMatrix::zeros(dim, dim);
+    for i in 0..3 {
+        extra[(i, i)] = 4.0;
+        extra[(3 + i, 3 + i)] = 1.0;
+    }
+    extra
 }
 
 /// One range's robust update, shared by the range-only and the IMU-driven filters: a
