@@ -18,11 +18,14 @@ pub struct Reference {
 impl Reference {
     /// The reference of `rec` on `grid`, or `None` when the recording has none.
     pub fn of(rec: &Recording, grid: &TimeGrid) -> Option<Self> {
-        if rec.truth.is_empty() {
-            return None;
-        }
-        Some(Self {
-            on_grid: GridReference::from_recording(rec, grid),
+        Self::with_grid(rec, GridReference::from_recording(rec, grid))
+    }
+
+    /// The reference of `rec` whose part on the grid is already computed (`on_grid`, e.g.
+    /// what the learned methods train on), or `None` when the recording has none.
+    pub fn with_grid(rec: &Recording, on_grid: GridReference) -> Option<Self> {
+        (!rec.truth.is_empty()).then(|| Self {
+            on_grid,
             samples: rec.truth.clone(),
             scoring: rec.meta.scoring.clone(),
         })

@@ -89,6 +89,7 @@ fn run_trials(
     row: &RowWriter,
 ) -> Result<String> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let reference = reference_of(&setup.main);
     let (mut md, mut all) = (header, Vec::new());
     for trial in trials {
         eprintln!("variant {}", trial.label);
@@ -106,7 +107,7 @@ fn run_trials(
         )?;
         for (r, _) in evaluate_all(
             &setup.main.prep,
-            &reference_of(&setup.main),
+            &reference,
             std::slice::from_ref(&est),
             &setup.pcfg,
         ) {

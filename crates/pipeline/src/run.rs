@@ -134,7 +134,8 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     );
     let main = Labeled::prepare(&rec, &pcfg)?;
     let prep = &main.prep;
-    let reference = Reference::of(&rec, &prep.grid);
+    // the learned methods' targets and the evaluation share one interpolation
+    let reference = Reference::with_grid(&rec, main.reference.clone());
     if let Some(why) = &prep.imu_unusable {
         eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
     }

@@ -13,6 +13,7 @@ use aoifusion_nn::inference::Prediction;
 use aoifusion_nn::model::ModelConfig;
 use aoifusion_nn::residual::GeneratorKind;
 use aoifusion_nn::training::{EpochLog, NetConfig, TrainConfig, TrainingData};
+use aoifusion_preprocess::GridReference;
 
 use crate::config::RunConfig;
 use crate::learned::{
@@ -135,9 +136,10 @@ pub struct PredictionStart {
 pub fn prediction_start(
     rec: &Recording,
     prep: &Prepared,
+    reference: &GridReference,
     pcfg: &PipelineConfig,
 ) -> Result<PredictionStart> {
-    if let Some(p) = aoifusion_preprocess::GridReference::from_recording(rec, &prep.grid).at(0) {
+    if let Some(p) = reference.at(0) {
         return Ok(PredictionStart {
             step: 0,
             pos_m: p,
@@ -166,6 +168,10 @@ pub fn prediction_start(
     })
 }
 
+/// What a prediction produced, with the recording prepared at the model's grid rate and its
+/// reference there.
+type PredictionRun = (Prediction, Prepared, GridReference, PredictionStart);
+
 /// Loads a model folder of config `C` and predicts from `start` to the recording's end.
 fn predict_with<C: NetConfig>(
     model: &Path,
@@ -173,11 +179,12 @@ fn predict_with<C: NetConfig>(
     pcfg: &mut PipelineConfig,
     window: usize,
     method: &str,
-) -> Result<(Prediction, Prepared, PredictionStart)> {
+) -> Result<PredictionRun> {
     let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
     pcfg.grid.rate_hz = 1.0 / norm.dt_s;
     let prep = prepare(rec, pcfg)?;
-    let start = prediction_start(rec, &prep, pcfg)?;
+    let reference = GridReference::from_recording(rec, &prep.grid);
+    let start = prediction_start(rec, &prep, &reference, pcfg)?;
     let pred = aoifusion_nn::inference::predict(
         &net,
         &norm,
@@ -188,7 +195,7 @@ fn predict_with<C: NetConfig>(
         window,
         method,
     )?;
-    Ok((pred, prep, start))
+    Ok((pred, prep, reference, start))
 }
 
 /// What `predict` wrote.
@@ -226,7 +233,7 @@ pub fn predict(
     let rec = crate::source::load_recording(recording)?;
     let mut pcfg = cfg.pipeline(Some(&rec));
     let window = cfg.evaluation.window_steps;
-    let (pred, prep, start) = match learned {
+    let (pred, prep, reference, start) = match learned {
         MethodId::LcBiLstm => {
             predict_with::<BiLstmConfig>(model, &rec, &mut pcfg, window, &method)?
         }
@@ -234,7 +241,6 @@ pub fn predict(
     };
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let trajectory = out.join(format!("trajectory_{method}.csv"));
-    let reference = aoifusion_preprocess::GridReference::from_recording(&rec, &prep.grid);
     let reference = (!reference.is_empty()).then_some(&reference);
     tables::write_trajectory_csv(&trajectory, &prep.grid, reference, &pred.estimate)?;
     tables::write_trajectory_tum(
