@@ -18,6 +18,7 @@ use aoifusion_core::{
 };
 use yaml_rust2::{Yaml, YamlLoader};
 
+use crate::table::{check_time_order, check_time_span, read_numeric_table, Row};
 use crate::{InputError, RecordingError};
 
 /// Anchor constellation of the `cirObstacles` experiments.
@@ -128,79 +129,19 @@ fn id_vectors(path: &Path, map: &Yaml, what: &str) -> Result<Vec<(u32, Vec3)>, R
     Ok(out)
 }
 
-/// Numeric columns `cols` of a CSV file by header name: (line, values) per row; every bad
-/// cell is an error with file, line and column.
-fn columns(path: &Path, cols: &[&str]) -> Result<Vec<(u64, Vec<f64>)>, RecordingError> {
-    let mut r = csv::Reader::from_path(path)
-        .map_err(|e| fail(InputError::file(path, format!("cannot open: {e}"))))?;
-    let headers = r
-        .headers()
-        .map_err(|e| fail(InputError::file(path, format!("cannot read header: {e}"))))?
-        .clone();
-    let mut index = Vec::with_capacity(cols.len());
-    for c in cols {
-        let Some(i) = headers.iter().position(|h| h == *c) else {
-            return Err(fail(InputError {
-                file: path.into(),
-                line: Some(1),
-                column: Some((*c).into()),
-                message: "required column is missing from the header".into(),
-            }));
-        };
-        index.push(i);
-    }
-    let mut rows = Vec::new();
+/// Numeric columns `cols` of a CSV file by header name (the recording reader's table
+/// reader: every bad cell an error with file, line and column); with `timed`, column 0 is a
+/// time that must increase strictly and stay within a plausible span.
+fn columns(path: &Path, cols: &[&str], timed: bool) -> Result<Vec<Row>, RecordingError> {
     let mut problems = Vec::new();
-    for rec in r.records() {
-        let rec = match rec {
-            Ok(rec) => rec,
-            Err(e) => {
-                let line = e.position().map_or(0, |p| p.line());
-                problems.push(InputError {
-                    file: path.into(),
-                    line: Some(line),
-                    column: None,
-                    message: format!("unreadable row: {e}"),
-                });
-                continue;
-            }
-        };
-        let line = rec.position().map_or(0, |p| p.line());
-        let mut values = Vec::with_capacity(cols.len());
-        for (c, &i) in cols.iter().zip(&index) {
-            match rec.get(i).and_then(|s| s.trim().parse::<f64>().ok()) {
-                Some(v) if v.is_finite() => values.push(v),
-                _ => problems.push(InputError::at(
-                    path,
-                    line,
-                    *c,
-                    format!("`{}` is not a finite number", rec.get(i).unwrap_or("")),
-                )),
-            }
-        }
-        if values.len() == cols.len() {
-            rows.push((line, values));
-        }
+    let table = read_numeric_table(path, cols, &[], &mut problems);
+    if let (Some(t), true) = (&table, timed) {
+        check_time_order(path, cols[0], &t.rows, true, &mut problems);
+        check_time_span(path, cols[0], &t.rows, &mut problems);
     }
-    if !problems.is_empty() {
-        return Err(RecordingError { problems });
-    }
-    Ok(rows)
-}
-
-/// The first time in `rows` (column 0) that is not after the previous one, as an error.
-fn check_increasing(path: &Path, rows: &[(u64, Vec<f64>)]) -> Result<(), RecordingError> {
-    match rows.windows(2).find(|w| w[1].1[0] <= w[0].1[0]) {
-        Some(w) => Err(fail(InputError::at(
-            path,
-            w[1].0,
-            "timestamp",
-            format!(
-                "time {} is not after the previous time {}",
-                w[1].1[0], w[0].1[0]
-            ),
-        ))),
-        None => Ok(()),
+    match table {
+        Some(t) if problems.is_empty() => Ok(t.rows),
+        _ => Err(RecordingError { problems }),
     }
 }
 
@@ -246,11 +187,10 @@ pub fn import_miluv(
         "angular_velocity.y",
         "angular_velocity.z",
     ];
-    let imu_rows = columns(&imu_path, &imu_cols)?;
-    check_increasing(&imu_path, &imu_rows)?;
+    let imu_rows = columns(&imu_path, &imu_cols, true)?;
     let imu: Vec<ImuSample> = imu_rows
         .iter()
-        .map(|(_, v)| ImuSample {
+        .map(|Row { values: v, .. }| ImuSample {
             t_s: v[0],
             accel_b_mps2: Vec3::new(v[1], v[2], v[3]),
             gyro_b_radps: Vec3::new(v[4], v[5], v[6]),
@@ -268,11 +208,10 @@ pub fn import_miluv(
         "pose.orientation.z",
         "pose.orientation.w",
     ];
-    let mocap = columns(&mocap_path, &pose)?;
-    check_increasing(&mocap_path, &mocap)?;
+    let mocap = columns(&mocap_path, &pose, true)?;
     let truth: Vec<TruthSample> = mocap
         .iter()
-        .map(|(_, v)| {
+        .map(|Row { values: v, .. }| {
             // motion capture writes unit quaternions to float precision: normalized here
             let n = (v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]).sqrt();
             TruthSample {
@@ -285,10 +224,9 @@ pub fn import_miluv(
 
     let height_path = drone_dir.join("height.csv");
     let height = if height_path.exists() {
-        let rows = columns(&height_path, &["timestamp", "range"])?;
-        check_increasing(&height_path, &rows)?;
+        let rows = columns(&height_path, &["timestamp", "range"], true)?;
         rows.iter()
-            .map(|(_, v)| HeightSample {
+            .map(|Row { values: v, .. }| HeightSample {
                 t_s: v[0],
                 range_m: v[1],
             })
@@ -316,12 +254,12 @@ pub fn import_miluv(
         "tx3_raw",
         "rx3_raw",
     ];
-    let rows = columns(&uwb_path, &uwb_cols)?;
+    let rows = columns(&uwb_path, &uwb_cols, false)?;
     let is_anchor = |id: u32| anchors.iter().any(|a| a.id == id);
     let is_own_tag = |id: u32| tags.iter().any(|t| t.id == id);
     let (mut uwb, mut drone_to_drone) = (Vec::new(), 0);
     let (mut raw, mut calibrated, mut calib) = (Vec::new(), Vec::new(), Vec::new());
-    for (line, v) in &rows {
+    for Row { line, values: v } in &rows {
         let (from, to) = (v[2] as u32, v[3] as u32);
         let (tag, anchor) = match (is_own_tag(from), is_own_tag(to)) {
             (true, _) if is_anchor(to) => (from, to),
