@@ -4,10 +4,12 @@
 use std::path::PathBuf;
 
 use anyhow::Result;
+use aoifusion_estimate::range_filter::BiasMode;
 use aoifusion_eval::protocol::ProtocolName;
+use aoifusion_nn::bilstm::BiLstmPreset;
 use aoifusion_nn::device::ComputeDevice;
 use aoifusion_nn::residual::GeneratorKind;
-use aoifusion_pipeline::config::{Augmentation, HeightPrior, Preset, QAccel, RangeBias};
+use aoifusion_pipeline::config::{Augmentation, HeightPrior, QAccel};
 use aoifusion_pipeline::{MethodId, RunConfig, Source};
 use clap::{Args, Parser, Subcommand};
 
@@ -417,7 +419,7 @@ pub struct SettingsArgs {
     /// range-ekf/rts: estimate range biases: none, common (one for all anchors) or anchor
     /// (one per anchor); the methods are then named with `+bias` / `+bias-anchor`.
     #[arg(long)]
-    pub range_bias: Option<RangeBias>,
+    pub range_bias: Option<BiasMode>,
     /// range-ekf/rts: white-noise acceleration PSD, m^2/s^3, or `auto`: the
     /// candidate (1/64 to 16 by factors of two) whose range innovations are most likely
     /// (from the ranges alone; the choice is in run.json).
@@ -455,7 +457,7 @@ pub struct SettingsArgs {
     pub ride_speed_spread: Option<f64>,
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long)]
-    pub bilstm_preset: Option<Preset>,
+    pub bilstm_preset: Option<BiLstmPreset>,
     /// Learned methods with extra rides: this many of them validate (whole, pooled with the
     /// run's validation part) instead of training [default: 2 when at least 6 extra rides,
     /// else 0; 0: every extra ride trains].

@@ -211,7 +211,7 @@ fn estimate(command: Command) -> Result<()> {
             ..
         } => {
             let cfg = settings.resolve()?;
-            let preset = cfg.lc_bilstm.preset.0;
+            let preset = cfg.lc_bilstm.preset;
             let shape = BenchShape {
                 batch: cfg.learning.batch,
                 window: cfg.evaluation.window_steps,

@@ -28,6 +28,31 @@ pub enum BiasMode {
     PerAnchor,
 }
 
+impl std::fmt::Display for BiasMode {
+    /// The name `--range-bias` and `range_filter.bias` read.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            BiasMode::None => "none",
+            BiasMode::Common => "common",
+            BiasMode::PerAnchor => "anchor",
+        })
+    }
+}
+
+impl std::str::FromStr for BiasMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "none" => Ok(BiasMode::None),
+            "common" => Ok(BiasMode::Common),
+            "anchor" => Ok(BiasMode::PerAnchor),
+            other => Err(format!(
+                "range bias `{other}` is not one of none, common, anchor"
+            )),
+        }
+    }
+}
+
 impl BiasMode {
     /// Number of bias states for `n_anchors`.
     pub fn states(&self, n_anchors: usize) -> usize {

@@ -24,6 +24,29 @@ pub enum BiLstmPreset {
     Default,
 }
 
+impl std::fmt::Display for BiLstmPreset {
+    /// The name `--bilstm-preset` and `lc_bilstm.preset` read.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            BiLstmPreset::Default => "default",
+            BiLstmPreset::Paper => "paper",
+        })
+    }
+}
+
+impl std::str::FromStr for BiLstmPreset {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "default" => Ok(BiLstmPreset::Default),
+            "paper" => Ok(BiLstmPreset::Paper),
+            other => Err(format!(
+                "LC-Bi-LSTM preset `{other}` is not one of default, paper"
+            )),
+        }
+    }
+}
+
 /// LC-Bi-LSTM configuration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BiLstmConfig {

@@ -120,29 +120,6 @@ impl Default for RobustSettings {
     }
 }
 
-/// Which range biases the range-only and IMU-driven filters estimate.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum RangeBias {
-    /// None (ranges taken as unbiased).
-    #[default]
-    None,
-    /// One bias common to all anchors (`+bias`).
-    Common,
-    /// One bias per anchor (`+bias-anchor`).
-    Anchor,
-}
-
-impl RangeBias {
-    /// The estimator's mode.
-    pub fn mode(self) -> BiasMode {
-        match self {
-            RangeBias::None => BiasMode::None,
-            RangeBias::Common => BiasMode::Common,
-            RangeBias::Anchor => BiasMode::PerAnchor,
-        }
-    }
-}
-
 /// The white-noise acceleration PSD of the range-only filter.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum QAccel {
@@ -159,7 +136,7 @@ pub enum QAccel {
 pub struct RangeFilterSettings {
     /// Range biases estimated: `none`, `common` or `anchor`.
     #[serde(with = "as_text")]
-    pub bias: RangeBias,
+    pub bias: BiasMode,
     /// Process noise, m^2/s^3, or `auto`.
     #[serde(with = "as_text")]
     pub q_accel: QAccel,
@@ -170,7 +147,7 @@ pub struct RangeFilterSettings {
 impl Default for RangeFilterSettings {
     fn default() -> Self {
         Self {
-            bias: RangeBias::None,
+            bias: BiasMode::None,
             q_accel: QAccel::Auto,
             passes: 1,
         }
@@ -236,20 +213,16 @@ impl Default for AoiFusionNetSettings {
 pub struct BiLstmSettings {
     /// Size preset: `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[serde(with = "as_text")]
-    pub preset: Preset,
+    pub preset: BiLstmPreset,
 }
 
 impl Default for BiLstmSettings {
     fn default() -> Self {
         Self {
-            preset: Preset(BiLstmPreset::Default),
+            preset: BiLstmPreset::Default,
         }
     }
 }
-
-/// An LC-Bi-LSTM size preset by its command-line name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Preset(pub BiLstmPreset);
 
 /// Which residual augmentation trains AoI-FusionNet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -397,7 +370,7 @@ impl RunConfig {
             });
             cfg.eskf.ranges.height_prior = cfg.range.ranges.height_prior;
         }
-        cfg.range.ranges.bias = self.range_filter.bias.mode();
+        cfg.range.ranges.bias = self.range_filter.bias;
         match self.range_filter.q_accel {
             QAccel::Auto => cfg.range.q_accel_auto = true,
             QAccel::Fixed(q) => {
@@ -452,30 +425,6 @@ mod as_text {
     }
 }
 
-impl fmt::Display for RangeBias {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            RangeBias::None => "none",
-            RangeBias::Common => "common",
-            RangeBias::Anchor => "anchor",
-        })
-    }
-}
-
-impl FromStr for RangeBias {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "none" => Ok(RangeBias::None),
-            "common" => Ok(RangeBias::Common),
-            "anchor" => Ok(RangeBias::Anchor),
-            other => Err(format!(
-                "range bias `{other}` is not one of none, common, anchor"
-            )),
-        }
-    }
-}
-
 impl fmt::Display for QAccel {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -495,28 +444,6 @@ impl FromStr for QAccel {
             Ok(q) if q.is_finite() && q > 0.0 => Ok(QAccel::Fixed(q)),
             _ => Err(format!(
                 "q_accel `{s}` is neither `auto` nor a positive number"
-            )),
-        }
-    }
-}
-
-impl fmt::Display for Preset {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self.0 {
-            BiLstmPreset::Default => "default",
-            BiLstmPreset::Paper => "paper",
-        })
-    }
-}
-
-impl FromStr for Preset {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "default" => Ok(Preset(BiLstmPreset::Default)),
-            "paper" => Ok(Preset(BiLstmPreset::Paper)),
-            other => Err(format!(
-                "LC-Bi-LSTM preset `{other}` is not one of default, paper"
             )),
         }
     }
@@ -561,8 +488,8 @@ mod tests {
             sigma_m: 0.05,
         });
         cfg.range_filter.q_accel = QAccel::Fixed(0.25);
-        cfg.range_filter.bias = RangeBias::Anchor;
-        cfg.lc_bilstm.preset = Preset(BiLstmPreset::Paper);
+        cfg.range_filter.bias = BiasMode::PerAnchor;
+        cfg.lc_bilstm.preset = BiLstmPreset::Paper;
         cfg.augment.generator = Augmentation::Generator(GeneratorKind::WganGp);
         cfg.learning.train_rides = Some(3);
         let text = cfg.to_toml();

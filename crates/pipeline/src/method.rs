@@ -151,7 +151,7 @@ impl MethodId {
         let suffix = match self {
             MethodId::UwbRobust => method_suffix(height, BiasMode::None),
             MethodId::RangeEkf | MethodId::RangeRts | MethodId::TcEskf | MethodId::TcRts => {
-                method_suffix(height, cfg.range_filter.bias.mode())
+                method_suffix(height, cfg.range_filter.bias)
             }
             _ => String::new(),
         };
@@ -273,7 +273,7 @@ mod tests {
             z_m: 1.0,
             sigma_m: 0.1,
         });
-        cfg.range_filter.bias = crate::config::RangeBias::Anchor;
+        cfg.range_filter.bias = BiasMode::PerAnchor;
         assert_eq!(MethodId::UwbRobust.output_name(&cfg), "uwb-robust+z");
         assert_eq!(
             MethodId::RangeRts.output_name(&cfg),
@@ -282,7 +282,7 @@ mod tests {
         assert_eq!(MethodId::TcEskf.output_name(&cfg), "tc-eskf+z+bias-anchor");
         assert_eq!(MethodId::LcAkf.output_name(&cfg), "lc-akf");
         assert_eq!(MethodId::AoiFusionNet.output_name(&cfg), "aoi-fusionnet");
-        cfg.range_filter.bias = crate::config::RangeBias::Common;
+        cfg.range_filter.bias = BiasMode::Common;
         assert_eq!(MethodId::RangeEkf.output_name(&cfg), "range-ekf+z+bias");
     }
 

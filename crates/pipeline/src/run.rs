@@ -166,7 +166,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     let mut estimates = classical.fit(&data)?.predict(&data)?;
     if !learned.is_empty() {
         let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
-        let preset = cfg.lc_bilstm.preset.0;
+        let preset = cfg.lc_bilstm.preset;
         let aoi = aoi_config(rec.anchors.len(), cfg);
         let augment = augment_settings(
             cfg.augment.generator,

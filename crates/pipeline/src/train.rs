@@ -78,7 +78,7 @@ pub fn train(
     }
     let (epochs, best_epoch, wall_s, best_val_endpoint_m) = match net {
         MethodId::LcBiLstm => {
-            let (mcfg, tcfg) = bilstm_settings(cfg.lc_bilstm.preset.0, &tcfg);
+            let (mcfg, tcfg) = bilstm_settings(cfg.lc_bilstm.preset, &tcfg);
             train_and_save(&data, mcfg, &tcfg, out)?
         }
         _ => train_and_save(&data, aoi_config(rec.anchors.len(), cfg), &tcfg, out)?,

@@ -1,6 +1,7 @@
 //! The pipeline as a library user calls it: a learned method end to end without the CLI, and
 //! the estimator interface of the classical methods.
 
+use aoifusion_estimate::range_filter::BiasMode;
 use aoifusion_eval::pipeline::{run_methods, Method};
 use aoifusion_pipeline::estimator::{Classical, Estimator, FitData, Predictor};
 use aoifusion_pipeline::learned::Labeled;
@@ -88,9 +89,9 @@ fn every_classical_estimate_is_named_as_the_registry_says() {
     let scenario = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
     let rec = aoifusion_sim::simulate(&scenario, 5).unwrap();
     for (height, bias) in [
-        (false, aoifusion_pipeline::config::RangeBias::None),
-        (true, aoifusion_pipeline::config::RangeBias::Common),
-        (true, aoifusion_pipeline::config::RangeBias::Anchor),
+        (false, BiasMode::None),
+        (true, BiasMode::Common),
+        (true, BiasMode::PerAnchor),
     ] {
         let mut config = RunConfig::default();
         if height {
