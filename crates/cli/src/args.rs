@@ -431,6 +431,15 @@ pub struct SettingsArgs {
     /// range-rts: smoother passes (each relinearizes about the previous smoothed trajectory).
     #[arg(long)]
     pub passes: Option<usize>,
+    /// tc-eskf/rts: heading hypotheses when the recording does not declare its heading
+    /// (evenly spaced; the one whose range innovations are most likely is kept).
+    #[arg(long)]
+    pub heading_hypotheses: Option<usize>,
+    /// tc-eskf/rts: use the recording's downward rangefinder (height.csv) as a height
+    /// measurement above the floor ([imu_filter] in --config sets its sigma and floor); the
+    /// methods are then named with `+rf`.
+    #[arg(long)]
+    pub rangefinder: bool,
     /// Learned methods: most training epochs (early stopping may end sooner; the cosine
     /// schedule ends here).
     #[arg(long)]
@@ -494,6 +503,10 @@ fn settings_defaults() -> Vec<(&'static str, String)> {
         ("q_accel", c.range_filter.q_accel.to_string()),
         ("sigma_range", c.ranges.sigma_m.to_string()),
         ("passes", c.range_filter.passes.to_string()),
+        (
+            "heading_hypotheses",
+            c.imu_filter.heading_hypotheses.to_string(),
+        ),
         ("epochs", c.learning.epochs.to_string()),
         ("stride", c.learning.stride.to_string()),
         ("context_steps", c.aoi_fusionnet.context_steps.to_string()),
@@ -563,6 +576,11 @@ impl SettingsArgs {
         set(&mut c.range_filter.q_accel, self.q_accel);
         set(&mut c.ranges.sigma_m, self.sigma_range);
         set(&mut c.range_filter.passes, self.passes);
+        set(
+            &mut c.imu_filter.heading_hypotheses,
+            self.heading_hypotheses,
+        );
+        c.imu_filter.rangefinder |= self.rangefinder;
         let l = &mut c.learning;
         set(&mut l.epochs, self.epochs);
         set(&mut l.stride, self.stride);

@@ -27,6 +27,12 @@ pub struct MethodInfo {
     /// started again from a fix.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reinitializations: Option<usize>,
+    /// How an IMU-driven filter used the rangefinder's readings (`+rf`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rangefinder: Option<RangeUse>,
+    /// Where an IMU-driven filter started and which of its start hypotheses won.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub start: Option<StartReport>,
     /// A learned method's training.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub training: Option<TrainingReport>,
@@ -40,6 +46,26 @@ impl MethodInfo {
     pub fn is_empty(&self) -> bool {
         *self == Self::default()
     }
+}
+
+/// The start an IMU-driven filter kept among its hypotheses of heading and position.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StartReport {
+    /// Hypotheses run (heading and, without a fix to start from, height).
+    pub hypotheses: usize,
+    /// True when the start position was a multilateration fix (else a prior from the
+    /// anchors' layout).
+    pub from_fix: bool,
+    /// Heading of the body x axis at the start, rad from east towards north.
+    pub yaw0_rad: f64,
+    /// Start position, local frame, m.
+    pub pos0_m: [f64; 3],
+    /// Robust negative log-likelihood of the range innovations of the kept start, and the
+    /// next best one's (none with one hypothesis).
+    pub neg_log_likelihood: f64,
+    /// See `neg_log_likelihood`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub runner_up_neg_log_likelihood: Option<f64>,
 }
 
 /// Range counts of a tightly coupled filter.

@@ -15,12 +15,13 @@
 
 use aoifusion_core::rotation::log_so3;
 use aoifusion_core::units::GRAVITY_MPS2;
-use aoifusion_core::{Mat3, MethodInfo, Sensors, Vec3};
+use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3};
 
-use crate::measurement::RangeModel;
+use crate::imu_start::{attitude_covariance, start_hypotheses, Start};
+use crate::measurement::{RangeModel, Rangefinder};
 use crate::multilateration::Fix;
 use crate::range_filter::{
     bias_estimates, lost_track_inflation, robust_range_update, scalar_update, tight_output,
@@ -64,6 +65,38 @@ pub struct EskfConfig {
     /// After this many consecutive rejected ranges, position and velocity uncertainty is
     /// inflated by (2 m)^2 and (1 m/s)^2 as extra process noise (lost-track recovery, default 8).
     pub reject_streak_reset: usize,
+    /// Heading hypotheses when the recording does not declare its heading (default 12, 30
+    /// degrees apart; 1: the strapdown heading alone). See [`crate::imu_start`].
+    pub heading_hypotheses: usize,
+    /// Initial sigmas when the recording starts in motion (no rest to calibrate from):
+    /// velocity m/s (default 2), attitude rad (default 0.05), accelerometer bias m/s^2
+    /// (default 0.3), gyro bias rad/s (default 0.02).
+    pub in_motion_sigmas: InitialSigmas,
+    /// Zero-velocity updates while the leading rest lasts, their sigma in m/s (default
+    /// 0.05; `None`: off).
+    pub rest_velocity_sigma_mps: Option<f64>,
+    /// The downward rangefinder's readings as height measurements (`None`: not used, the
+    /// default; the methods are then named with `+rf`).
+    pub rangefinder: Option<Rangefinder>,
+    /// `tc-rts`: most smoother passes (each later one relinearizes the ranges about the
+    /// previous smoothed trajectory; default 20, ending sooner once converged).
+    pub smoother_passes: usize,
+    /// `tc-rts`: how many of the best start hypotheses (by their forward pass) are smoothed
+    /// and scored again (default 4).
+    pub refined_starts: usize,
+}
+
+/// Initial standard deviations of the filter's error state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InitialSigmas {
+    /// Velocity, m/s.
+    pub v_mps: f64,
+    /// Attitude, rad.
+    pub theta_rad: f64,
+    /// Accelerometer bias, m/s^2.
+    pub ba_mps2: f64,
+    /// Gyro bias, rad/s.
+    pub bg_radps: f64,
 }
 
 impl Default for EskfConfig {
@@ -79,6 +112,17 @@ impl Default for EskfConfig {
             sigma_bg0: 0.002,
             ranges: RangeUpdateConfig::default(),
             reject_streak_reset: 8,
+            heading_hypotheses: 12,
+            in_motion_sigmas: InitialSigmas {
+                v_mps: 2.0,
+                theta_rad: 0.05,
+                ba_mps2: 0.3,
+                bg_radps: 0.02,
+            },
+            rest_velocity_sigma_mps: Some(0.05),
+            rangefinder: None,
+            smoother_passes: 20,
+            refined_starts: 4,
         }
     }
 }
@@ -191,7 +235,8 @@ fn continuous_noise(n: usize, cfg: &EskfConfig) -> DMatrix<f64> {
 
 /// Method name suffix for the options (as for the range-only filter).
 pub fn suffix(cfg: &EskfConfig) -> String {
-    cfg.ranges.suffix()
+    let rf = if cfg.rangefinder.is_some() { "+rf" } else { "" };
+    format!("{}{rf}", cfg.ranges.suffix())
 }
 
 /// Everything the forward pass produced.
@@ -201,6 +246,12 @@ struct Forward {
     counts: RangeCounts,
     /// Times the track was started again from a fix ([`RecentRanges::lost`]).
     reinitializations: usize,
+    /// The start kept ([`best_forward`]).
+    start: Option<StartReport>,
+    /// How the rangefinder's readings were used.
+    heights: RangeCounts,
+    /// The start this pass ran from.
+    start_kept: Option<Start>,
 }
 
 /// A track is taken as lost when more than a third of the ranges of the last
@@ -310,8 +361,10 @@ pub struct EskfInputs<'a> {
     pub nav: &'a [NavSample],
     /// Static calibration (initial biases).
     pub calibration: &'a ImuCalibration,
-    /// Position fixes; the filter starts at the first.
+    /// Position fixes; the filter starts at the first (else from the anchors' layout).
     pub fixes: &'a [Option<Fix>],
+    /// True when the recording declares its initial heading (no heading hypotheses).
+    pub heading_known: bool,
 }
 
 /// Initial velocity at IMU sample `i`: the gravity-compensated (and, where the pipeline
@@ -323,7 +376,32 @@ fn initial_velocity(nav: &[NavSample], i: usize) -> Vec3 {
         .sum()
 }
 
-fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError> {
+/// A smoothed trajectory that a later pass linearizes the ranges about: (time s, position,
+/// attitude) per smoother node, in time order.
+type Linearization = [(f64, Vec3, Rotation3<f64>)];
+
+/// The state `x` moved to the linearization point nearest in time to `t_s` (position and
+/// attitude; velocity and biases stay `x`'s).
+fn linearization_point(x: &NavState, lin: &Linearization, t_s: f64) -> Option<NavState> {
+    let j = lin.partition_point(|n| n.0 < t_s);
+    let nearest = [j.checked_sub(1), (j < lin.len()).then_some(j)]
+        .into_iter()
+        .flatten()
+        .min_by(|&a, &b| (lin[a].0 - t_s).abs().total_cmp(&(lin[b].0 - t_s).abs()))?;
+    let (_, p, rot) = lin[nearest];
+    Some(NavState {
+        p,
+        rot,
+        ..x.clone()
+    })
+}
+
+fn forward(
+    inp: &EskfInputs,
+    cfg: &EskfConfig,
+    start: &Start,
+    lin: Option<&Linearization>,
+) -> Result<Forward, EstimateError> {
     let (rec, grid) = (inp.rec, inp.grid);
     if rec.imu.is_empty() || inp.nav.len() != rec.imu.len() {
         return Err(EstimateError::MissingInput {
@@ -348,40 +426,58 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
         grid_node: vec![None; grid.len()],
         counts: RangeCounts::default(),
         reinitializations: 0,
+        start: None,
+        heights: RangeCounts::default(),
+        start_kept: Some(*start),
     };
     let mut recent = RecentRanges::default();
-    let Some(k0) = inp.fixes.iter().position(Option::is_some) else {
-        return Ok(fw);
-    };
-    let fix = inp.fixes[k0].expect("fix at k0");
+    let k0 = start.k0;
     let t0 = grid.t_s[k0];
     let mut i = rec
         .imu
         .partition_point(|s| s.t_s < t0)
         .min(rec.imu.len() - 1);
+    let from_rest = inp.calibration.from_rest();
+    let sig = if from_rest {
+        InitialSigmas {
+            v_mps: cfg.sigma_v0_mps,
+            theta_rad: cfg.sigma_theta0_rad,
+            ba_mps2: cfg.sigma_ba0,
+            bg_radps: cfg.sigma_bg0,
+        }
+    } else {
+        cfg.in_motion_sigmas
+    };
     let mut x = NavState {
-        p: fix.pos_m,
-        v: initial_velocity(inp.nav, i),
+        p: start.pos_m,
+        // in motion, the integration from the first sample has no known start velocity
+        v: if from_rest {
+            initial_velocity(inp.nav, i)
+        } else {
+            Vec3::zeros()
+        },
         rot: Rotation3::from_matrix_unchecked(inp.nav[i].rot_nb),
         ba: inp.calibration.accel_bias_b_mps2,
         bg: inp.calibration.gyro_bias_b_radps,
         br: DVector::zeros(nb),
     };
+    if start.yaw_offset_rad != 0.0 {
+        let yaw = Rotation3::from_axis_angle(&Vec3::z_axis(), start.yaw_offset_rad);
+        x.rot = yaw * x.rot;
+        x.v = yaw * x.v;
+    }
     let mut p = DMatrix::zeros(n, n);
-    let sig = [
-        (P, 0.0),
-        (V, cfg.sigma_v0_mps),
-        (TH, cfg.sigma_theta0_rad),
-        (BA, cfg.sigma_ba0),
-        (BG, cfg.sigma_bg0),
-    ];
-    for (b, s) in sig {
+    for (b, s) in [(V, sig.v_mps), (BA, sig.ba_mps2), (BG, sig.bg_radps)] {
         for j in 0..3 {
             p[(b + j, b + j)] = s * s;
         }
     }
-    p.view_mut((P, P), (3, 3))
-        .copy_from(&(fix.cov_m2 + Mat3::identity() * 0.25));
+    p.view_mut((P, P), (3, 3)).copy_from(&start.pos_cov_m2);
+    p.view_mut((TH, TH), (3, 3)).copy_from(&attitude_covariance(
+        x.rot.matrix(),
+        sig.theta_rad,
+        start.sigma_yaw_rad,
+    ));
     for j in CORE_DIM..n {
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
@@ -415,6 +511,7 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     // the nominal state propagated from the last node without updates (the RTS prediction)
     let mut x_pred: Option<NavState> = None;
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
+    let mut hi = rec.height.partition_point(|h| h.t_s <= rec.imu[i].t_s);
     let mut k = k0;
     push(
         &mut fw,
@@ -457,11 +554,25 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
                 .and_then(|id| rec.tags.iter().find(|t| t.id == id))
                 .map(|t| t.lever_arm_b_m)
                 .filter(|l| *l != Vec3::zeros());
-            let (h, predicted) =
-                range_prediction(&models[a], &x, lever, cfg.ranges.bias.index(a), n);
-            let nu = r.range_m - predicted;
+            let x_lin = lin.and_then(|l| linearization_point(&x, l, t));
+            let (h, nu) = match &x_lin {
+                // a later smoother pass: the range linearized about the previous pass'
+                // trajectory, nu = z - h(x_lin) - H (x [-] x_lin)
+                Some(xl) => {
+                    let (h, predicted) =
+                        range_prediction(&models[a], xl, lever, cfg.ranges.bias.index(a), n);
+                    let nu = r.range_m - predicted - h.dot(&x.boxminus(xl));
+                    (h, nu)
+                }
+                None => {
+                    let (h, predicted) =
+                        range_prediction(&models[a], &x, lever, cfg.ranges.bias.index(a), n);
+                    (h, r.range_m - predicted)
+                }
+            };
             let r0 = cfg.ranges.sigma_range_m.powi(2);
             let s = h.dot(&(&p * &h)) + r0;
+            fw.counts.neg_log_likelihood += cfg.ranges.robust.neg_log_likelihood(nu, s);
             // the error state also has position at 0..3 and velocity at 3..6, as the range-only
             // filter's state: a lost track inflates the same blocks
             let mut dx = DVector::zeros(n);
@@ -492,7 +603,51 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
                 }
             }
         }
+        while hi < rec.height.len() && rec.height[hi].t_s <= t {
+            let reading = rec.height[hi];
+            hi += 1;
+            if let Some(rf) = cfg
+                .rangefinder
+                .filter(|rf| reading.range_m > rf.min_range_m)
+            {
+                let mut h = DVector::zeros(n);
+                h[P + 2] = 1.0;
+                let nu = rf.height_m(reading.range_m, x.rot.matrix()) - x.p.z;
+                let r0 = rf.sigma_m * rf.sigma_m;
+                let s = p[(P + 2, P + 2)] + r0;
+                fw.counts.neg_log_likelihood += cfg.ranges.robust.neg_log_likelihood(nu, s);
+                let mut dx = DVector::zeros(n);
+                let decision = cfg.ranges.robust.decide(nu, s);
+                if robust_range_update(
+                    &mut fw.heights,
+                    decision,
+                    usize::MAX,
+                    &mut dx,
+                    &mut p,
+                    &mut q_acc,
+                    &h,
+                    nu,
+                    r0,
+                ) {
+                    x = x.boxplus(&dx);
+                    updated = true;
+                }
+            }
+        }
         let at_grid = t >= grid.t_s[k];
+        if at_grid && from_rest && t <= inp.calibration.rest_end_s {
+            if let Some(sigma) = cfg.rest_velocity_sigma_mps {
+                // still in the leading rest: the platform does not move
+                for axis in 0..3 {
+                    let mut h = DVector::zeros(n);
+                    h[V + axis] = 1.0;
+                    let mut dx = DVector::zeros(n);
+                    scalar_update(&mut dx, &mut p, &h, -x.v[axis], sigma * sigma);
+                    x = x.boxplus(&dx);
+                }
+                updated = true;
+            }
+        }
         if at_grid {
             if let Some(hp) = cfg.ranges.height_prior {
                 let mut h = DVector::zeros(n);
@@ -524,6 +679,157 @@ fn forward(inp: &EskfInputs, cfg: &EskfConfig) -> Result<Forward, EstimateError>
     Ok(fw)
 }
 
+/// `f` on every item, two at a time on their own threads (the same numbers in any order).
+fn in_pairs<I: Send, T: Send>(
+    items: Vec<I>,
+    f: impl Fn(I) -> Result<T, EstimateError> + Sync,
+) -> Result<Vec<T>, EstimateError> {
+    let mut out = Vec::with_capacity(items.len());
+    let mut items = items.into_iter().peekable();
+    while items.peek().is_some() {
+        let pair: Vec<I> = items.by_ref().take(2).collect();
+        let f = &f;
+        let done: Vec<Result<T, EstimateError>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = pair
+                .into_iter()
+                .map(|item| scope.spawn(move || f(item)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("a start hypothesis' pass panicked"))
+                .collect()
+        });
+        for r in done {
+            out.push(r?);
+        }
+    }
+    Ok(out)
+}
+
+/// Smoothed states, one per forward node.
+type Smoothed = Vec<(NavState, DMatrix<f64>)>;
+
+fn neg_log_likelihood(fw: &Forward) -> f64 {
+    fw.counts.neg_log_likelihood
+}
+
+/// The best start among [`start_hypotheses`] (lowest robust negative log-likelihood of the
+/// range innovations; ties keep the first) with its forward pass and, with `smooth`, its
+/// smoothed states: the [`EskfConfig::refined_starts`] best forward passes are each
+/// smoothed ([`smoothed_passes`]) and scored again by their last pass. An empty pass when
+/// there is nothing to start from.
+fn best_run(
+    inp: &EskfInputs,
+    cfg: &EskfConfig,
+    smooth: bool,
+) -> Result<(Forward, Smoothed), EstimateError> {
+    let starts = start_hypotheses(inp, cfg);
+    let mut runs: Vec<(Forward, Smoothed)> =
+        in_pairs(starts.iter().collect(), |st| forward(inp, cfg, st, None))?
+            .into_iter()
+            .map(|fw| (fw, Vec::new()))
+            .collect();
+    if runs.is_empty() {
+        let empty = Forward {
+            nodes: Vec::new(),
+            grid_node: vec![None; inp.grid.len()],
+            counts: RangeCounts::default(),
+            reinitializations: 0,
+            start: None,
+            heights: RangeCounts::default(),
+            start_kept: None,
+        };
+        return Ok((empty, Vec::new()));
+    }
+    let n = runs.len();
+    if smooth {
+        runs.sort_by(|a, b| neg_log_likelihood(&a.0).total_cmp(&neg_log_likelihood(&b.0)));
+        runs.truncate(cfg.refined_starts.max(1));
+        let forwards: Vec<Forward> = runs.into_iter().map(|r| r.0).collect();
+        runs = in_pairs(forwards, |fw| smoothed_passes(inp, cfg, fw))?;
+    } else {
+        for (fw, states) in &mut runs {
+            *states = fw
+                .nodes
+                .iter()
+                .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
+                .collect();
+        }
+    }
+    let best = (0..runs.len())
+        .min_by(|&a, &b| neg_log_likelihood(&runs[a].0).total_cmp(&neg_log_likelihood(&runs[b].0)))
+        .expect("at least one start");
+    let runner_up = (0..runs.len())
+        .filter(|&j| j != best)
+        .map(|j| neg_log_likelihood(&runs[j].0))
+        .min_by(f64::total_cmp);
+    let (mut fw, states) = runs.swap_remove(best);
+    let start = fw.start_kept.expect("a run has its start");
+    let rot0 = states.first().map(|(x, _)| *x.rot.matrix());
+    fw.start = Some(StartReport {
+        hypotheses: n,
+        from_fix: start.from_fix,
+        yaw0_rad: rot0.map_or(f64::NAN, |r| r[(1, 0)].atan2(r[(0, 0)])),
+        pos0_m: [start.pos_m.x, start.pos_m.y, start.pos_m.z],
+        neg_log_likelihood: neg_log_likelihood(&fw),
+        runner_up_neg_log_likelihood: runner_up,
+    });
+    Ok((fw, states))
+}
+
+/// Up to [`EskfConfig::smoother_passes`] smoother passes from the forward pass `fw`: each
+/// later one runs the filter again from the same start with the ranges linearized about the
+/// previous pass' smoothed trajectory (an iterated smoother: Gauss-Newton on the whole
+/// trajectory, with the robust weights and the gate decided again each pass). Stops when
+/// the trajectory moves less than a millimetre; keeps the pass whose ranges were most
+/// likely, since undamped steps may overshoot and oscillate.
+fn smoothed_passes(
+    inp: &EskfInputs,
+    cfg: &EskfConfig,
+    fw: Forward,
+) -> Result<(Forward, Smoothed), EstimateError> {
+    let states = rts_smooth(&fw.nodes);
+    let Some(start) = fw.start_kept else {
+        return Ok((fw, states));
+    };
+    let mut best: Option<(Forward, Smoothed)> = None;
+    let mut current = (fw, states);
+    for _ in 1..cfg.smoother_passes {
+        let lin: Vec<(f64, Vec3, Rotation3<f64>)> = current
+            .0
+            .nodes
+            .iter()
+            .zip(&current.1)
+            .map(|(node, (x, _))| (node.t_s, x.p, x.rot))
+            .collect();
+        let next = forward(inp, cfg, &start, Some(&lin))?;
+        let next_states = rts_smooth(&next.nodes);
+        let moved = grid_positions(&next, &next_states)
+            .zip(grid_positions(&current.0, &current.1))
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        let previous = std::mem::replace(&mut current, (next, next_states));
+        if best
+            .as_ref()
+            .is_none_or(|b| neg_log_likelihood(&previous.0) < neg_log_likelihood(&b.0))
+        {
+            best = Some(previous);
+        }
+        if moved < 1e-3 {
+            break;
+        }
+    }
+    Ok(match best {
+        Some(b) if neg_log_likelihood(&b.0) < neg_log_likelihood(&current.0) => b,
+        _ => current,
+    })
+}
+
+/// The positions of `states` at the grid steps of `fw` that have one.
+fn grid_positions<'a>(fw: &'a Forward, states: &'a Smoothed) -> impl Iterator<Item = Vec3> + 'a {
+    fw.grid_node.iter().flatten().map(|&i| states[i].0.p)
+}
+
 fn output(
     method: String,
     rec: Sensors<'_>,
@@ -553,6 +859,8 @@ fn output(
             final_accel_bias_b_mps2: Some([x.ba.x, x.ba.y, x.ba.z]),
             final_gyro_bias_b_radps: Some([x.bg.x, x.bg.y, x.bg.z]),
             reinitializations: Some(fw.reinitializations),
+            start: fw.start.clone(),
+            rangefinder: cfg.rangefinder.map(|_| fw.heights.range_use()),
             ..MethodInfo::default()
         });
     let mut out = tight_output(method, pos, cov, biases, &fw.counts, extra);
@@ -571,12 +879,7 @@ fn output(
 
 /// `tc-eskf`: the forward filter.
 pub fn tc_eskf(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
-    let fw = forward(inp, cfg)?;
-    let states: Vec<(NavState, DMatrix<f64>)> = fw
-        .nodes
-        .iter()
-        .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
-        .collect();
+    let (fw, states) = best_run(inp, cfg, false)?;
     Ok(output(
         format!("tc-eskf{}", suffix(cfg)),
         inp.rec,
@@ -589,8 +892,7 @@ pub fn tc_eskf(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, Estima
 
 /// `tc-rts`: the forward filter and the RTS smoother over it.
 pub fn tc_rts(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, EstimateError> {
-    let fw = forward(inp, cfg)?;
-    let states = rts_smooth(&fw.nodes);
+    let (fw, states) = best_run(inp, cfg, true)?;
     Ok(output(
         format!("tc-rts{}", suffix(cfg)),
         inp.rec,

@@ -6,6 +6,7 @@
 //! Every estimator returns an [`Estimate`]: one optional position per grid step.
 
 pub mod eskf;
+pub mod imu_start;
 pub mod lc_akf;
 pub mod measurement;
 pub mod multilateration;

@@ -2,7 +2,7 @@
 //! range to an anchor (with an optional range bias), the height prior, and the robust noise
 //! model (chi-square gate plus Huber weighting) that wraps a plain Gaussian one.
 
-use aoifusion_core::Vec3;
+use aoifusion_core::{Mat3, Vec3};
 use nalgebra::Rotation3;
 
 /// A range to a fixed anchor, h(p, b) = |p - a| + b, with Gaussian noise sigma.
@@ -56,6 +56,28 @@ pub struct HeightPrior {
     pub z0_m: f64,
     /// Its sigma, m.
     pub sigma_m: f64,
+}
+
+/// A downward rangefinder: its reading r (m, along the body's -z axis) measures the height
+/// above a floor at `floor_z_m`, z = floor + r cos(tilt), with the attitude taken as known
+/// (the Jacobian selects p_z); used through the same robust noise model as the ranges, so
+/// that an obstacle under the platform is down-weighted or gated.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rangefinder {
+    /// Floor height, local frame, m.
+    pub floor_z_m: f64,
+    /// Reading noise sigma, m.
+    pub sigma_m: f64,
+    /// Readings at or below this are the sensor's minimum and carry no height, m.
+    pub min_range_m: f64,
+}
+
+impl Rangefinder {
+    /// The height of the body origin that reading `range_m` gives at attitude `rot_nb`:
+    /// the floor plus the reading projected on the local vertical.
+    pub fn height_m(&self, range_m: f64, rot_nb: &Mat3) -> f64 {
+        self.floor_z_m + range_m * rot_nb[(2, 2)]
+    }
 }
 
 /// Outcome of the robust noise model for one innovation.

@@ -607,6 +607,15 @@ pub(crate) struct RangeCounts {
 }
 
 impl RangeCounts {
+    /// The counts as reported in `run.json`.
+    pub(crate) fn range_use(&self) -> RangeUse {
+        RangeUse {
+            ranges_used: self.used,
+            ranges_downweighted_huber: self.downweighted,
+            ranges_rejected_gate: self.rejected,
+        }
+    }
+
     /// Counts an accepted range (down-weighted when its variance was inflated).
     pub(crate) fn accept(&mut self, variance_scale: f64) {
         if variance_scale > 1.0 {
@@ -688,11 +697,7 @@ pub(crate) fn tight_output(
 ) -> TightOutput {
     let covered = pos.iter().map(Option::is_some).collect();
     let info = MethodInfo {
-        ranges: Some(RangeUse {
-            ranges_used: counts.used,
-            ranges_downweighted_huber: counts.downweighted,
-            ranges_rejected_gate: counts.rejected,
-        }),
+        ranges: Some(counts.range_use()),
         range_biases: biases
             .iter()
             .map(|b| RangeBiasReport {

@@ -16,7 +16,8 @@ use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
 use aoifusion_estimate::{Estimate, EstimateError};
 use aoifusion_preprocess::bias::{optimize_accel_bias_displacement, AccelBiasFit};
 use aoifusion_preprocess::imu::{
-    calibrate, strapdown, yaw_alignment_rad, ImuCalibration, NavSample, RestDetector,
+    calibrate_at_rest_or_in_motion, noise_densities_in_motion, strapdown, yaw_alignment_rad,
+    ImuCalibration, NavSample, RestDetector,
 };
 use aoifusion_preprocess::{GridConfig, PreprocessError, SequenceSplit, SplitFractions, TimeGrid};
 
@@ -135,6 +136,12 @@ pub struct ImuPreprocessing {
     pub bias: Option<AccelBiasFit>,
     /// Why the bias optimization was skipped, if it was.
     pub bias_skipped: Option<String>,
+    /// The IMU's white-noise densities as it ran (accelerometer (m/s^2)/sqrt(Hz), gyro
+    /// (rad/s)/sqrt(Hz)), vibration included: the IMU-driven filters use at least these.
+    pub noise_in_motion: Option<(f64, f64)>,
+    /// True when the calibration came from a rest at the start (else the recording starts in
+    /// motion and the filters estimate the biases from zero).
+    pub calibrated_at_rest: bool,
 }
 
 /// A recording prepared for the estimators (its reference is not part of it: see
@@ -226,7 +233,7 @@ fn imu_navigation(
         Some(y) => (y, true),
         None => (estimate_yaw(rec, &fixes, cfg)?, false),
     };
-    let cal = calibrate(rec.imu, yaw0, &cfg.rest)?;
+    let cal = calibrate_at_rest_or_in_motion(rec.imu, yaw0, &cfg.rest)?;
     let mut nav = strapdown(rec.imu, &cal);
     let (bias, bias_skipped) = match fit_bias(rec, &nav, &cal, &fixes, cfg) {
         Ok(fit) => (Some(fit), None),
@@ -245,6 +252,8 @@ fn imu_navigation(
             yaw0_declared: declared,
             bias,
             bias_skipped,
+            noise_in_motion: noise_densities_in_motion(rec.imu),
+            calibrated_at_rest: cal.from_rest(),
         },
     ))
 }
@@ -256,7 +265,7 @@ fn estimate_yaw(
     fixes: &[(f64, Vec3)],
     cfg: &PipelineConfig,
 ) -> Result<f64, PipelineError> {
-    let cal = calibrate(rec.imu, 0.0, &cfg.rest)?;
+    let cal = calibrate_at_rest_or_in_motion(rec.imu, 0.0, &cfg.rest)?;
     let nav = strapdown(rec.imu, &cal);
     let Some(&(t_first, p_first)) = fixes.first() else {
         return Ok(0.0);
@@ -364,16 +373,29 @@ pub fn run_methods<'a>(
                     nav: &prep.nav,
                     calibration: &calibration,
                     fixes: &robust().fixes,
+                    heading_known: prep.imu.as_ref().is_some_and(|i| i.yaw0_declared),
                 };
+                let eskf = with_noise_in_motion(&cfg.eskf, prep.imu.as_ref());
                 let out = if *m == Method::TcEskf {
-                    tc_eskf(&inputs, &cfg.eskf)?
+                    tc_eskf(&inputs, &eskf)?
                 } else {
-                    tc_rts(&inputs, &cfg.eskf)?
+                    tc_rts(&inputs, &eskf)?
                 };
                 Ok(out.estimate)
             }
         })
         .collect()
+}
+
+/// The IMU filter's settings with its white-noise densities raised to what the IMU read as
+/// it ran, where that is more (a calibration at rest misses the vibration of a flight).
+fn with_noise_in_motion(cfg: &EskfConfig, imu: Option<&ImuPreprocessing>) -> EskfConfig {
+    let mut out = *cfg;
+    if let Some((acc, gyro)) = imu.and_then(|i| i.noise_in_motion) {
+        out.accel_noise_density = out.accel_noise_density.max(acc);
+        out.gyro_noise_density = out.gyro_noise_density.max(gyro);
+    }
+    out
 }
 
 /// Rows and per-step errors of every estimate: both protocols on the test segment and, for

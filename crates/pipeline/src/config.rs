@@ -31,6 +31,8 @@ pub struct RunConfig {
     pub uwb_robust: RobustSettings,
     /// `range-ekf`, `range-rts` (and the range-bias states of `tc-eskf`, `tc-rts`).
     pub range_filter: RangeFilterSettings,
+    /// `tc-eskf`, `tc-rts`: the start and the rangefinder.
+    pub imu_filter: ImuFilterSettings,
     /// The learned methods' data and schedule.
     pub learning: LearningSettings,
     /// AoI-FusionNet (and its DGAN variant).
@@ -150,6 +152,40 @@ impl Default for RangeFilterSettings {
             bias: BiasMode::None,
             q_accel: QAccel::Auto,
             passes: 1,
+        }
+    }
+}
+
+/// `[imu_filter]`: the IMU-driven filters' start and their use of a downward rangefinder.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImuFilterSettings {
+    /// Heading hypotheses when the recording does not declare its heading (1: the heading
+    /// aligned with the UWB fixes alone).
+    pub heading_hypotheses: usize,
+    /// Use the recording's rangefinder (`height.csv`) as a height measurement; the methods
+    /// are then named with `+rf`.
+    pub rangefinder: bool,
+    /// Rangefinder reading sigma, m.
+    pub rangefinder_sigma_m: f64,
+    /// Floor height under the rangefinder, local frame, m.
+    pub floor_z_m: f64,
+    /// Readings at or below this are the sensor's minimum and are not used, m.
+    pub rangefinder_min_m: f64,
+    /// `tc-rts`: most smoother passes (each later one relinearizes the ranges about the
+    /// previous smoothed trajectory; fewer once it has converged).
+    pub smoother_passes: usize,
+}
+
+impl Default for ImuFilterSettings {
+    fn default() -> Self {
+        Self {
+            heading_hypotheses: 12,
+            rangefinder: false,
+            rangefinder_sigma_m: 0.1,
+            floor_z_m: 0.0,
+            rangefinder_min_m: 0.0,
+            smoother_passes: 20,
         }
     }
 }
@@ -320,6 +356,16 @@ impl RunConfig {
         if self.range_filter.passes == 0 {
             bail!("range_filter.passes (--passes) must be at least 1");
         }
+        let f = &self.imu_filter;
+        if f.heading_hypotheses == 0 || f.smoother_passes == 0 {
+            bail!("imu_filter.heading_hypotheses (--heading-hypotheses) and imu_filter.smoother_passes must be at least 1");
+        }
+        if !positive(f.rangefinder_sigma_m)
+            || !f.floor_z_m.is_finite()
+            || !f.rangefinder_min_m.is_finite()
+        {
+            bail!("imu_filter.rangefinder_sigma_m must be positive, floor_z_m and rangefinder_min_m finite");
+        }
         let l = &self.learning;
         if l.epochs == 0 || l.stride == 0 || l.batch == 0 {
             bail!("learning.epochs, learning.stride and learning.batch (--epochs, --stride, --batch) must be at least 1");
@@ -382,6 +428,16 @@ impl RunConfig {
         cfg.range.ranges.sigma_range_m = self.ranges.sigma_m;
         cfg.eskf.ranges.sigma_range_m = self.ranges.sigma_m;
         cfg.range.smoother_passes = self.range_filter.passes;
+        cfg.eskf.heading_hypotheses = self.imu_filter.heading_hypotheses;
+        cfg.eskf.smoother_passes = self.imu_filter.smoother_passes;
+        cfg.eskf.rangefinder =
+            self.imu_filter
+                .rangefinder
+                .then_some(aoifusion_estimate::measurement::Rangefinder {
+                    floor_z_m: self.imu_filter.floor_z_m,
+                    sigma_m: self.imu_filter.rangefinder_sigma_m,
+                    min_range_m: self.imu_filter.rangefinder_min_m,
+                });
         // a calibrated IMU's noise replaces the IMU filter's defaults
         if let Some(n) = rec.and_then(|r| r.meta.imu_noise) {
             cfg.eskf.accel_noise_density = n.accel_noise_density;

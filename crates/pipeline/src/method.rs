@@ -145,13 +145,20 @@ impl MethodId {
     }
 
     /// The name of its outputs under `cfg`: the method name with the option suffixes
-    /// (`+z` for a height prior, `+bias` / `+bias-anchor` for estimated range biases).
+    /// (`+z` for a height prior, `+bias` / `+bias-anchor` for estimated range biases, `+rf`
+    /// for the rangefinder).
     pub fn output_name(self, cfg: &RunConfig) -> String {
         let height = cfg.ranges.height_prior.is_some();
         let suffix = match self {
             MethodId::UwbRobust => method_suffix(height, BiasMode::None),
-            MethodId::RangeEkf | MethodId::RangeRts | MethodId::TcEskf | MethodId::TcRts => {
-                method_suffix(height, cfg.range_filter.bias)
+            MethodId::RangeEkf | MethodId::RangeRts => method_suffix(height, cfg.range_filter.bias),
+            MethodId::TcEskf | MethodId::TcRts => {
+                let rf = if cfg.imu_filter.rangefinder {
+                    "+rf"
+                } else {
+                    ""
+                };
+                format!("{}{rf}", method_suffix(height, cfg.range_filter.bias))
             }
             _ => String::new(),
         };

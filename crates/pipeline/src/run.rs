@@ -96,6 +96,11 @@ struct ImuReport {
     bias_a0_mps2: Option<[f64; 3]>,
     bias_a1_mps3: Option<[f64; 3]>,
     bias_skipped: Option<String>,
+    calibrated_at_rest: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    accel_noise_in_motion: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    gyro_noise_in_motion: Option<f64>,
 }
 
 fn stage(n: usize, total: usize, what: &str, start: &Instant) {
@@ -421,6 +426,9 @@ fn provenance(
         bias_a0_mps2: i.bias.map(|b| v3(b.a0_mps2)),
         bias_a1_mps3: i.bias.map(|b| v3(b.a1_mps3)),
         bias_skipped: i.bias_skipped.clone(),
+        calibrated_at_rest: i.calibrated_at_rest,
+        accel_noise_in_motion: i.noise_in_motion.map(|n| n.0),
+        gyro_noise_in_motion: i.noise_in_motion.map(|n| n.1),
     });
     let s = &prep.split;
     Provenance {

@@ -129,9 +129,7 @@ pub fn calibrate(
     }
     let f_mean = imu[..n].iter().map(|s| s.accel_b_mps2).sum::<Vec3>() / n as f64;
     let w_mean = imu[..n].iter().map(|s| s.gyro_b_radps).sum::<Vec3>() / n as f64;
-    let roll = f_mean.y.atan2(f_mean.z);
-    let pitch = (-f_mean.x).atan2((f_mean.y * f_mean.y + f_mean.z * f_mean.z).sqrt());
-    let rot_nb0 = Rotation3::from_euler_angles(roll, pitch, yaw0_rad).into_inner();
+    let rot_nb0 = levelled_attitude(&f_mean, yaw0_rad);
     let accel_bias_b_mps2 = f_mean - f_mean.normalize() * GRAVITY_MPS2;
     Ok(ImuCalibration {
         gyro_bias_b_radps: w_mean,
@@ -141,6 +139,96 @@ pub fn calibrate(
         rest_end_s: imu[n - 1].t_s,
     })
 }
+
+/// How long the in-motion calibration averages the specific force for roll and pitch, s.
+pub const IN_MOTION_LEVELLING_S: f64 = 1.0;
+
+/// Calibration of an IMU whose recording starts in motion: the leading rest of
+/// [`calibrate`] when there is one, else roll and pitch from the mean specific force over the
+/// first [`IN_MOTION_LEVELLING_S`] (the platform's own accelerations average out far better
+/// than they vanish) and zero biases, left to the filter to estimate (`rest_samples` 0).
+pub fn calibrate_at_rest_or_in_motion(
+    imu: &[ImuSample],
+    yaw0_rad: f64,
+    rest: &RestDetector,
+) -> Result<ImuCalibration, PreprocessError> {
+    match calibrate(imu, yaw0_rad, rest) {
+        Err(PreprocessError::NoRest { .. }) => {}
+        done => return done,
+    }
+    let t0 = imu[0].t_s;
+    let n = imu
+        .partition_point(|s| s.t_s - t0 < IN_MOTION_LEVELLING_S)
+        .max(1);
+    let f_mean = imu[..n].iter().map(|s| s.accel_b_mps2).sum::<Vec3>() / n as f64;
+    Ok(ImuCalibration {
+        gyro_bias_b_radps: Vec3::zeros(),
+        accel_bias_b_mps2: Vec3::zeros(),
+        rot_nb0: levelled_attitude(&f_mean, yaw0_rad),
+        rest_samples: 0,
+        rest_end_s: t0,
+    })
+}
+
+/// Body-to-local rotation with roll and pitch that align the specific force `f_b` with the
+/// local vertical, and yaw `yaw_rad`.
+fn levelled_attitude(f_b: &Vec3, yaw_rad: f64) -> Mat3 {
+    let roll = f_b.y.atan2(f_b.z);
+    let pitch = (-f_b.x).atan2((f_b.y * f_b.y + f_b.z * f_b.z).sqrt());
+    Rotation3::from_euler_angles(roll, pitch, yaw_rad).into_inner()
+}
+
+impl ImuCalibration {
+    /// True when the biases came from a rest (else the filter has to estimate them).
+    pub fn from_rest(&self) -> bool {
+        self.rest_samples > 0
+    }
+}
+
+/// White-noise densities of an IMU as it runs, vibration included: per 1 s window, the
+/// RMS over the axes of each sample's deviation from the centred mean of its
+/// [`NOISE_SMOOTHING_SAMPLES`] neighbours (which keeps the platform's own motion out), times
+/// sqrt(dt); the median over the windows, so that a rest or a manoeuvre does not decide it.
+/// A calibration at rest (motors off) sees a fraction of what the IMU reads in flight.
+/// Returns (accelerometer (m/s^2)/sqrt(Hz), gyro (rad/s)/sqrt(Hz)); `None` with less than
+/// one window of samples.
+pub fn noise_densities_in_motion(imu: &[ImuSample]) -> Option<(f64, f64)> {
+    let m = NOISE_SMOOTHING_SAMPLES;
+    if imu.len() < 2 * m + 2 {
+        return None;
+    }
+    let dt = (imu[imu.len() - 1].t_s - imu[0].t_s) / (imu.len() - 1) as f64;
+    let per_window = ((1.0 / dt).round() as usize).max(2 * m + 2);
+    let mut acc = Vec::new();
+    let mut gyro = Vec::new();
+    for w in imu.chunks_exact(per_window) {
+        let (mut sa, mut sg, mut n) = (0.0, 0.0, 0usize);
+        for i in m..w.len() - m {
+            let around = &w[i - m..=i + m];
+            let k = around.len() as f64;
+            let mean_a = around.iter().map(|s| s.accel_b_mps2).sum::<Vec3>() / k;
+            let mean_g = around.iter().map(|s| s.gyro_b_radps).sum::<Vec3>() / k;
+            sa += (w[i].accel_b_mps2 - mean_a).norm_squared() / 3.0;
+            sg += (w[i].gyro_b_radps - mean_g).norm_squared() / 3.0;
+            n += 1;
+        }
+        // the deviation from a mean of k samples that include it has variance (1 - 1/k) s^2
+        let keep = 1.0 - 1.0 / (2 * m + 1) as f64;
+        acc.push((sa / n as f64 / keep * dt).sqrt());
+        gyro.push((sg / n as f64 / keep * dt).sqrt());
+    }
+    if acc.is_empty() {
+        return None;
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    Some((median(&mut acc), median(&mut gyro)))
+}
+
+/// Neighbours on each side of the mean that [`noise_densities_in_motion`] removes.
+pub const NOISE_SMOOTHING_SAMPLES: usize = 5;
 
 /// One strapdown output sample.
 #[derive(Debug, Clone, Copy, PartialEq)]

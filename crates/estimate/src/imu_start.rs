@@ -1,0 +1,125 @@
+//! Where the IMU-driven filters start, assuming nothing about the platform: hypotheses of
+//! heading (and, with no multilateration fix to start from, of height), each run through the
+//! whole forward filter and scored by the robust negative log-likelihood of its range
+//! innovations; the best one is kept. Roll and pitch come from gravity; the heading of a
+//! platform that moves a few metres is not observable from its fixes before the IMU drifts,
+//! but a wrong heading makes every later range disagree with the IMU's motion, which the score
+//! sees. No reference is used.
+
+use std::f64::consts::PI;
+
+use aoifusion_core::{Mat3, Vec3};
+use aoifusion_preprocess::TimeGrid;
+
+use crate::eskf::{EskfConfig, EskfInputs};
+
+/// One start of the filter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Start {
+    /// Grid step of the first output.
+    pub k0: usize,
+    /// Start position, local frame, m.
+    pub pos_m: Vec3,
+    /// Its covariance, m^2.
+    pub pos_cov_m2: Mat3,
+    /// Heading added to the strapdown attitude, about the local vertical, rad.
+    pub yaw_offset_rad: f64,
+    /// Standard deviation of the heading, rad (`None`: the configured attitude sigma, as on
+    /// the other axes: the heading is taken as known).
+    pub sigma_yaw_rad: Option<f64>,
+    /// True when `pos_m` is a multilateration fix.
+    pub from_fix: bool,
+}
+
+/// The start hypotheses of `inp`: the first fix (or, without one, a prior from the anchors'
+/// layout at the first grid step of the IMU, once below and once above the anchors, since
+/// anchors at similar heights leave a mirror solution), each with
+/// [`EskfConfig::heading_hypotheses`] headings evenly spaced around the strapdown heading
+/// unless the recording declares it. Empty when neither a fix nor anchors exist.
+pub fn start_hypotheses(inp: &EskfInputs, cfg: &EskfConfig) -> Vec<Start> {
+    let positions = start_positions(inp);
+    let n_yaw = if inp.heading_known {
+        1
+    } else {
+        cfg.heading_hypotheses.max(1)
+    };
+    let sigma_yaw = (n_yaw > 1).then(|| PI / n_yaw as f64);
+    positions
+        .iter()
+        .flat_map(|s| {
+            (0..n_yaw).map(move |j| Start {
+                yaw_offset_rad: 2.0 * PI * j as f64 / n_yaw as f64,
+                sigma_yaw_rad: sigma_yaw,
+                ..*s
+            })
+        })
+        .collect()
+}
+
+fn start_positions(inp: &EskfInputs) -> Vec<Start> {
+    if let Some(k0) = inp.fixes.iter().position(Option::is_some) {
+        let fix = inp.fixes[k0].expect("a fix at k0");
+        return vec![Start {
+            k0,
+            pos_m: fix.pos_m,
+            pos_cov_m2: fix.cov_m2 + Mat3::identity() * 0.25,
+            yaw_offset_rad: 0.0,
+            sigma_yaw_rad: None,
+            from_fix: true,
+        }];
+    }
+    let (Some(first), false) = (inp.rec.imu.first(), inp.rec.anchors.is_empty()) else {
+        return Vec::new();
+    };
+    let k0 = first_step_at_or_after(inp.grid, first.t_s);
+    if k0 >= inp.grid.len() {
+        return Vec::new();
+    }
+    let (centre, radius) = anchor_layout(inp);
+    let dz = (radius / 2.0).max(1.0);
+    let cov = Mat3::from_diagonal(&Vec3::new(radius * radius, radius * radius, dz * dz / 4.0));
+    [-dz, dz]
+        .iter()
+        .map(|&d| Start {
+            k0,
+            pos_m: centre + Vec3::new(0.0, 0.0, d),
+            pos_cov_m2: cov,
+            yaw_offset_rad: 0.0,
+            sigma_yaw_rad: None,
+            from_fix: false,
+        })
+        .collect()
+}
+
+fn first_step_at_or_after(grid: &TimeGrid, t_s: f64) -> usize {
+    grid.t_s.partition_point(|&t| t < t_s)
+}
+
+/// The anchors' centroid and their RMS horizontal distance from it (at least 1 m), m.
+fn anchor_layout(inp: &EskfInputs) -> (Vec3, f64) {
+    let anchors = inp.rec.anchors;
+    let n = anchors.len() as f64;
+    let centre = anchors.iter().map(|a| a.pos_m).sum::<Vec3>() / n;
+    let ms = anchors
+        .iter()
+        .map(|a| (a.pos_m - centre).xy().norm_squared())
+        .sum::<f64>()
+        / n;
+    (centre, ms.sqrt().max(1.0))
+}
+
+/// The initial attitude covariance of the error state (body-frame rotation error) for
+/// attitude `rot_nb`: `sigma_rad` on every axis, or `sigma_yaw_rad` about the local vertical.
+pub(crate) fn attitude_covariance(
+    rot_nb: &Mat3,
+    sigma_rad: f64,
+    sigma_yaw_rad: Option<f64>,
+) -> Mat3 {
+    let mut cov = Mat3::identity() * sigma_rad * sigma_rad;
+    if let Some(sy) = sigma_yaw_rad {
+        // the local vertical in the body frame
+        let u = rot_nb.transpose() * Vec3::z();
+        cov += u * u.transpose() * (sy * sy - sigma_rad * sigma_rad);
+    }
+    cov
+}
