@@ -118,7 +118,11 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         } => emit!("{}", Scenario::builtin_toml(&name)?),
         Command::Scenario {
             action: ScenarioAction::List,
-        } => emitln!("nordkette  the AvaRange cable-car experiment (default)"),
+        } => {
+            for (name, summary, _) in aoifusion_sim::scenario::BUILTIN {
+                emitln!("{name:<16} {summary}");
+            }
+        }
         Command::Config {
             action: ConfigAction::Show { settings },
         } => emit!("{}", settings.resolve()?.to_documented_toml()),

@@ -8,10 +8,11 @@
 
 use std::f64::consts::PI;
 
-use aoifusion_core::{Mat3, Vec3};
+use aoifusion_core::{Anchor, Mat3, Sensors, Vec3};
 use aoifusion_preprocess::TimeGrid;
 
 use crate::eskf::{EskfConfig, EskfInputs};
+use crate::multilateration::Fix;
 
 /// One start of the filter.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -68,14 +69,22 @@ fn start_positions(inp: &EskfInputs) -> Vec<Start> {
             from_fix: true,
         }];
     }
-    let (Some(first), false) = (inp.rec.imu.first(), inp.rec.anchors.is_empty()) else {
-        return Vec::new();
-    };
-    let k0 = first_step_at_or_after(inp.grid, first.t_s);
-    if k0 >= inp.grid.len() {
+    match inp.rec.imu.first() {
+        Some(first) => layout_starts(inp.rec, inp.grid, first.t_s),
+        None => Vec::new(),
+    }
+}
+
+/// Starts from the anchors' layout at the first grid step at or after `t_s`: the anchors'
+/// centroid, once below and once above them by half their horizontal spread (at least 1 m),
+/// with that spread as the horizontal sigma and a quarter of the offset as the vertical one.
+/// Empty without anchors or grid steps after `t_s`.
+pub fn layout_starts(rec: Sensors<'_>, grid: &TimeGrid, t_s: f64) -> Vec<Start> {
+    let k0 = first_step_at_or_after(grid, t_s);
+    if rec.anchors.is_empty() || k0 >= grid.len() {
         return Vec::new();
     }
-    let (centre, radius) = anchor_layout(inp);
+    let (centre, radius) = anchor_layout(rec.anchors);
     let dz = (radius / 2.0).max(1.0);
     let cov = Mat3::from_diagonal(&Vec3::new(radius * radius, radius * radius, dz * dz / 4.0));
     [-dz, dz]
@@ -91,13 +100,36 @@ fn start_positions(inp: &EskfInputs) -> Vec<Start> {
         .collect()
 }
 
+/// For the range-only filters of a recording with no multilateration fix: one fix list per
+/// [`layout_starts`] hypothesis (from the first range), holding a single pseudo-fix, the
+/// layout prior, where the filters start.
+pub fn layout_start_fixes(rec: Sensors<'_>, grid: &TimeGrid) -> Vec<Vec<Option<Fix>>> {
+    let Some(first) = rec.uwb.first() else {
+        return Vec::new();
+    };
+    layout_starts(rec, grid, first.t_s)
+        .iter()
+        .map(|st| {
+            let mut fixes = vec![None; grid.len()];
+            fixes[st.k0] = Some(Fix {
+                pos_m: st.pos_m,
+                cov_m2: st.pos_cov_m2,
+                gdop: f64::NAN,
+                rms_residual_m: f64::NAN,
+                n_anchors: 0,
+                iterations: 0,
+            });
+            fixes
+        })
+        .collect()
+}
+
 fn first_step_at_or_after(grid: &TimeGrid, t_s: f64) -> usize {
     grid.t_s.partition_point(|&t| t < t_s)
 }
 
 /// The anchors' centroid and their RMS horizontal distance from it (at least 1 m), m.
-fn anchor_layout(inp: &EskfInputs) -> (Vec3, f64) {
-    let anchors = inp.rec.anchors;
+fn anchor_layout(anchors: &[Anchor]) -> (Vec3, f64) {
     let n = anchors.len() as f64;
     let centre = anchors.iter().map(|a| a.pos_m).sum::<Vec3>() / n;
     let ms = anchors

@@ -150,6 +150,22 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_tilted_rangefinder_reads_the_height_along_its_axis() {
+        // 30 degrees of roll: a reading of 2 m is 2 cos 30 above the floor
+        let rf = Rangefinder {
+            floor_z_m: -0.1,
+            sigma_m: 0.05,
+            min_range_m: 0.2,
+        };
+        let rot = Rotation3::from_euler_angles(30f64.to_radians(), 0.0, 1.0).into_inner();
+        let h = rf.height_m(2.0, &rot);
+        assert!(
+            (h - (-0.1 + 2.0 * 30f64.to_radians().cos())).abs() < 1e-12,
+            "{h}"
+        );
+    }
+
+    #[test]
     fn range_jacobian_matches_a_numerical_derivative() {
         let m = RangeModel {
             anchor_m: Vec3::new(1.0, -2.0, 0.5),

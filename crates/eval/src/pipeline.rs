@@ -6,6 +6,7 @@ use std::str::FromStr;
 
 use aoifusion_core::{Sensors, Vec3};
 use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
+use aoifusion_estimate::imu_start::layout_start_fixes;
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::MultilaterationConfig;
 use aoifusion_estimate::range_filter::{
@@ -338,10 +339,10 @@ pub fn run_methods<'a>(
     // coupled filters
     let robust = std::cell::OnceCell::new();
     let robust = || robust.get_or_init(|| uwb_robust(&prep.grid, &cfg.robust));
-    // the range-only filter and smoother share one choice of process noise
+    // the range-only filter and smoother share one start and one choice of process noise
     let range = std::cell::OnceCell::new();
-    let range =
-        || range.get_or_init(|| resolve_q_accel(rec, &prep.grid, &robust().fixes, &cfg.range));
+    let range = || range.get_or_init(|| range_only_start(rec, &prep.grid, &robust().fixes, cfg));
+    let range_fixes = || range().0.as_deref().unwrap_or(&robust().fixes);
     methods
         .iter()
         .map(|m| match m {
@@ -355,10 +356,10 @@ pub fn run_methods<'a>(
             Method::UwbRobust => Ok(robust().estimate.clone()),
             Method::LcAkf => Ok(lc_akf(&prep.grid, &prep.uwb.fixes, &cfg.lc_akf)?),
             Method::RangeEkf => {
-                Ok(range_ekf_resolved(rec, &prep.grid, &robust().fixes, range()).estimate)
+                Ok(range_ekf_resolved(rec, &prep.grid, range_fixes(), &range().1).estimate)
             }
             Method::RangeRts => {
-                Ok(range_rts_resolved(rec, &prep.grid, &robust().fixes, range()).estimate)
+                Ok(range_rts_resolved(rec, &prep.grid, range_fixes(), &range().1).estimate)
             }
             Method::TcEskf | Method::TcRts => {
                 let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(
@@ -385,6 +386,40 @@ pub fn run_methods<'a>(
             }
         })
         .collect()
+}
+
+/// Where the range-only filters start and their process noise: at the first robust fix, or
+/// without one (sparse ranging), from the anchors' layout below or above the anchors,
+/// whichever makes the ranges more likely (the first when the process noise is fixed); the
+/// fix list is returned only in that case.
+fn range_only_start(
+    rec: Sensors<'_>,
+    grid: &TimeGrid,
+    fixes: &[Option<aoifusion_estimate::multilateration::Fix>],
+    cfg: &PipelineConfig,
+) -> (
+    Option<Vec<Option<aoifusion_estimate::multilateration::Fix>>>,
+    aoifusion_estimate::range_filter::ResolvedRangeFilter,
+) {
+    if fixes.iter().any(Option::is_some) {
+        return (None, resolve_q_accel(rec, grid, fixes, &cfg.range));
+    }
+    let best_score = |r: &aoifusion_estimate::range_filter::ResolvedRangeFilter| {
+        r.q_accel
+            .candidates
+            .iter()
+            .map(|c| c.1)
+            .filter(|v| v.is_finite())
+            .fold(f64::INFINITY, f64::min)
+    };
+    layout_start_fixes(rec, grid)
+        .into_iter()
+        .map(|f| {
+            let resolved = resolve_q_accel(rec, grid, &f, &cfg.range);
+            (Some(f), resolved)
+        })
+        .min_by(|a, b| best_score(&a.1).total_cmp(&best_score(&b.1)))
+        .unwrap_or_else(|| (None, resolve_q_accel(rec, grid, fixes, &cfg.range)))
 }
 
 /// The IMU filter's settings with its white-noise densities raised to what the IMU read as

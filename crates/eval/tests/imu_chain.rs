@@ -4,14 +4,14 @@
 use aoifusion_core::Vec3;
 use aoifusion_eval::pipeline::{prepare, PipelineConfig};
 use aoifusion_preprocess::imu::{calibrate, strapdown, RestDetector};
-use aoifusion_sim::path::CableCarPath;
+use aoifusion_sim::path::{CableCarPath, Trajectory};
 use aoifusion_sim::{simulate, Scenario};
 
 #[test]
 fn strapdown_tracks_the_truth_over_twenty_seconds_of_motion() {
     let s = Scenario::builtin("nordkette").unwrap();
     let rec = simulate(&s, 11).unwrap();
-    let path = CableCarPath::new(&s.path);
+    let path = CableCarPath::new(s.path.as_ref().unwrap());
     let cal = calibrate(
         &rec.imu,
         rec.meta.imu_yaw0_rad.unwrap(),
@@ -19,12 +19,12 @@ fn strapdown_tracks_the_truth_over_twenty_seconds_of_motion() {
     )
     .unwrap();
     assert!(
-        (cal.rest_end_s - s.path.rest_start_s).abs() < 1.0,
+        (cal.rest_end_s - s.path.as_ref().unwrap().rest_start_s).abs() < 1.0,
         "rest ends at {}",
         cal.rest_end_s
     );
     let nav = strapdown(&rec.imu, &cal);
-    let t_end = s.path.rest_start_s + 20.0;
+    let t_end = s.path.as_ref().unwrap().rest_start_s + 20.0;
     let k = nav.iter().position(|n| n.t_s >= t_end).unwrap();
     let est = nav[k].pos_n_m;
     let truth = path.position(nav[k].t_s) - path.position(0.0);
@@ -41,7 +41,7 @@ fn strapdown_tracks_the_truth_over_twenty_seconds_of_motion() {
 fn grid_accelerations_follow_the_truth() {
     let s = Scenario::builtin("nordkette").unwrap();
     let rec = simulate(&s, 12).unwrap();
-    let path = CableCarPath::new(&s.path);
+    let path = CableCarPath::new(s.path.as_ref().unwrap());
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
     let imu = prep.grid.imu.as_ref().unwrap();
     let mut sq = 0.0;

@@ -412,7 +412,8 @@ fn on_the_default_scenario_tc_rts_halves_the_lc_akf_error() {
 #[test]
 fn the_lever_arm_in_the_range_model_recovers_the_body_position() {
     let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
-    let path = aoifusion_sim::path::CableCarPath::new(&s.path);
+    use aoifusion_sim::path::Trajectory;
+    let path = aoifusion_sim::path::CableCarPath::new(s.path.as_ref().unwrap());
     let lever = Vec3::new(0.3, -0.4, 0.1);
     let mut rec = aoifusion_sim::simulate(&s, 3).unwrap();
     // the simulated ranges are from the body origin: move each to the antenna

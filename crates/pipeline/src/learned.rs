@@ -181,7 +181,8 @@ pub fn ride_seed(seed: u64, i: usize) -> u64 {
 }
 
 /// Simulates and prepares the extra training rides of `scenario` for an evaluation with
-/// `seed`; returns them with their cruise speeds.
+/// `seed`; returns them with their speeds (the cable car's cruise, the drone's on its
+/// circles), m/s.
 pub fn simulate_rides(
     scenario: &Scenario,
     seed: u64,
@@ -194,15 +195,26 @@ pub fn simulate_rides(
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(s);
             let factor = 1.0 + rides.speed_spread * (2.0 * rng.random::<f64>() - 1.0);
             let mut ride = scenario.clone();
-            ride.path.cruise_speed_mps *= factor;
-            ride.path.rest_start_s += 10.0 * rng.random::<f64>();
-            ride.path.rest_end_s += 10.0 * rng.random::<f64>();
-            let rec = aoifusion_sim::simulate(&ride, s).with_context(|| {
-                format!("simulating extra ride {i} (cruise speed x {factor:.3})")
-            })?;
+            let (extra_start, extra_end) = (10.0 * rng.random::<f64>(), 10.0 * rng.random::<f64>());
+            // the ride's speed: the cable car's cruise, the drone's speed on its circles
+            let speed = if let Some(path) = ride.path.as_mut() {
+                path.cruise_speed_mps *= factor;
+                path.rest_start_s += extra_start;
+                path.rest_end_s += extra_end;
+                path.cruise_speed_mps
+            } else if let Some(drone) = ride.drone.as_mut() {
+                drone.circle_period_s /= factor;
+                drone.rest_start_s += extra_start / 2.0;
+                drone.rest_end_s += extra_end / 2.0;
+                2.0 * std::f64::consts::PI * drone.circle_radius_m / drone.circle_period_s
+            } else {
+                0.0
+            };
+            let rec = aoifusion_sim::simulate(&ride, s)
+                .with_context(|| format!("simulating extra ride {i} (speed x {factor:.3})"))?;
             let ride_data =
                 Labeled::prepare(&rec, cfg).with_context(|| format!("preparing extra ride {i}"))?;
-            Ok((ride_data, ride.path.cruise_speed_mps))
+            Ok((ride_data, speed))
         })
         .collect()
 }

@@ -329,4 +329,50 @@ mod tests {
             .collect();
         assert!((yaw_alignment_rad(&a, &b) - th).abs() < 1e-12);
     }
+
+    #[test]
+    fn noise_densities_of_white_noise_are_recovered() {
+        // 60 s at 200 Hz of white noise of known densities on a slowly moving signal
+        use rand::SeedableRng;
+        use rand_distr::{Distribution, Normal};
+        let (rate, acc_d, gyro_d) = (200.0, 0.03, 0.003);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let na = Normal::new(0.0, acc_d * f64::sqrt(rate)).unwrap();
+        let ng = Normal::new(0.0, gyro_d * f64::sqrt(rate)).unwrap();
+        let imu: Vec<ImuSample> = (0..12_000)
+            .map(|k| {
+                let t = k as f64 / rate;
+                let slow = Vec3::new((0.5 * t).sin(), (0.3 * t).cos(), 9.81);
+                ImuSample {
+                    t_s: t,
+                    accel_b_mps2: slow + Vec3::from_fn(|_, _| na.sample(&mut rng)),
+                    gyro_b_radps: slow * 0.1 + Vec3::from_fn(|_, _| ng.sample(&mut rng)),
+                }
+            })
+            .collect();
+        let (a, g) = noise_densities_in_motion(&imu).unwrap();
+        assert!((a / acc_d - 1.0).abs() < 0.05, "accel {a}");
+        assert!((g / gyro_d - 1.0).abs() < 0.05, "gyro {g}");
+    }
+
+    #[test]
+    fn a_recording_without_a_rest_is_levelled_from_its_first_second() {
+        // a tilted sensor that rotates from the first sample: no rest, so roll and pitch come
+        // from the mean specific force and the biases are left at zero
+        let rot = Rotation3::from_euler_angles(0.1, -0.05, 0.0).into_inner();
+        let f = rot.transpose() * Vec3::new(0.0, 0.0, GRAVITY_MPS2);
+        let imu: Vec<ImuSample> = (0..800)
+            .map(|k| ImuSample {
+                t_s: k as f64 / 400.0,
+                accel_b_mps2: f,
+                gyro_b_radps: Vec3::new(0.0, 0.0, 0.5 * (k as f64 / 40.0).sin()),
+            })
+            .collect();
+        let rest = RestDetector::default();
+        assert!(calibrate(&imu, 0.0, &rest).is_err());
+        let cal = calibrate_at_rest_or_in_motion(&imu, 0.0, &rest).unwrap();
+        assert!(!cal.from_rest());
+        assert!((cal.rot_nb0 - rot).norm() < 1e-9);
+        assert_eq!(cal.gyro_bias_b_radps, Vec3::zeros());
+    }
 }

@@ -1,5 +1,6 @@
 //! Seeded sensor runners: UWB ranging with visibility and error models, the IMU, and the
-//! RTK reference, all sampled from the truth of [`crate::path::CableCarPath`].
+//! reference, all sampled from the truth of a [`crate::path::Trajectory`] (the cable car's
+//! or the drone's).
 //!
 //! Each sensor draws from its own ChaCha8 stream of the run's seed, so changing one sensor's
 //! model leaves the other sensors' noise unchanged.
@@ -7,25 +8,43 @@
 use aoifusion_core::twr::alt_ds_tof_s;
 use aoifusion_core::units::{DW1000_TICK_S, SPEED_OF_LIGHT_MPS};
 use aoifusion_core::{
-    Anchor, ImuSample, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample,
+    Anchor, ImuSample, Mat3, RangeSample, Recording, RecordingMeta, SensorRates, Tag, TruthSample,
     TwrRaw, Units, Vec3,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal, Normal};
 
-use crate::path::CableCarPath;
-use crate::scenario::{ImuConfig, RangingConfig, Scenario, ScenarioError};
+use crate::path::{CableCarPath, DronePath, Trajectory};
+use crate::scenario::{ImuConfig, RangingConfig, RangingSchedule, Scenario, ScenarioError};
 
 /// Stream ids of the seeded generators.
 const STREAM_UWB: u64 = 1;
 const STREAM_IMU: u64 = 2;
 const STREAM_REFERENCE: u64 = 3;
+const STREAM_PATH: u64 = 4;
 
 /// Simulates one run of `scenario` with `seed`.
 pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioError> {
     scenario.validate(&scenario.name)?;
-    let path = CableCarPath::new(&scenario.path);
+    let path: Box<dyn Trajectory> = match (&scenario.path, &scenario.drone) {
+        (Some(p), _) => Box::new(CableCarPath::new(p)),
+        (None, Some(d)) => Box::new(DronePath::new(d, &mut stream(seed, STREAM_PATH))),
+        (None, None) => unreachable!("validate requires a path or a drone"),
+    };
+    let path = path.as_ref();
+    let tags: Vec<Tag> = scenario
+        .tags
+        .iter()
+        .map(|t| Tag {
+            id: t.id,
+            lever_arm_b_m: Vec3::from(t.lever_m),
+        })
+        .collect();
+    let declared_heading = match &scenario.drone {
+        Some(d) => d.declare_heading.then(|| path.heading_rad()),
+        None => Some(path.heading_rad()),
+    };
     let anchors: Vec<Anchor> = scenario
         .anchors
         .iter()
@@ -34,9 +53,15 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
             pos_m: Vec3::from(a.pos_m),
         })
         .collect();
-    let uwb = run_uwb(scenario, &path, &anchors, &mut stream(seed, STREAM_UWB));
-    let imu = run_imu(&scenario.imu, &path, &mut stream(seed, STREAM_IMU));
-    let truth = run_reference(scenario, &path, &mut stream(seed, STREAM_REFERENCE));
+    let uwb = run_uwb(
+        scenario,
+        path,
+        &anchors,
+        &tags,
+        &mut stream(seed, STREAM_UWB),
+    );
+    let imu = run_imu(&scenario.imu, path, &mut stream(seed, STREAM_IMU));
+    let truth = run_reference(scenario, path, &mut stream(seed, STREAM_REFERENCE));
     let meta = RecordingMeta {
         name: format!("{}-seed{seed}", scenario.name),
         frame: "local-enu".into(),
@@ -48,7 +73,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         },
         units: Units::default(),
         has_imu: true,
-        imu_yaw0_rad: Some(path.heading_rad()),
+        imu_yaw0_rad: declared_heading,
         source: format!(
             "aoifusion simulate --scenario {} --seed {seed}",
             scenario.name
@@ -62,7 +87,7 @@ pub fn simulate(scenario: &Scenario, seed: u64) -> Result<Recording, ScenarioErr
         uwb,
         imu,
         truth,
-        tags: Vec::new(),
+        tags,
         height: Vec::new(),
     })
 }
@@ -90,11 +115,13 @@ impl TwoState {
 }
 
 /// Ranging: per epoch, the anchors in range, not occluded and not in a dropout burst are
-/// candidates; the nearest `max_visible` are ranged in slots.
+/// candidates; the nearest `max_visible` (or the next ones in a round robin) are ranged in
+/// slots, from the epoch's tag (the tags take turns) at its lever arm.
 fn run_uwb(
     s: &Scenario,
-    path: &CableCarPath,
+    path: &dyn Trajectory,
     anchors: &[Anchor],
+    tags: &[Tag],
     rng: &mut ChaCha8Rng,
 ) -> Vec<RangeSample> {
     let vis = &s.visibility;
@@ -106,6 +133,7 @@ fn run_uwb(
     let node_drift = ppm.sample(rng);
     let anchor_drift: Vec<f64> = anchors.iter().map(|_| ppm.sample(rng)).collect();
     let mut out = Vec::new();
+    let mut next_in_turn = 0usize;
     for k in 0..n_epochs {
         let t_epoch = k as f64 / r.rate_hz;
         let frac = path.path_fraction(t_epoch);
@@ -123,14 +151,31 @@ fn run_uwb(
                 candidates.push((i, dist));
             }
         }
-        candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
-        candidates.truncate(vis.max_visible);
+        match r.schedule {
+            RangingSchedule::Nearest => {
+                candidates.sort_by(|a, b| a.1.total_cmp(&b.1));
+                candidates.truncate(vis.max_visible);
+            }
+            RangingSchedule::RoundRobin => {
+                // the candidates from the anchor in turn onwards, wrapping around
+                candidates.sort_by_key(|c| (c.0 + anchors.len() - next_in_turn) % anchors.len());
+                candidates.truncate(vis.max_visible);
+                if let Some(&(last, _)) = candidates.last() {
+                    next_in_turn = (last + 1) % anchors.len();
+                }
+            }
+        }
         candidates.sort_by_key(|c| c.0); // slots in anchor order
+        let tag = (!tags.is_empty()).then(|| &tags[k % tags.len()]);
         for (slot, &(i, _)) in candidates.iter().enumerate() {
             // the round ends at the next epoch boundary, so it falls into one grid step and
             // its ranges are at most a few slots older than that step's time
             let t_s = t_epoch + 1.0 / r.rate_hz - (candidates.len() - slot - 1) as f64 * r.slot_s;
-            let true_m = (path.position(t_s) - anchors[i].pos_m).norm();
+            let antenna = match tag {
+                Some(tag) => path.position(t_s) + path.attitude(t_s) * tag.lever_arm_b_m,
+                None => path.position(t_s),
+            };
+            let true_m = (antenna - anchors[i].pos_m).norm();
             let measured_m =
                 (true_m + s.anchors[i].range_bias_m + range_error(r, true_m, nlos[i].bad, rng))
                     .max(0.0);
@@ -145,7 +190,7 @@ fn run_uwb(
                 anchor_id: anchors[i].id,
                 range_m: range_m.max(0.0),
                 raw,
-                tag_id: None,
+                tag_id: tag.map(|t| t.id),
             });
         }
     }
@@ -219,16 +264,21 @@ impl TriadModel {
         }
     }
 
-    fn measure(&mut self, truth: Vec3, rng: &mut ChaCha8Rng) -> Vec3 {
+    /// One sample of `truth`, with `vibration` extra white noise (sigma per sample; no
+    /// draw when zero, so that a scenario without vibration keeps its noise sequence).
+    fn measure(&mut self, truth: Vec3, vibration: f64, rng: &mut ChaCha8Rng) -> Vec3 {
         let mut n = || rng.sample::<f64, _>(rand_distr::StandardNormal);
         self.bias += Vec3::new(n(), n(), n()) * self.walk_per_step;
-        let white = Vec3::new(n(), n(), n()) * self.sigma_white;
+        let mut white = Vec3::new(n(), n(), n()) * self.sigma_white;
+        if vibration > 0.0 {
+            white += Vec3::new(n(), n(), n()) * vibration;
+        }
         self.gain * truth + self.bias + white
     }
 }
 
 /// The IMU runner.
-fn run_imu(c: &ImuConfig, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec<ImuSample> {
+fn run_imu(c: &ImuConfig, path: &dyn Trajectory, rng: &mut ChaCha8Rng) -> Vec<ImuSample> {
     let dt = 1.0 / c.rate_hz;
     let mut accel = TriadModel::new(
         rng,
@@ -253,17 +303,26 @@ fn run_imu(c: &ImuConfig, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec<ImuS
         .map(|k| {
             let t_s = k as f64 * dt;
             let st = path.state(t_s);
+            let shaking = path.vibrating(t_s);
+            let (va, vg) = if shaking {
+                (
+                    c.vibration_accel_density / dt.sqrt(),
+                    c.vibration_gyro_density / dt.sqrt(),
+                )
+            } else {
+                (0.0, 0.0)
+            };
             ImuSample {
                 t_s,
-                accel_b_mps2: accel.measure(st.specific_force_b(), rng),
-                gyro_b_radps: gyro.measure(st.omega_b_radps, rng),
+                accel_b_mps2: accel.measure(st.specific_force_b(), va, rng),
+                gyro_b_radps: gyro.measure(st.omega_b_radps, vg, rng),
             }
         })
         .collect()
 }
 
-/// The RTK reference runner.
-fn run_reference(s: &Scenario, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec<TruthSample> {
+/// The reference runner (RTK-GNSS or motion capture: with the attitude when asked).
+fn run_reference(s: &Scenario, path: &dyn Trajectory, rng: &mut ChaCha8Rng) -> Vec<TruthSample> {
     let c = &s.reference;
     let n = (path.duration_s() * c.rate_hz).floor() as usize + 1;
     (0..n)
@@ -278,7 +337,10 @@ fn run_reference(s: &Scenario, path: &CableCarPath, rng: &mut ChaCha8Rng) -> Vec
             TruthSample {
                 t_s,
                 pos_m: path.position(t_s) + noise,
-                attitude_xyzw: None,
+                attitude_xyzw: c.attitude.then(|| {
+                    let q = nalgebra::UnitQuaternion::from_matrix(&path.attitude(t_s));
+                    [q.i, q.j, q.k, q.w]
+                }),
             }
         })
         .collect()
@@ -318,5 +380,27 @@ mod tests {
         let raw = altds_exchange(123.456, 3e-4, 20e-6, -15e-6);
         let d = alt_ds_tof_s(&raw) * SPEED_OF_LIGHT_MPS;
         assert!((d - 123.456).abs() < 0.01, "{d}");
+    }
+
+    #[test]
+    fn drone_lab_ranges_come_from_both_tags_at_their_lever_arms() {
+        let s = Scenario::builtin("drone-lab").unwrap();
+        let rec = simulate(&s, 5).unwrap();
+        assert_eq!(rec.tags.len(), 2);
+        assert!(
+            rec.meta.imu_yaw0_rad.is_none(),
+            "the heading is left to the estimators"
+        );
+        assert!(rec.truth.iter().all(|t| t.attitude_xyzw.is_some()));
+        for id in [10, 11] {
+            assert!(rec.uwb.iter().any(|r| r.tag_id == Some(id)), "tag {id}");
+        }
+        // sparse: about one range a second, cycling through the anchors
+        let per_s = rec.uwb.len() as f64 / rec.imu.last().unwrap().t_s;
+        assert!((0.6..=1.1).contains(&per_s), "{per_s} ranges/s");
+        let ids: std::collections::HashSet<u32> = rec.uwb.iter().map(|r| r.anchor_id).collect();
+        assert_eq!(ids.len(), s.anchors.len());
+        let dense = simulate(&Scenario::builtin("drone-lab-dense").unwrap(), 5).unwrap();
+        assert!(dense.uwb.len() > 40 * rec.uwb.len());
     }
 }

@@ -6,6 +6,29 @@ use serde::{Deserialize, Serialize};
 
 /// The embedded default scenario, verbatim (with its comments).
 pub const NORDKETTE_TOML: &str = include_str!("../scenarios/nordkette.toml");
+/// The indoor drone with sparse ranging (about one range a second, like MILUV).
+pub const DRONE_LAB_TOML: &str = include_str!("../scenarios/drone-lab.toml");
+/// The indoor drone with dense ranging (every anchor at 10 Hz).
+pub const DRONE_LAB_DENSE_TOML: &str = include_str!("../scenarios/drone-lab-dense.toml");
+
+/// The built-in scenarios: (name, one-line summary, TOML text).
+pub const BUILTIN: [(&str, &str, &str); 3] = [
+    (
+        "nordkette",
+        "the AvaRange cable-car experiment (default)",
+        NORDKETTE_TOML,
+    ),
+    (
+        "drone-lab",
+        "an indoor quadcopter, two tags, about one range a second (like MILUV)",
+        DRONE_LAB_TOML,
+    ),
+    (
+        "drone-lab-dense",
+        "the same flight with every anchor ranged at 10 Hz",
+        DRONE_LAB_DENSE_TOML,
+    ),
+];
 
 /// Errors in a scenario file.
 #[derive(Debug, thiserror::Error)]
@@ -27,7 +50,7 @@ pub enum ScenarioError {
         message: String,
     },
     /// No built-in scenario of that name.
-    #[error("unknown scenario `{0}` (built-in: nordkette)")]
+    #[error("unknown scenario `{0}` (built-in: nordkette, drone-lab, drone-lab-dense)")]
     Unknown(String),
 }
 
@@ -37,8 +60,15 @@ pub enum ScenarioError {
 pub struct Scenario {
     /// Scenario name, written into the recording's metadata.
     pub name: String,
-    /// Path and motion.
-    pub path: PathConfig,
+    /// The cable car's path and motion (exactly one of `path` and `drone`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path: Option<PathConfig>,
+    /// The indoor drone's flight.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drone: Option<DroneConfig>,
+    /// UWB tags with their lever arms (none: one tag at the body origin).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub tags: Vec<TagConfig>,
     /// Fixed anchors.
     pub anchors: Vec<AnchorConfig>,
     /// Which anchors are seen when.
@@ -49,6 +79,72 @@ pub struct Scenario {
     pub imu: ImuConfig,
     /// Reference (RTK-GNSS) model.
     pub reference: ReferenceConfig,
+}
+
+/// An indoor drone's flight: a rest on the floor, take-off, hover, circles, random smooth
+/// 3D motion, hover, landing and a rest; yaw swings about its start value, and roll and
+/// pitch follow the thrust (body z along the acceleration plus gravity).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DroneConfig {
+    /// Body origin at the start, on the floor, m.
+    pub start_m: [f64; 3],
+    /// Heading of the body x axis at the start, degrees from east towards north; absent:
+    /// drawn uniformly from the run's seed.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub yaw0_deg: Option<f64>,
+    /// Write the start heading into the recording (default false: the estimators find it).
+    #[serde(default)]
+    pub declare_heading: bool,
+    /// Rest before the take-off, s.
+    pub rest_start_s: f64,
+    /// Duration of the climb, s.
+    pub takeoff_s: f64,
+    /// Hover height of the body origin, m.
+    pub hover_height_m: f64,
+    /// Hover after the take-off and before the landing, s.
+    pub hover_s: f64,
+    /// Radius of the circles, m.
+    pub circle_radius_m: f64,
+    /// Period of one circle, s.
+    pub circle_period_s: f64,
+    /// Number of circles.
+    pub circles: u32,
+    /// Duration of the random motion, s.
+    pub random_s: f64,
+    /// Amplitude of the random motion per axis, m (three sinusoids per axis with periods
+    /// of 5 to 25 s drawn from the seed, so the speed stays below about 1.3 x amplitude).
+    pub random_amplitude_m: [f64; 3],
+    /// Amplitude of the yaw swing in flight, degrees.
+    pub yaw_amplitude_deg: f64,
+    /// Period of the yaw swing, s.
+    pub yaw_period_s: f64,
+    /// Duration of the descent, s.
+    pub land_s: f64,
+    /// Rest after the landing, s.
+    pub rest_end_s: f64,
+}
+
+/// A UWB tag on the platform.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TagConfig {
+    /// Tag id, written into `uwb.csv`'s `tag_id` column.
+    pub id: u32,
+    /// Antenna position in the body frame, m.
+    pub lever_m: [f64; 3],
+}
+
+/// Which anchors a ranging epoch ranges.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RangingSchedule {
+    /// The nearest `max_visible` of the anchors that can be seen.
+    #[default]
+    Nearest,
+    /// The next `max_visible` anchors in id order after the last epoch's, of those that can
+    /// be seen (a tag that cycles through its anchors).
+    RoundRobin,
 }
 
 /// Cable-car path and speed profile.
@@ -163,6 +259,13 @@ pub struct RangingConfig {
     pub reply_delay_s: f64,
     /// Sigma of each device's clock frequency offset, ppm.
     pub clock_drift_ppm_sigma: f64,
+    /// Which anchors an epoch ranges (default `nearest`).
+    #[serde(default, skip_serializing_if = "is_default")]
+    pub schedule: RangingSchedule,
+}
+
+fn is_default<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// IMU error model (body frame).
@@ -189,6 +292,13 @@ pub struct ImuConfig {
     pub gyro_scale_sigma: f64,
     /// Axis misalignment sigma, rad.
     pub misalignment_sigma_rad: f64,
+    /// Extra accelerometer white noise while the platform vibrates (a drone's motors
+    /// running), (m/s^2)/sqrt(Hz) (default 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub vibration_accel_density: f64,
+    /// Extra gyro white noise while it vibrates, (rad/s)/sqrt(Hz) (default 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub vibration_gyro_density: f64,
 }
 
 /// Reference (RTK-GNSS) model.
@@ -201,23 +311,101 @@ pub struct ReferenceConfig {
     pub sigma_horizontal_m: f64,
     /// Vertical noise sigma, m.
     pub sigma_vertical_m: f64,
+    /// Write the true attitude with the reference (motion capture; default false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub attitude: bool,
+}
+
+fn invalid(origin: &str, field: &str, message: &str) -> ScenarioError {
+    ScenarioError::Invalid {
+        origin: origin.into(),
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+/// A field name and what is wrong with it.
+type FieldProblem = (&'static str, &'static str);
+
+fn validate_path(p: &PathConfig) -> Result<(), FieldProblem> {
+    let positive = [
+        ("path.horizontal_length_m", p.horizontal_length_m),
+        ("path.cruise_speed_mps", p.cruise_speed_mps),
+        ("path.ramp_s", p.ramp_s),
+        ("path.sway_period_s", p.sway_period_s),
+        ("path.pitch_period_s", p.pitch_period_s),
+    ];
+    if let Some((field, _)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        return Err((field, "must be a number > 0"));
+    }
+    if p.cruise_speed_mps * p.ramp_s > p.horizontal_length_m {
+        return Err((
+            "path.ramp_s",
+            "the two speed ramps are longer than the path; lower ramp_s or cruise_speed_mps",
+        ));
+    }
+    if p.rest_start_s < 0.0 || p.rest_end_s < 0.0 {
+        return Err(("path.rest_start_s", "rests must be >= 0"));
+    }
+    Ok(())
+}
+
+fn validate_drone(d: &DroneConfig) -> Result<(), FieldProblem> {
+    let positive = [
+        ("drone.takeoff_s", d.takeoff_s),
+        ("drone.circle_period_s", d.circle_period_s),
+        ("drone.yaw_period_s", d.yaw_period_s),
+        ("drone.land_s", d.land_s),
+    ];
+    if let Some((field, _)) = positive.iter().find(|(_, v)| !(v.is_finite() && *v > 0.0)) {
+        return Err((field, "must be a number > 0"));
+    }
+    let non_negative = [
+        ("drone.rest_start_s", d.rest_start_s),
+        ("drone.hover_s", d.hover_s),
+        ("drone.circle_radius_m", d.circle_radius_m),
+        ("drone.random_s", d.random_s),
+        ("drone.rest_end_s", d.rest_end_s),
+        ("drone.yaw_amplitude_deg", d.yaw_amplitude_deg),
+    ];
+    if let Some((field, _)) = non_negative
+        .iter()
+        .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+    {
+        return Err((field, "must be a number >= 0"));
+    }
+    if d.random_amplitude_m
+        .iter()
+        .any(|v| !(v.is_finite() && *v >= 0.0))
+    {
+        return Err((
+            "drone.random_amplitude_m",
+            "amplitudes must be numbers >= 0",
+        ));
+    }
+    if d.start_m.iter().any(|v| !v.is_finite()) || !d.hover_height_m.is_finite() {
+        return Err(("drone.start_m", "start and hover height must be finite"));
+    }
+    if d.yaw0_deg.is_some_and(|y| !y.is_finite()) {
+        return Err(("drone.yaw0_deg", "must be a finite number"));
+    }
+    Ok(())
 }
 
 impl Scenario {
     /// A built-in scenario by name.
     pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
-        match name {
-            "nordkette" => Self::from_toml_str(NORDKETTE_TOML, "nordkette (built-in)"),
-            other => Err(ScenarioError::Unknown(other.to_string())),
-        }
+        let text = Self::builtin_toml(name)?;
+        Self::from_toml_str(text, &format!("{name} (built-in)"))
     }
 
     /// The TOML text of a built-in scenario, as shipped.
     pub fn builtin_toml(name: &str) -> Result<&'static str, ScenarioError> {
-        match name {
-            "nordkette" => Ok(NORDKETTE_TOML),
-            other => Err(ScenarioError::Unknown(other.to_string())),
-        }
+        BUILTIN
+            .iter()
+            .find(|(n, _, _)| *n == name)
+            .map(|(_, _, text)| *text)
+            .ok_or_else(|| ScenarioError::Unknown(name.to_string()))
     }
 
     /// Reads and validates a scenario file.
@@ -252,13 +440,11 @@ impl Scenario {
                 message: message.into(),
             })
         };
-        let p = &self.path;
+        let platforms = usize::from(self.path.is_some()) + usize::from(self.drone.is_some());
+        if platforms != 1 {
+            return bad("path", "give exactly one of [path] (cable car) and [drone]");
+        }
         let positive = [
-            ("path.horizontal_length_m", p.horizontal_length_m),
-            ("path.cruise_speed_mps", p.cruise_speed_mps),
-            ("path.ramp_s", p.ramp_s),
-            ("path.sway_period_s", p.sway_period_s),
-            ("path.pitch_period_s", p.pitch_period_s),
             ("visibility.range_limit_m", self.visibility.range_limit_m),
             ("ranging.rate_hz", self.ranging.rate_hz),
             ("imu.rate_hz", self.imu.rate_hz),
@@ -269,14 +455,22 @@ impl Scenario {
                 return bad(field, "must be a number > 0");
             }
         }
-        if p.cruise_speed_mps * p.ramp_s > p.horizontal_length_m {
-            return bad(
-                "path.ramp_s",
-                "the two speed ramps are longer than the path; lower ramp_s or cruise_speed_mps",
-            );
+        if let Some(p) = &self.path {
+            validate_path(p).map_err(|(f, m)| invalid(origin, f, m))?;
         }
-        if p.rest_start_s < 0.0 || p.rest_end_s < 0.0 {
-            return bad("path.rest_start_s", "rests must be >= 0");
+        if let Some(d) = &self.drone {
+            validate_drone(d).map_err(|(f, m)| invalid(origin, f, m))?;
+        }
+        for (i, t) in self.tags.iter().enumerate() {
+            if self.tags[..i].iter().any(|u| u.id == t.id) {
+                return bad("tags.id", &format!("duplicate tag id {}", t.id));
+            }
+            if t.lever_m.iter().any(|v| !v.is_finite()) {
+                return bad(
+                    "tags.lever_m",
+                    &format!("tag {} has a non-finite lever arm", t.id),
+                );
+            }
         }
         let probs = [
             ("visibility.p_good_to_bad", self.visibility.p_good_to_bad),
@@ -303,6 +497,14 @@ impl Scenario {
             ),
             ("imu.accel_noise_density", self.imu.accel_noise_density),
             ("imu.gyro_noise_density", self.imu.gyro_noise_density),
+            (
+                "imu.vibration_accel_density",
+                self.imu.vibration_accel_density,
+            ),
+            (
+                "imu.vibration_gyro_density",
+                self.imu.vibration_gyro_density,
+            ),
             (
                 "reference.sigma_horizontal_m",
                 self.reference.sigma_horizontal_m,
@@ -365,8 +567,31 @@ mod tests {
     fn builtin_parses_and_round_trips() {
         let s = Scenario::builtin("nordkette").unwrap();
         assert_eq!(s.anchors.len(), 6);
-        let again = Scenario::from_toml_str(&s.to_toml(), "round trip").unwrap();
-        assert_eq!(s, again);
+        for (name, _, _) in BUILTIN {
+            let s = Scenario::builtin(name).unwrap();
+            let again = Scenario::from_toml_str(&s.to_toml(), "round trip").unwrap();
+            assert_eq!(s, again, "{name}");
+        }
+        let drone = Scenario::builtin("drone-lab").unwrap();
+        assert!(drone.path.is_none() && drone.drone.is_some() && drone.tags.len() == 2);
+    }
+
+    #[test]
+    fn a_scenario_has_exactly_one_platform() {
+        let both = format!(
+            "{NORDKETTE_TOML}\n{}",
+            &DRONE_LAB_TOML
+                [DRONE_LAB_TOML.find("[drone]").unwrap()..DRONE_LAB_TOML.find("[[tags]]").unwrap()]
+        );
+        let err = Scenario::from_toml_str(&both, "both.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("exactly one of [path]"), "{err}");
+        let text = DRONE_LAB_TOML.replace("takeoff_s = 3.0", "takeoff_s = 0.0");
+        let err = Scenario::from_toml_str(&text, "d.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("drone.takeoff_s"), "{err}");
     }
 
     #[test]

@@ -1,0 +1,171 @@
+//! The IMU filters on platforms that move a few metres (the `drone-lab` scenarios): the
+//! heading found from the ranges at any start heading, a start without any multilateration
+//! fix, a recording that starts in motion, and the rangefinder's height.
+
+use aoifusion_core::{HeightSample, Recording};
+use aoifusion_estimate::measurement::Rangefinder;
+use aoifusion_eval::pipeline::{prepare, run_methods, Method, PipelineConfig};
+use aoifusion_eval::protocol::{evaluate, Protocol};
+use aoifusion_eval::Reference;
+use aoifusion_preprocess::GridConfig;
+use aoifusion_sim::{simulate, Scenario};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// `drone-lab` (or its dense variant) with the start heading `yaw0_deg`, not declared.
+fn drone(name: &str, yaw0_deg: Option<f64>, seed: u64) -> Recording {
+    let mut s = Scenario::builtin(name).unwrap();
+    s.drone.as_mut().unwrap().yaw0_deg = yaw0_deg;
+    let rec = simulate(&s, seed).unwrap();
+    assert!(rec.meta.imu_yaw0_rad.is_none());
+    rec
+}
+
+fn config_10_hz() -> PipelineConfig {
+    PipelineConfig {
+        grid: GridConfig {
+            rate_hz: 10.0,
+        },
+        ..PipelineConfig::default()
+    }
+}
+
+/// Test-segment absolute RMSE of each method, m (NaN without an estimate).
+fn rmse(rec: &Recording, methods: &[Method], cfg: &PipelineConfig) -> Vec<f64> {
+    let prep = prepare(rec, cfg).unwrap();
+    let reference = Reference::of(rec, &prep.grid).unwrap();
+    run_methods(rec, &prep, methods, cfg)
+        .unwrap()
+        .iter()
+        .map(|e| {
+            evaluate(
+                e,
+                &reference.on_grid,
+                prep.split.test.clone(),
+                Protocol::Absolute,
+            )
+            .0
+            .rmse_m
+        })
+        .collect()
+}
+
+fn wrapped_deg(a_rad: f64) -> f64 {
+    let d = (a_rad + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+        - std::f64::consts::PI;
+    d.to_degrees().abs()
+}
+
+#[test]
+fn the_heading_is_found_from_the_ranges_at_any_start_heading() {
+    let cfg = config_10_hz();
+    for yaw0 in [0.0, 130.0, -100.0] {
+        let rec = drone("drone-lab-dense", Some(yaw0), 1);
+        let prep = prepare(&rec, &cfg).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::TcRts, Method::UwbRobust], &cfg).unwrap();
+        let start = est[0].info.start.clone().expect("a start report");
+        let err = wrapped_deg(start.yaw0_rad - yaw0.to_radians());
+        assert!(
+            err < 5.0,
+            "start heading {yaw0} deg: found {:.1} deg ({err:.1} deg off, {} hypotheses)",
+            start.yaw0_rad.to_degrees(),
+            start.hypotheses
+        );
+        let reference = Reference::of(&rec, &prep.grid).unwrap();
+        let score = |i: usize| {
+            evaluate(
+                &est[i],
+                &reference.on_grid,
+                prep.split.test.clone(),
+                Protocol::Absolute,
+            )
+            .0
+            .rmse_m
+        };
+        assert!(
+            score(0) < score(1),
+            "heading {yaw0}: tc-rts {} vs uwb-robust {}",
+            score(0),
+            score(1)
+        );
+    }
+}
+
+#[test]
+fn with_one_range_a_second_and_no_fix_the_imu_smoother_beats_the_range_only_one() {
+    let rec = drone("drone-lab", None, 3);
+    let cfg = config_10_hz();
+    let r = rmse(
+        &rec,
+        &[Method::UwbRobust, Method::RangeRts, Method::TcRts],
+        &cfg,
+    );
+    assert!(
+        r[0].is_nan(),
+        "no multilateration fix is possible: {}",
+        r[0]
+    );
+    assert!(
+        r[1].is_finite(),
+        "range-rts starts from the anchors' layout"
+    );
+    assert!(r[2] < r[1], "tc-rts {} vs range-rts {}", r[2], r[1]);
+    assert!(r[2] < 0.6, "tc-rts {} m", r[2]);
+}
+
+#[test]
+fn a_recording_that_starts_in_motion_is_calibrated_in_the_filter() {
+    let mut s = Scenario::builtin("nordkette").unwrap();
+    s.path.as_mut().unwrap().rest_start_s = 0.0;
+    let rec = simulate(&s, 2).unwrap();
+    let cfg = PipelineConfig::default();
+    let prep = prepare(&rec, &cfg).unwrap();
+    assert!(prep.imu_unusable.is_none(), "{:?}", prep.imu_unusable);
+    assert!(!prep.imu.as_ref().unwrap().calibrated_at_rest);
+    let r = rmse(&rec, &[Method::UwbOnly, Method::TcRts], &cfg);
+    assert!(r[1] < 0.5 * r[0], "tc-rts {} vs uwb-only {}", r[1], r[0]);
+}
+
+#[test]
+fn the_rangefinder_height_improves_the_vertical() {
+    // a downward rangefinder at 30 Hz reading the true height above the floor (z = 0),
+    // 3 cm noise, on the sparse flight
+    let mut rec = drone("drone-lab", None, 4);
+    let noise = Normal::new(0.0, 0.03).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    rec.height = rec
+        .truth
+        .iter()
+        .step_by(3)
+        .map(|t| HeightSample {
+            t_s: t.t_s,
+            range_m: t.pos_m.z + noise.sample(&mut rng),
+        })
+        .collect();
+    let without = config_10_hz();
+    let mut with = config_10_hz();
+    with.eskf.rangefinder = Some(Rangefinder {
+        floor_z_m: 0.0,
+        sigma_m: 0.05,
+        min_range_m: 0.0,
+    });
+    let z_rmse = |cfg: &PipelineConfig| {
+        let prep = prepare(&rec, cfg).unwrap();
+        let reference = Reference::of(&rec, &prep.grid).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::TcRts], cfg).unwrap();
+        evaluate(
+            &est[0],
+            &reference.on_grid,
+            0..prep.grid.len(),
+            Protocol::Absolute,
+        )
+        .0
+        .rmse_z_m
+    };
+    let (z_with, z_without) = (z_rmse(&with), z_rmse(&without));
+    assert!(
+        z_with < 0.5 * z_without && z_with < 0.15,
+        "z RMSE with the rangefinder {z_with} m, without {z_without} m"
+    );
+}
