@@ -84,6 +84,9 @@ pub struct EskfConfig {
     /// `tc-rts`: how many of the best start hypotheses (by their forward pass) are smoothed
     /// and scored again (default 4).
     pub refined_starts: usize,
+    /// `tc-rts`: share of the way each pass after the second moves its linearization
+    /// point towards the last smoothed trajectory (default 0.5; 1: plain Gauss-Newton).
+    pub pass_step: f64,
 }
 
 /// Initial standard deviations of the filter's error state.
@@ -122,7 +125,8 @@ impl Default for EskfConfig {
             rest_velocity_sigma_mps: Some(0.05),
             rangefinder: None,
             smoother_passes: 20,
-            refined_starts: 4,
+            refined_starts: 8,
+            pass_step: 0.5,
         }
     }
 }
@@ -252,6 +256,8 @@ struct Forward {
     heights: RangeCounts,
     /// The start this pass ran from.
     start_kept: Option<Start>,
+    /// The smoothed trajectory's [`misfit`], once smoothed.
+    misfit: Option<f64>,
 }
 
 /// A track is taken as lost when more than a third of the ranges of the last
@@ -429,6 +435,7 @@ fn forward(
         start: None,
         heights: RangeCounts::default(),
         start_kept: Some(*start),
+        misfit: None,
     };
     let mut recent = RecentRanges::default();
     let k0 = start.k0;
@@ -549,11 +556,7 @@ fn forward(
                 continue;
             };
             // the range is from the tag's antenna, at its lever arm from the body origin
-            let lever = r
-                .tag_id
-                .and_then(|id| rec.tags.iter().find(|t| t.id == id))
-                .map(|t| t.lever_arm_b_m)
-                .filter(|l| *l != Vec3::zeros());
+            let lever = tag_lever(rec, &r);
             let x_lin = lin.and_then(|l| linearization_point(&x, l, t));
             let (h, nu) = match &x_lin {
                 // a later smoother pass: the range linearized about the previous pass'
@@ -709,8 +712,10 @@ fn in_pairs<I: Send, T: Send>(
 /// Smoothed states, one per forward node.
 type Smoothed = Vec<(NavState, DMatrix<f64>)>;
 
+/// What the starts are compared by: the smoothed trajectory's misfit once smoothed, else
+/// the forward pass' robust negative log-likelihood of its innovations.
 fn neg_log_likelihood(fw: &Forward) -> f64 {
-    fw.counts.neg_log_likelihood
+    fw.misfit.unwrap_or(fw.counts.neg_log_likelihood)
 }
 
 /// The best start among [`start_hypotheses`] (lowest robust negative log-likelihood of the
@@ -738,6 +743,7 @@ fn best_run(
             start: None,
             heights: RangeCounts::default(),
             start_kept: None,
+            misfit: None,
         };
         return Ok((empty, Vec::new()));
     }
@@ -792,37 +798,140 @@ fn smoothed_passes(
     let Some(start) = fw.start_kept else {
         return Ok((fw, states));
     };
-    let mut best: Option<(Forward, Smoothed)> = None;
-    let mut current = (fw, states);
+    let mut best: Option<(Forward, Smoothed, f64)> = None;
+    let cost0 = misfit(inp, cfg, &fw, &states);
+    let mut current = (fw, states, cost0);
+    let mut lin: Option<Vec<(f64, Vec3, Rotation3<f64>)>> = None;
     for _ in 1..cfg.smoother_passes {
-        let lin: Vec<(f64, Vec3, Rotation3<f64>)> = current
+        let smoothed: Vec<(f64, Vec3, Rotation3<f64>)> = current
             .0
             .nodes
             .iter()
             .zip(&current.1)
             .map(|(node, (x, _))| (node.t_s, x.p, x.rot))
             .collect();
-        let next = forward(inp, cfg, &start, Some(&lin))?;
+        // damped: the next linearization point moves part of the way to the smoothed
+        // trajectory (undamped steps overshoot where the ranges are sparse)
+        let next_lin = match &lin {
+            None => smoothed,
+            Some(old) => relax(old, &smoothed, cfg.pass_step),
+        };
+        let next = forward(inp, cfg, &start, Some(&next_lin))?;
+        lin = Some(next_lin);
         let next_states = rts_smooth(&next.nodes);
         let moved = grid_positions(&next, &next_states)
             .zip(grid_positions(&current.0, &current.1))
             .map(|(a, b)| (a - b).norm())
             .fold(0.0, f64::max);
-        let previous = std::mem::replace(&mut current, (next, next_states));
-        if best
-            .as_ref()
-            .is_none_or(|b| neg_log_likelihood(&previous.0) < neg_log_likelihood(&b.0))
-        {
+        let cost = misfit(inp, cfg, &next, &next_states);
+        let previous = std::mem::replace(&mut current, (next, next_states, cost));
+        if best.as_ref().is_none_or(|b| previous.2 < b.2) {
             best = Some(previous);
         }
         if moved < 1e-3 {
             break;
         }
     }
-    Ok(match best {
-        Some(b) if neg_log_likelihood(&b.0) < neg_log_likelihood(&current.0) => b,
+    let (mut fw, states, cost) = match best {
+        Some(b) if b.2 < current.2 => b,
         _ => current,
-    })
+    };
+    fw.misfit = Some(cost);
+    Ok((fw, states))
+}
+
+/// How badly the smoothed trajectory `states` (one per node of `fw`) fits the measurements:
+/// the sum over every range (and, when used, every rangefinder reading) of Huber's rho of its
+/// whitened residual at the nearest node, outliers costing linearly. What the passes and the
+/// starts of `tc-rts` are compared by: unlike a pass' innovations, it judges the trajectory
+/// itself.
+fn misfit(inp: &EskfInputs, cfg: &EskfConfig, fw: &Forward, states: &Smoothed) -> f64 {
+    if states.is_empty() {
+        return f64::INFINITY;
+    }
+    let rec = inp.rec;
+    let n = CORE_DIM + cfg.ranges.bias.states(rec.anchors.len());
+    let at = |t_s: f64| {
+        let j = fw.nodes.partition_point(|node| node.t_s < t_s);
+        let nearest = [j.checked_sub(1), (j < fw.nodes.len()).then_some(j)]
+            .into_iter()
+            .flatten()
+            .min_by(|&a, &b| {
+                (fw.nodes[a].t_s - t_s)
+                    .abs()
+                    .total_cmp(&(fw.nodes[b].t_s - t_s).abs())
+            })
+            .expect("nodes");
+        &states[nearest].0
+    };
+    let t0 = fw.nodes[0].t_s;
+    let rho = |r: f64| {
+        let (r, k) = (r.abs(), cfg.ranges.robust.huber_k);
+        if r <= k {
+            0.5 * r * r
+        } else {
+            k * r - 0.5 * k * k
+        }
+    };
+    let mut cost = 0.0;
+    for r in rec.uwb.iter().filter(|r| r.t_s >= t0) {
+        let Some(a) = rec.anchor_index(r.anchor_id) else {
+            continue;
+        };
+        let model = RangeModel {
+            anchor_m: rec.anchors[a].pos_m,
+            sigma_m: cfg.ranges.sigma_range_m,
+        };
+        let (_, predicted) = range_prediction(
+            &model,
+            at(r.t_s),
+            tag_lever(rec, r),
+            cfg.ranges.bias.index(a),
+            n,
+        );
+        cost += rho((r.range_m - predicted) / cfg.ranges.sigma_range_m);
+    }
+    if let Some(rf) = cfg.rangefinder {
+        for h in rec
+            .height
+            .iter()
+            .filter(|h| h.t_s >= t0 && h.range_m > rf.min_range_m)
+        {
+            let x = at(h.t_s);
+            cost += rho((rf.height_m(h.range_m, x.rot.matrix()) - x.p.z) / rf.sigma_m);
+        }
+    }
+    cost
+}
+
+/// The lever arm of the tag a range came from, if it has one.
+fn tag_lever(rec: Sensors<'_>, r: &aoifusion_core::RangeSample) -> Option<Vec3> {
+    r.tag_id
+        .and_then(|id| rec.tags.iter().find(|t| t.id == id))
+        .map(|t| t.lever_arm_b_m)
+        .filter(|l| *l != Vec3::zeros())
+}
+
+/// The linearization `old` moved by `step` (0..1) of the way to `target`, at `target`'s
+/// times.
+fn relax(
+    old: &Linearization,
+    target: &Linearization,
+    step: f64,
+) -> Vec<(f64, Vec3, Rotation3<f64>)> {
+    target
+        .iter()
+        .map(|&(t, p, rot)| {
+            let j = old.partition_point(|n| n.0 < t).min(old.len() - 1);
+            let (_, p0, r0) = old[j];
+            let dtheta = log_so3((r0.inverse() * rot).matrix());
+            (
+                t,
+                p0 + (p - p0) * step,
+                r0 * Rotation3::from_scaled_axis(dtheta * step),
+            )
+        })
+        .collect()
 }
 
 /// The positions of `states` at the grid steps of `fw` that have one.

@@ -24,9 +24,7 @@ fn drone(name: &str, yaw0_deg: Option<f64>, seed: u64) -> Recording {
 
 fn config_10_hz() -> PipelineConfig {
     PipelineConfig {
-        grid: GridConfig {
-            rate_hz: 10.0,
-        },
+        grid: GridConfig { rate_hz: 10.0 },
         ..PipelineConfig::default()
     }
 }
