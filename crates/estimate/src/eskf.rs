@@ -78,8 +78,9 @@ pub struct EskfConfig {
     /// The downward rangefinder's readings as height measurements (`None`: not used, the
     /// default; the methods are then named with `+rf`).
     pub rangefinder: Option<Rangefinder>,
-    /// `tc-rts`: most smoother passes (each later one relinearizes the ranges about the
-    /// previous smoothed trajectory; default 20, ending sooner once converged).
+    /// `tc-rts`: most smoother passes when the filter starts without a multilateration fix
+    /// (sparse ranging; each later pass relinearizes the ranges about the previous smoothed
+    /// trajectory; default 20, ending sooner once converged). From a fix, one pass.
     pub smoother_passes: usize,
     /// `tc-rts`: how many of the best start hypotheses (by their forward pass) are smoothed
     /// and scored again (default 4).
@@ -802,7 +803,15 @@ fn smoothed_passes(
     let cost0 = misfit(inp, cfg, &fw, &states);
     let mut current = (fw, states, cost0);
     let mut lin: Option<Vec<(f64, Vec3, Rotation3<f64>)>> = None;
-    for _ in 1..cfg.smoother_passes {
+    // from a multilateration fix (dense ranging) one linearization is good enough and the
+    // passes, which weigh the fit to the ranges but not the IMU's, cost accuracy on the
+    // default scenario; they are for sparse ranging, where no fix exists
+    let passes = if start.from_fix {
+        1
+    } else {
+        cfg.smoother_passes
+    };
+    for _ in 1..passes {
         let smoothed: Vec<(f64, Vec3, Rotation3<f64>)> = current
             .0
             .nodes

@@ -172,8 +172,9 @@ pub struct ImuFilterSettings {
     pub floor_z_m: f64,
     /// Readings at or below this are the sensor's minimum and are not used, m.
     pub rangefinder_min_m: f64,
-    /// `tc-rts`: most smoother passes (each later one relinearizes the ranges about the
-    /// previous smoothed trajectory; fewer once it has converged).
+    /// `tc-rts`: most smoother passes when no multilateration fix exists to start from (each
+    /// later one relinearizes the ranges about the previous smoothed trajectory; fewer once
+    /// converged). From a fix, one pass.
     pub smoother_passes: usize,
 }
 
