@@ -291,6 +291,15 @@ mod tests {
         assert_eq!(MethodId::AoiFusionNet.output_name(&cfg), "aoi-fusionnet");
         cfg.range_filter.bias = BiasMode::Common;
         assert_eq!(MethodId::RangeEkf.output_name(&cfg), "range-ekf+z+bias");
+        cfg.imu_filter.rangefinder = true;
+        assert_eq!(MethodId::TcRts.output_name(&cfg), "tc-rts+z+bias+rf");
+        assert_eq!(MethodId::RangeRts.output_name(&cfg), "range-rts+z+bias");
+        // the estimator names its output the same way
+        let eskf = cfg.pipeline(None).eskf;
+        assert_eq!(
+            format!("tc-rts{}", aoifusion_estimate::eskf::suffix(&eskf)),
+            "tc-rts+z+bias+rf"
+        );
     }
 
     #[test]
