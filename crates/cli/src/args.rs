@@ -133,6 +133,33 @@ pub enum Command {
         #[arg(long)]
         no_report: bool,
     },
+    /// Many recordings: each through `run` into its own folder, in parallel, and one summary
+    /// (per recording and method, the mean per method) as summary.md/.csv/.json with an
+    /// index.html linking every report; a recording that fails is listed and the others go
+    /// on. With --merge, the summary of run folders made elsewhere (docs/scaling.md).
+    Batch {
+        /// Recording folders.
+        #[arg(long, num_args = 1.., required_unless_present = "merge", conflicts_with = "merge")]
+        recordings: Vec<PathBuf>,
+        /// Run folders (each from `aoifusion run --recording R --out FOLDER`) to summarize
+        /// instead of running.
+        #[arg(long, num_args = 1..)]
+        merge: Vec<PathBuf>,
+        /// Comma-separated methods, or `all` (as for `run`).
+        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Recordings run at the same time [default: the number of cores].
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Do not write each run's HTML report.
+        #[arg(long)]
+        no_report: bool,
+    },
     /// The whole paper pipeline on the embedded default scenario: simulate, every available
     /// method, evaluate, report, into ./aoifusion-out/.
     Reproduce {

@@ -164,8 +164,43 @@ fn estimate(command: Command) -> Result<()> {
                 out: out.clone(),
                 report: !no_report,
                 command: command_line(),
+                quiet: false,
             })?;
             report_outcome(&outcome, &out)?;
+        }
+        Command::Batch {
+            recordings,
+            merge,
+            methods,
+            jobs,
+            settings,
+            out,
+            no_report,
+        } => {
+            let outcome = if merge.is_empty() {
+                let jobs = jobs.unwrap_or_else(|| {
+                    std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+                });
+                aoifusion_pipeline::batch::batch(&aoifusion_pipeline::batch::BatchRequest {
+                    recordings,
+                    methods: MethodSelection::parse(&methods).map_err(anyhow::Error::msg)?,
+                    config: settings.resolve()?,
+                    out: out.clone(),
+                    jobs,
+                    report: !no_report,
+                    command: command_line(),
+                })?
+            } else {
+                aoifusion_pipeline::batch::merge(&merge, &out)?
+            };
+            emit!("{}", outcome.summary_markdown);
+            let failed = outcome.entries.iter().filter(|e| e.rows.is_err()).count();
+            eprintln!(
+                "done in {:.1} s: {} recordings, {failed} not scored; summary in {}",
+                outcome.wall_time_s,
+                outcome.entries.len(),
+                out.join("summary.md").display()
+            );
         }
         Command::Reproduce {
             seed,

@@ -5,6 +5,7 @@
 //! [`bench`], [`import`]). The binary parses arguments, calls these and prints.
 
 pub mod ablation;
+pub mod batch;
 pub mod bench;
 pub mod config;
 pub mod estimator;

@@ -40,6 +40,8 @@ pub struct RunRequest {
     pub report: bool,
     /// The command line, for run.json.
     pub command: String,
+    /// No stage lines on the console (a batch shows its own progress).
+    pub quiet: bool,
 }
 
 /// What a run produced.
@@ -113,6 +115,11 @@ fn stage(n: usize, total: usize, what: &str, start: &Instant) {
 /// Runs the main job: estimates every requested method and writes the run folder.
 pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     let start = Instant::now();
+    let stage = |n: usize, total: usize, what: &str, start: &Instant| {
+        if !req.quiet {
+            stage(n, total, what, start);
+        }
+    };
     let (out, seed, cfg) = (req.out.as_path(), req.seed, &req.config);
     cfg.validate()?;
     let tcfg = train_config(cfg, seed);
@@ -471,5 +478,6 @@ pub fn reproduce(
         out: out.to_path_buf(),
         report: true,
         command: command.to_string(),
+        quiet: false,
     })
 }

@@ -25,6 +25,7 @@ fn aoi_fusionnet_runs_end_to_end_from_the_library() {
         out: dir.path().to_path_buf(),
         report: false,
         command: "library test".into(),
+        quiet: false,
     })
     .unwrap();
     assert!(outcome.evaluated);
