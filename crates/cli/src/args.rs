@@ -327,6 +327,16 @@ pub enum ImportDataset {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Any CSV data set by a column map: a TOML file naming per sensor the file, the column
+    /// of each quantity and its unit (docs/recording-format.md#importing-any-csv-data-set).
+    Csv {
+        /// The column map (its files are relative to its folder).
+        #[arg(long)]
+        map: PathBuf,
+        /// Output recording folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand, Debug)]

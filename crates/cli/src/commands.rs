@@ -113,6 +113,13 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 eprintln!("{line}");
             }
         }
+        Command::Import {
+            dataset: ImportDataset::Csv { map, out },
+        } => {
+            for line in aoifusion_pipeline::import::import_csv(&map, &out)? {
+                eprintln!("{line}");
+            }
+        }
         Command::Scenario {
             action: ScenarioAction::Show { name },
         } => emit!("{}", Scenario::builtin_toml(&name)?),

@@ -8,6 +8,7 @@
 //! prints. [`run_files`] holds the rows of a run folder's CSV files, [`tum`] the TUM
 //! trajectory format.
 
+pub mod csv_map;
 pub mod error;
 pub mod hanyang;
 pub mod miluv;

@@ -46,6 +46,25 @@ pub fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Resul
     Ok(lines)
 }
 
+/// Imports the CSV data set that the column map `map` describes into `out` and reads it
+/// back through the recording reader (its checks); returns the summary lines.
+pub fn import_csv(map: &Path, out: &Path) -> Result<Vec<String>> {
+    let rec = aoifusion_io::csv_map::import_csv_map(map).map_err(|e| anyhow::anyhow!("{e}"))?;
+    write_recording(out, &rec)
+        .with_context(|| format!("cannot write the recording to {}", out.display()))?;
+    let back = aoifusion_io::read_recording(out).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut lines = vec![format!(
+        "wrote {} ({} ranges to {} anchors, {} IMU samples, {} reference samples)",
+        out.display(),
+        rec.uwb.len(),
+        rec.anchors.len(),
+        rec.imu.len(),
+        rec.truth.len()
+    )];
+    lines.extend(back.warnings.iter().map(|w| w.to_string()));
+    Ok(lines)
+}
+
 /// Imports one drone of a MILUV experiment into `out`; returns the summary lines (what was
 /// kept, what was left out, and the DS-TWR formula checked on the real stamps).
 pub fn import_miluv(
