@@ -688,6 +688,10 @@ fn in_pairs<I: Send, T: Send>(
     items: Vec<I>,
     f: impl Fn(I) -> Result<T, EstimateError> + Sync,
 ) -> Result<Vec<T>, EstimateError> {
+    if items.len() == 1 {
+        // one start (a declared heading and a fix): no thread to spawn
+        return items.into_iter().map(f).collect();
+    }
     let mut out = Vec::with_capacity(items.len());
     let mut items = items.into_iter().peekable();
     while items.peek().is_some() {
