@@ -434,7 +434,8 @@ pub struct SettingsArgs {
     /// Window length of the window-relative protocol, grid steps.
     #[arg(long)]
     pub window: Option<usize>,
-    /// Time-grid rate, Hz [default: the recording's UWB rate, 20 Hz if it has none].
+    /// Time-grid rate, Hz [default: the recording's UWB rate, at least 10 Hz; 20 Hz if it has
+    /// none].
     #[arg(long)]
     pub grid_hz: Option<f64>,
     /// uwb-robust and range-ekf/rts: height prior `Z,SIGMA` in m (known tag height of a

@@ -17,6 +17,10 @@ use aoifusion_nn::residual::GeneratorKind;
 use aoifusion_preprocess::GridConfig;
 use serde::{Deserialize, Serialize};
 
+/// The slowest grid a recording's ranging rate sets by default, Hz: sparse ranging (MILUV's
+/// 0.14 Hz per anchor, `drone-lab`'s 1 Hz) would otherwise make the estimates seconds apart.
+pub const MIN_DEFAULT_GRID_HZ: f64 = 10.0;
+
 /// Every setting of a run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -47,7 +51,8 @@ pub struct RunConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct GridSettings {
-    /// Time-grid rate, Hz; absent: the recording's UWB rate (20 Hz if it has none).
+    /// Time-grid rate, Hz; absent: the recording's UWB rate, at least [`MIN_DEFAULT_GRID_HZ`]
+    /// (20 Hz if it has none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rate_hz: Option<f64>,
 }
@@ -325,7 +330,7 @@ impl RunConfig {
         let header = "\
 # aoifusion run configuration (aoifusion run --config FILE; flags override it).
 # Optional keys, absent unless set:
-#   [grid] rate_hz = 10.0                         default: the recording's UWB rate (20 Hz without one)
+#   [grid] rate_hz = 10.0                         default: the recording's UWB rate, at least 10 Hz (20 Hz without one)
 #   [ranges] height_prior = { z_m = 1.0, sigma_m = 0.3 }   default: no height prior
 #   [learning] train_rides = 8                    default: 8 for a scenario, 0 for a recording
 #   [learning] val_rides = 2                      default: 2 when at least 6 extra rides
@@ -387,7 +392,7 @@ impl RunConfig {
     /// The estimators' settings for `rec` (the grid rate defaults to its UWB rate).
     pub fn pipeline(&self, rec: Option<&Recording>) -> PipelineConfig {
         let uwb_hz = rec
-            .map(|r| r.meta.rates.uwb_hz)
+            .map(|r| r.meta.rates.uwb_hz.max(MIN_DEFAULT_GRID_HZ))
             .filter(|&r| r > 0.0)
             .unwrap_or(20.0);
         let mut cfg = PipelineConfig {
