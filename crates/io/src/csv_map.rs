@@ -36,7 +36,7 @@ use aoifusion_core::{
 use serde::Deserialize;
 
 use crate::error::{InputError, RecordingError};
-use crate::table::{check_time_order, check_time_span, read_numeric_table, Row};
+use crate::table::{check_time_order, check_time_span, mean_rate_hz, read_numeric_table, Row};
 
 /// The column map.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -338,10 +338,6 @@ pub fn import_csv_map(map_path: &Path) -> Result<Recording, RecordingError> {
     if !problems.is_empty() {
         return Err(RecordingError { problems });
     }
-    let rate = |t: Vec<f64>| match (t.first(), t.last()) {
-        (Some(a), Some(b)) if b > a => t.len() as f64 / (b - a),
-        _ => 0.0,
-    };
     let name = map.name.clone().unwrap_or_else(|| {
         map_path
             .file_stem()
@@ -352,9 +348,9 @@ pub fn import_csv_map(map_path: &Path) -> Result<Recording, RecordingError> {
         frame: "local".into(),
         origin_lla: None,
         rates: SensorRates {
-            uwb_hz: rate(uwb.iter().map(|r| r.t_s).collect()) / anchors.len().max(1) as f64,
-            imu_hz: rate(imu.iter().map(|s| s.t_s).collect()),
-            truth_hz: rate(truth.iter().map(|s| s.t_s).collect()),
+            uwb_hz: mean_rate_hz(uwb.iter().map(|r| r.t_s)) / anchors.len().max(1) as f64,
+            imu_hz: mean_rate_hz(imu.iter().map(|s| s.t_s)),
+            truth_hz: mean_rate_hz(truth.iter().map(|s| s.t_s)),
         },
         units: Units::default(),
         has_imu: !imu.is_empty(),

@@ -18,7 +18,7 @@ use aoifusion_core::{
 };
 use yaml_rust2::{Yaml, YamlLoader};
 
-use crate::table::{check_time_order, check_time_span, read_numeric_table, Row};
+use crate::table::{check_time_order, check_time_span, mean_rate_hz, read_numeric_table, Row};
 use crate::{InputError, RecordingError};
 
 /// Anchor constellation of the `cirObstacles` experiments.
@@ -294,10 +294,6 @@ pub fn import_miluv(
         calibrated: Difference::of(&calibrated),
         calibration: Difference::of(&calib),
     };
-    let span = |t: &[f64]| match (t.first(), t.last()) {
-        (Some(a), Some(b)) if b > a => t.len() as f64 / (b - a),
-        _ => 0.0,
-    };
     let name = dir
         .file_name()
         .and_then(|n| n.to_str())
@@ -308,9 +304,9 @@ pub fn import_miluv(
         frame: "local".into(),
         origin_lla: None,
         rates: SensorRates {
-            uwb_hz: span(&uwb.iter().map(|r| r.t_s).collect::<Vec<_>>()) / anchors.len().max(1) as f64,
-            imu_hz: span(&imu.iter().map(|s| s.t_s).collect::<Vec<_>>()),
-            truth_hz: span(&truth.iter().map(|s| s.t_s).collect::<Vec<_>>()),
+            uwb_hz: mean_rate_hz(uwb.iter().map(|r| r.t_s)) / anchors.len().max(1) as f64,
+            imu_hz: mean_rate_hz(imu.iter().map(|s| s.t_s)),
+            truth_hz: mean_rate_hz(truth.iter().map(|s| s.t_s)),
         },
         units: Units::default(),
         has_imu: true,

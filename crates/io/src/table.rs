@@ -141,6 +141,16 @@ pub(crate) fn read_table(
     Some(NumTable { rows, present })
 }
 
+/// Mean rate of increasing sample times, Hz: samples per second over their span (0 with fewer
+/// than two distinct times).
+pub(crate) fn mean_rate_hz(times: impl IntoIterator<Item = f64>) -> f64 {
+    let times: Vec<f64> = times.into_iter().collect();
+    match (times.first(), times.last()) {
+        (Some(a), Some(b)) if b > a => times.len() as f64 / (b - a),
+        _ => 0.0,
+    }
+}
+
 /// Parses a finite number, with a message naming what was found otherwise.
 fn parse_finite(cell: &str) -> Result<f64, String> {
     if cell.is_empty() {
