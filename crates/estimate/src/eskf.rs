@@ -383,6 +383,25 @@ fn initial_velocity(nav: &[NavSample], i: usize) -> Vec3 {
         .sum()
 }
 
+/// The index of the time nearest to `t_s` among `n` increasing times `time(i)` (the earlier
+/// of two equally near), `None` when there are none.
+fn nearest_in_time(n: usize, time: impl Fn(usize) -> f64, t_s: f64) -> Option<usize> {
+    // the first time at or after t_s, by bisection
+    let (mut j, mut hi) = (0, n);
+    while j < hi {
+        let mid = (j + hi) / 2;
+        if time(mid) < t_s {
+            j = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    [j.checked_sub(1), (j < n).then_some(j)]
+        .into_iter()
+        .flatten()
+        .min_by(|&a, &b| (time(a) - t_s).abs().total_cmp(&(time(b) - t_s).abs()))
+}
+
 /// A smoothed trajectory that a later pass linearizes the ranges about: (time s, position,
 /// attitude) per smoother node, in time order.
 type Linearization = [(f64, Vec3, Rotation3<f64>)];
@@ -390,12 +409,7 @@ type Linearization = [(f64, Vec3, Rotation3<f64>)];
 /// The state `x` moved to the linearization point nearest in time to `t_s` (position and
 /// attitude; velocity and biases stay `x`'s).
 fn linearization_point(x: &NavState, lin: &Linearization, t_s: f64) -> Option<NavState> {
-    let j = lin.partition_point(|n| n.0 < t_s);
-    let nearest = [j.checked_sub(1), (j < lin.len()).then_some(j)]
-        .into_iter()
-        .flatten()
-        .min_by(|&a, &b| (lin[a].0 - t_s).abs().total_cmp(&(lin[b].0 - t_s).abs()))?;
-    let (_, p, rot) = lin[nearest];
+    let (_, p, rot) = lin[nearest_in_time(lin.len(), |i| lin[i].0, t_s)?];
     Some(NavState {
         p,
         rot,
@@ -865,27 +879,11 @@ fn misfit(inp: &EskfInputs, cfg: &EskfConfig, fw: &Forward, states: &Smoothed) -
     let rec = inp.rec;
     let n = CORE_DIM + cfg.ranges.bias.states(rec.anchors.len());
     let at = |t_s: f64| {
-        let j = fw.nodes.partition_point(|node| node.t_s < t_s);
-        let nearest = [j.checked_sub(1), (j < fw.nodes.len()).then_some(j)]
-            .into_iter()
-            .flatten()
-            .min_by(|&a, &b| {
-                (fw.nodes[a].t_s - t_s)
-                    .abs()
-                    .total_cmp(&(fw.nodes[b].t_s - t_s).abs())
-            })
-            .expect("nodes");
-        &states[nearest].0
+        let i = nearest_in_time(fw.nodes.len(), |i| fw.nodes[i].t_s, t_s).expect("nodes");
+        &states[i].0
     };
     let t0 = fw.nodes[0].t_s;
-    let rho = |r: f64| {
-        let (r, k) = (r.abs(), cfg.ranges.robust.huber_k);
-        if r <= k {
-            0.5 * r * r
-        } else {
-            k * r - 0.5 * k * k
-        }
-    };
+    let rho = |r: f64| cfg.ranges.robust.rho(r);
     let mut cost = 0.0;
     for r in rec.uwb.iter().filter(|r| r.t_s >= t0) {
         let Some(a) = rec.anchor_index(r.anchor_id) else {

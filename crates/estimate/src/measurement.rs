@@ -134,14 +134,17 @@ impl RobustNoise {
     /// the score of different noise models compares the same ranges).
     pub fn neg_log_likelihood(&self, nu: f64, s: f64) -> f64 {
         let s = s.max(1e-18);
-        let r = (nu / s.sqrt()).abs();
-        let k = self.huber_k;
-        let rho = if r <= k {
+        0.5 * s.ln() + self.rho(nu / s.sqrt())
+    }
+
+    /// Huber's rho of a whitened residual `r`: r^2 / 2 up to `huber_k`, linear beyond.
+    pub fn rho(&self, r: f64) -> f64 {
+        let (r, k) = (r.abs(), self.huber_k);
+        if r <= k {
             0.5 * r * r
         } else {
             k * r - 0.5 * k * k
-        };
-        0.5 * s.ln() + rho
+        }
     }
 }
 
