@@ -261,6 +261,22 @@ struct Forward {
     misfit: Option<f64>,
 }
 
+impl Forward {
+    /// A pass with no nodes yet, from `start` (none: nothing to start from).
+    fn empty(grid_len: usize, start: Option<Start>) -> Self {
+        Self {
+            nodes: Vec::new(),
+            grid_node: vec![None; grid_len],
+            counts: RangeCounts::default(),
+            reinitializations: 0,
+            start: None,
+            heights: RangeCounts::default(),
+            start_kept: start,
+            misfit: None,
+        }
+    }
+}
+
 /// A track is taken as lost when more than a third of the ranges of the last
 /// [`LOST_WINDOW_S`] (at least [`LOST_MIN_RANGES`] of them) were rejected.
 pub const LOST_WINDOW_S: f64 = 3.0;
@@ -442,16 +458,7 @@ fn forward(
         })
         .collect();
     let qc = continuous_noise(n, cfg);
-    let mut fw = Forward {
-        nodes: Vec::new(),
-        grid_node: vec![None; grid.len()],
-        counts: RangeCounts::default(),
-        reinitializations: 0,
-        start: None,
-        heights: RangeCounts::default(),
-        start_kept: Some(*start),
-        misfit: None,
-    };
+    let mut fw = Forward::empty(grid.len(), Some(*start));
     let mut recent = RecentRanges::default();
     let k0 = start.k0;
     let t0 = grid.t_s[k0];
@@ -731,9 +738,10 @@ fn in_pairs<I: Send, T: Send>(
 /// Smoothed states, one per forward node.
 type Smoothed = Vec<(NavState, DMatrix<f64>)>;
 
-/// What the starts are compared by: the smoothed trajectory's misfit once smoothed, else
-/// the forward pass' robust negative log-likelihood of its innovations.
-fn neg_log_likelihood(fw: &Forward) -> f64 {
+/// What the starts (and the smoother's passes) are compared by: the smoothed trajectory's
+/// misfit once smoothed, else the forward pass' robust negative log-likelihood of its
+/// innovations.
+fn start_score(fw: &Forward) -> f64 {
     fw.misfit.unwrap_or(fw.counts.neg_log_likelihood)
 }
 
@@ -748,47 +756,34 @@ fn best_run(
     smooth: bool,
 ) -> Result<(Forward, Smoothed), EstimateError> {
     let starts = start_hypotheses(inp, cfg);
-    let mut runs: Vec<(Forward, Smoothed)> =
-        in_pairs(starts.iter().collect(), |st| forward(inp, cfg, st, None))?
-            .into_iter()
-            .map(|fw| (fw, Vec::new()))
-            .collect();
-    if runs.is_empty() {
-        let empty = Forward {
-            nodes: Vec::new(),
-            grid_node: vec![None; inp.grid.len()],
-            counts: RangeCounts::default(),
-            reinitializations: 0,
-            start: None,
-            heights: RangeCounts::default(),
-            start_kept: None,
-            misfit: None,
-        };
-        return Ok((empty, Vec::new()));
+    let mut forwards = in_pairs(starts.iter().collect(), |st| forward(inp, cfg, st, None))?;
+    if forwards.is_empty() {
+        return Ok((Forward::empty(inp.grid.len(), None), Vec::new()));
     }
-    let n = runs.len();
-    if smooth {
-        runs.sort_by(|a, b| neg_log_likelihood(&a.0).total_cmp(&neg_log_likelihood(&b.0)));
-        runs.truncate(cfg.refined_starts.max(1));
-        let forwards: Vec<Forward> = runs.into_iter().map(|r| r.0).collect();
-        runs = in_pairs(forwards, |fw| smoothed_passes(inp, cfg, fw))?;
+    let n = forwards.len();
+    let mut runs: Vec<(Forward, Smoothed)> = if smooth {
+        forwards.sort_by(|a, b| start_score(a).total_cmp(&start_score(b)));
+        forwards.truncate(cfg.refined_starts.max(1));
+        in_pairs(forwards, |fw| smoothed_passes(inp, cfg, fw))?
     } else {
-        for (fw, states) in &mut runs {
-            *states = fw
-                .nodes
-                .iter()
-                .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
-                .collect();
-        }
-    }
+        // the filter's output is its filtered states: built below, for the kept start only
+        forwards.into_iter().map(|fw| (fw, Vec::new())).collect()
+    };
     let best = (0..runs.len())
-        .min_by(|&a, &b| neg_log_likelihood(&runs[a].0).total_cmp(&neg_log_likelihood(&runs[b].0)))
+        .min_by(|&a, &b| start_score(&runs[a].0).total_cmp(&start_score(&runs[b].0)))
         .expect("at least one start");
     let runner_up = (0..runs.len())
         .filter(|&j| j != best)
-        .map(|j| neg_log_likelihood(&runs[j].0))
+        .map(|j| start_score(&runs[j].0))
         .min_by(f64::total_cmp);
-    let (mut fw, states) = runs.swap_remove(best);
+    let (mut fw, mut states) = runs.swap_remove(best);
+    if !smooth {
+        states = fw
+            .nodes
+            .iter()
+            .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
+            .collect();
+    }
     let start = fw.start_kept.expect("a run has its start");
     let rot0 = states.first().map(|(x, _)| *x.rot.matrix());
     fw.start = Some(StartReport {
@@ -796,7 +791,7 @@ fn best_run(
         from_fix: start.from_fix,
         yaw0_rad: rot0.map_or(f64::NAN, |r| r[(1, 0)].atan2(r[(0, 0)])),
         pos0_m: [start.pos_m.x, start.pos_m.y, start.pos_m.z],
-        neg_log_likelihood: neg_log_likelihood(&fw),
+        neg_log_likelihood: start_score(&fw),
         runner_up_neg_log_likelihood: runner_up,
     });
     Ok((fw, states))
@@ -805,9 +800,9 @@ fn best_run(
 /// Up to [`EskfConfig::smoother_passes`] smoother passes from the forward pass `fw`: each
 /// later one runs the filter again from the same start with the ranges linearized about the
 /// previous pass' smoothed trajectory (an iterated smoother: Gauss-Newton on the whole
-/// trajectory, with the robust weights and the gate decided again each pass). Stops when
-/// the trajectory moves less than a millimetre; keeps the pass whose ranges were most
-/// likely, since undamped steps may overshoot and oscillate.
+/// trajectory, with the robust weights and the gate decided again each pass), each damped
+/// by [`EskfConfig::pass_step`]. Stops when the trajectory moves less than a millimetre;
+/// keeps the pass with the smallest [`misfit`], since the steps may overshoot and oscillate.
 fn smoothed_passes(
     inp: &EskfInputs,
     cfg: &EskfConfig,
