@@ -23,16 +23,9 @@ const RUNS: [&str; 6] = [
 ];
 
 fn data_root() -> Option<PathBuf> {
-    let dir = std::env::var_os("AOIFUSION_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let root = dir.join("hanyang-outdoor");
-    if root.is_dir() {
-        Some(root)
-    } else {
-        eprintln!("skipped: {} not found (set AOIFUSION_DATA)", root.display());
-        None
-    }
+    aoifusion_io::shared_data::dataset("hanyang-outdoor")
+        .map_err(|why| eprintln!("skipped: {why}"))
+        .ok()
 }
 
 /// `LS RMSE: x m` and `LS RMSE_2d: y` from RMSD_results.txt.

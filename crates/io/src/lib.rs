@@ -14,6 +14,7 @@ pub mod hanyang;
 pub mod miluv;
 pub mod reader;
 pub mod run_files;
+pub mod shared_data;
 pub mod summary;
 mod table;
 pub mod tum;

@@ -13,16 +13,9 @@ use aoifusion_io::miluv::{import_miluv, DEFAULT_CONSTELLATION};
 use aoifusion_pipeline::RunConfig;
 
 fn data_root() -> Option<PathBuf> {
-    let dir = std::env::var_os("AOIFUSION_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let root = dir.join("miluv-cirobstacles");
-    if root.is_dir() {
-        Some(root)
-    } else {
-        eprintln!("skipped: {} not found (set AOIFUSION_DATA)", root.display());
-        None
-    }
+    aoifusion_io::shared_data::dataset("miluv-cirobstacles")
+        .map_err(|why| eprintln!("skipped: {why}"))
+        .ok()
 }
 
 #[test]

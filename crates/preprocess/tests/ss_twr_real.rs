@@ -6,14 +6,15 @@ use std::path::PathBuf;
 use aoifusion_io::hanyang::read_static_file;
 use aoifusion_preprocess::twr::ss_twr_distance_m;
 
-/// The shared data folder: `AOIFUSION_DATA`, or `../shared/data` beside the repository.
+/// The shared data folder (`AOIFUSION_DATA`, or `../shared/data` beside the repository),
+/// when it holds the Hanyang static files.
 fn data_dir() -> Option<PathBuf> {
-    let dir = std::env::var_os("AOIFUSION_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    dir.join("hanyang-outdoor/Static_measurements")
+    let hanyang = aoifusion_io::shared_data::dataset("hanyang-outdoor").ok()?;
+    hanyang
+        .join("Static_measurements")
         .is_dir()
-        .then_some(dir)
+        .then(|| hanyang.parent().map(PathBuf::from))
+        .flatten()
 }
 
 fn static_files(root: &std::path::Path) -> Vec<PathBuf> {
