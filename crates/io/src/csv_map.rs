@@ -141,59 +141,43 @@ pub struct TruthMap {
     pub position: Vector,
 }
 
-/// A time column and its unit.
+/// One column and its unit (the unit's default when absent).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct TimeColumn {
+pub struct Column<U: Unit> {
     /// Header name.
     pub column: String,
-    /// Unit (default s).
+    /// Unit.
     #[serde(default)]
-    pub unit: TimeUnit,
+    pub unit: U,
 }
 
-/// A length column and its unit.
+/// Three columns (x, y, z) and their unit.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct LengthColumn {
-    /// Header name.
-    pub column: String,
-    /// Unit (default m).
-    #[serde(default)]
-    pub unit: LengthUnit,
-}
-
-/// Three length columns (x, y, z) and their unit.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Vector {
+pub struct Columns3<U: Unit> {
     /// Header names of x, y, z.
     pub columns: [String; 3],
-    /// Unit (default m).
+    /// Unit.
     #[serde(default)]
-    pub unit: LengthUnit,
+    pub unit: U,
 }
 
-/// Three accelerometer columns and their unit.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct AccelColumns {
-    /// Header names of x, y, z.
-    pub columns: [String; 3],
-    /// Unit (default m/s^2).
-    #[serde(default)]
-    pub unit: AccelUnit,
-}
+/// A time column (default s).
+pub type TimeColumn = Column<TimeUnit>;
+/// A length column (default m).
+pub type LengthColumn = Column<LengthUnit>;
+/// Three length columns (default m).
+pub type Vector = Columns3<LengthUnit>;
+/// Three accelerometer columns (default m/s^2).
+pub type AccelColumns = Columns3<AccelUnit>;
+/// Three gyro columns (default rad/s).
+pub type GyroColumns = Columns3<GyroUnit>;
 
-/// Three gyro columns and their unit.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct GyroColumns {
-    /// Header names of x, y, z.
-    pub columns: [String; 3],
-    /// Unit (default rad/s).
-    #[serde(default)]
-    pub unit: GyroUnit,
+/// A unit of the map: its default and its factor to the recording's SI unit.
+pub trait Unit: Default + Copy {
+    /// SI units (s, m, m/s^2, rad/s) per this unit.
+    fn factor(self) -> f64;
 }
 
 /// Time units.
@@ -253,9 +237,8 @@ pub enum GyroUnit {
     DegreesPerSecond,
 }
 
-impl TimeUnit {
-    /// Seconds per unit.
-    pub fn to_s(self) -> f64 {
+impl Unit for TimeUnit {
+    fn factor(self) -> f64 {
         match self {
             TimeUnit::Seconds => 1.0,
             TimeUnit::Milliseconds => 1e-3,
@@ -265,9 +248,8 @@ impl TimeUnit {
     }
 }
 
-impl LengthUnit {
-    /// Metres per unit.
-    pub fn to_m(self) -> f64 {
+impl Unit for LengthUnit {
+    fn factor(self) -> f64 {
         match self {
             LengthUnit::Metres => 1.0,
             LengthUnit::Centimetres => 1e-2,
@@ -276,9 +258,9 @@ impl LengthUnit {
     }
 }
 
-impl AccelUnit {
-    /// m/s^2 per unit (the standard gravity for g, as accelerometers define it).
-    pub fn to_mps2(self) -> f64 {
+impl Unit for AccelUnit {
+    /// The standard gravity for g, as accelerometers define it.
+    fn factor(self) -> f64 {
         match self {
             AccelUnit::MetresPerSecondSquared => 1.0,
             AccelUnit::Gravities => 9.80665,
@@ -286,9 +268,8 @@ impl AccelUnit {
     }
 }
 
-impl GyroUnit {
-    /// rad/s per unit.
-    pub fn to_radps(self) -> f64 {
+impl Unit for GyroUnit {
+    fn factor(self) -> f64 {
         match self {
             GyroUnit::RadiansPerSecond => 1.0,
             GyroUnit::DegreesPerSecond => std::f64::consts::PI / 180.0,
@@ -434,7 +415,7 @@ fn read_anchors(
             let Some(table) = read_numeric_table(&path, &cols, &[], problems) else {
                 return Vec::new();
             };
-            let k = pos.unit.to_m();
+            let k = pos.unit.factor();
             table
                 .rows
                 .iter()
@@ -472,7 +453,7 @@ fn read_ranges(map: &UwbMap, base: &Path, problems: &mut Vec<InputError>) -> Vec
     let cols = [map.time.column.as_str(), &map.range.column, &map.anchor];
     let optional: Vec<&str> = map.tag.iter().map(String::as_str).collect();
     let rows = timed_rows(&path, &cols, &optional, false, problems);
-    let (kt, kr) = (map.time.unit.to_s(), map.range.unit.to_m());
+    let (kt, kr) = (map.time.unit.factor(), map.range.unit.factor());
     rows.iter()
         .filter_map(|r| {
             let anchor_id = id_at(&path, r.line, &map.anchor, r.values[2], problems)?;
@@ -506,9 +487,9 @@ fn read_imu(map: &ImuMap, base: &Path, problems: &mut Vec<InputError>) -> Vec<Im
         &g[2],
     ];
     let (kt, ka, kg) = (
-        map.time.unit.to_s(),
-        map.accel.unit.to_mps2(),
-        map.gyro.unit.to_radps(),
+        map.time.unit.factor(),
+        map.accel.unit.factor(),
+        map.gyro.unit.factor(),
     );
     timed_rows(&path, &cols, &[], true, problems)
         .iter()
@@ -524,7 +505,7 @@ fn read_truth(map: &TruthMap, base: &Path, problems: &mut Vec<InputError>) -> Ve
     let path = base.join(&map.file);
     let p = &map.position.columns;
     let cols = [map.time.column.as_str(), &p[0], &p[1], &p[2]];
-    let (kt, kp) = (map.time.unit.to_s(), map.position.unit.to_m());
+    let (kt, kp) = (map.time.unit.factor(), map.position.unit.factor());
     timed_rows(&path, &cols, &[], true, problems)
         .iter()
         .map(|r| TruthSample {
