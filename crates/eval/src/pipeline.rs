@@ -8,9 +8,9 @@ use aoifusion_core::{Sensors, Vec3};
 use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
 use aoifusion_estimate::imu_start::layout_start_fixes;
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
-use aoifusion_estimate::multilateration::MultilaterationConfig;
+use aoifusion_estimate::multilateration::{Fix, MultilaterationConfig};
 use aoifusion_estimate::range_filter::{
-    range_ekf_resolved, range_rts_resolved, resolve_q_accel, RangeFilterConfig,
+    range_ekf_resolved, range_rts_resolved, resolve_q_accel, RangeFilterConfig, ResolvedRangeFilter,
 };
 use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
@@ -266,11 +266,11 @@ fn estimate_yaw(
     fixes: &[(f64, Vec3)],
     cfg: &PipelineConfig,
 ) -> Result<f64, PipelineError> {
-    let cal = calibrate_at_rest_or_in_motion(rec.imu, 0.0, &cfg.rest)?;
-    let nav = strapdown(rec.imu, &cal);
     let Some(&(t_first, p_first)) = fixes.first() else {
         return Ok(0.0);
     };
+    let cal = calibrate_at_rest_or_in_motion(rec.imu, 0.0, &cfg.rest)?;
+    let nav = strapdown(rec.imu, &cal);
     let at = |t: f64| nav[nav.partition_point(|s| s.t_s < t).min(nav.len() - 1)].pos_n_m;
     let base = at(t_first);
     let (mut a, mut b) = (Vec::new(), Vec::new());
@@ -395,16 +395,13 @@ pub fn run_methods<'a>(
 fn range_only_start(
     rec: Sensors<'_>,
     grid: &TimeGrid,
-    fixes: &[Option<aoifusion_estimate::multilateration::Fix>],
+    fixes: &[Option<Fix>],
     cfg: &PipelineConfig,
-) -> (
-    Option<Vec<Option<aoifusion_estimate::multilateration::Fix>>>,
-    aoifusion_estimate::range_filter::ResolvedRangeFilter,
-) {
+) -> (Option<Vec<Option<Fix>>>, ResolvedRangeFilter) {
     if fixes.iter().any(Option::is_some) {
         return (None, resolve_q_accel(rec, grid, fixes, &cfg.range));
     }
-    let best_score = |r: &aoifusion_estimate::range_filter::ResolvedRangeFilter| {
+    let best_score = |r: &ResolvedRangeFilter| {
         r.q_accel
             .candidates
             .iter()
