@@ -195,6 +195,27 @@ fn read_meta(path: &Path, problems: &mut Vec<InputError>) -> Option<RecordingMet
     (problems.len() == before).then_some(meta)
 }
 
+/// Reads a file in the form of `anchors.csv` (id, x, y, z), as importers take it; every
+/// problem names file, line and column.
+pub fn read_anchors_csv(path: &Path) -> Result<Vec<Anchor>, RecordingError> {
+    collect_problems(|problems| read_anchors(path, problems))
+}
+
+/// Reads a file in the form of `tags.csv` (id, lx, ly, lz), as importers take it.
+pub fn read_tags_csv(path: &Path) -> Result<Vec<Tag>, RecordingError> {
+    collect_problems(|problems| read_tags(path, problems))
+}
+
+fn collect_problems<T>(read: impl FnOnce(&mut Vec<InputError>) -> T) -> Result<T, RecordingError> {
+    let mut problems = Vec::new();
+    let value = read(&mut problems);
+    if problems.is_empty() {
+        Ok(value)
+    } else {
+        Err(RecordingError { problems })
+    }
+}
+
 /// Reads `anchors.csv`: id, x, y, z; ids unique non-negative integers.
 fn read_anchors(path: &Path, problems: &mut Vec<InputError>) -> Vec<Anchor> {
     let Some(table) = read_numeric_table(path, &["id", "x", "y", "z"], &[], problems) else {

@@ -143,7 +143,7 @@ pub(crate) fn read_table(
 
 /// Mean rate of increasing sample times, Hz: samples per second over their span (0 with fewer
 /// than two distinct times).
-pub(crate) fn mean_rate_hz(times: impl IntoIterator<Item = f64>) -> f64 {
+pub fn mean_rate_hz(times: impl IntoIterator<Item = f64>) -> f64 {
     let times: Vec<f64> = times.into_iter().collect();
     match (times.first(), times.last()) {
         (Some(a), Some(b)) if b > a => times.len() as f64 / (b - a),

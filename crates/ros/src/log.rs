@@ -1,0 +1,296 @@
+//! A ROS log opened for reading: a ROS 1 bag or an MCAP file, as its topics (name, message
+//! type, count, how to decode) and a pass over its messages in file order.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use rosbag::{ChunkRecord, IndexRecord, MessageRecord, RosBag};
+
+use crate::msgdef::{normalize_type_name, parse_definition, Schema};
+use crate::wire::{decode, Encoding};
+use crate::{RosError, Value};
+
+/// The container format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LogFormat {
+    /// ROS 1 bag (format 2.0).
+    Bag,
+    /// MCAP (ROS 2 with CDR messages, or ROS 1 messages).
+    Mcap,
+}
+
+/// One topic of a log.
+#[derive(Debug, Clone)]
+pub struct Topic {
+    /// Topic name.
+    pub name: String,
+    /// Message type as the log names it (`sensor_msgs/Imu`, `sensor_msgs/msg/Imu`).
+    pub type_name: String,
+    /// Number of messages.
+    pub count: usize,
+    /// How its messages decode, or why they cannot.
+    decoder: Result<(Schema, Encoding), String>,
+}
+
+impl Topic {
+    /// The type as `package/Type`, the same for ROS 1 and ROS 2.
+    pub fn normalized_type(&self) -> String {
+        normalize_type_name(&self.type_name)
+    }
+
+    /// Decodes one message of this topic (`index`: 1-based, for the error).
+    pub fn decode(&self, index: usize, bytes: &[u8]) -> Result<Value, RosError> {
+        let (schema, encoding) = self.decoder.as_ref().map_err(|why| RosError::Undecodable {
+            topic: self.name.clone(),
+            why: why.clone(),
+        })?;
+        decode(schema, bytes, *encoding).map_err(|e| RosError::Decode {
+            topic: self.name.clone(),
+            index,
+            field: e.field,
+            message: e.message,
+        })
+    }
+}
+
+/// One message: its topic (index into [`RosLog::topics`]), its log (receive) time, its bytes.
+pub struct RawMessage<'a> {
+    /// Index of its topic.
+    pub topic: usize,
+    /// Time the recorder logged it, ns since the Unix epoch.
+    pub log_time_ns: u64,
+    /// The serialized message.
+    pub data: &'a [u8],
+}
+
+enum Container {
+    Bag {
+        bag: RosBag,
+        topic_of_connection: HashMap<u32, usize>,
+    },
+    Mcap {
+        bytes: Vec<u8>,
+    },
+}
+
+/// An opened log.
+pub struct RosLog {
+    /// The file.
+    pub path: PathBuf,
+    /// Its format.
+    pub format: LogFormat,
+    /// Its topics, in order of first appearance.
+    pub topics: Vec<Topic>,
+    container: Container,
+}
+
+impl RosLog {
+    /// Opens `path` as `format`, reading every record once to list the topics and count
+    /// their messages.
+    pub fn open(path: &Path, format: LogFormat) -> Result<Self, RosError> {
+        let mut log = match format {
+            LogFormat::Bag => open_bag(path)?,
+            LogFormat::Mcap => open_mcap(path)?,
+        };
+        let mut counts = vec![0usize; log.topics.len()];
+        log.for_each(|m| {
+            counts[m.topic] += 1;
+            Ok(())
+        })?;
+        for (t, n) in log.topics.iter_mut().zip(counts) {
+            t.count = n;
+        }
+        Ok(log)
+    }
+
+    /// The index of topic `name`.
+    pub fn topic_index(&self, name: &str) -> Option<usize> {
+        self.topics.iter().position(|t| t.name == name)
+    }
+
+    /// Calls `f` on every message in file order.
+    pub fn for_each(
+        &self,
+        mut f: impl FnMut(RawMessage<'_>) -> Result<(), RosError>,
+    ) -> Result<(), RosError> {
+        let corrupt = |e: String| RosError::Format {
+            path: self.path.clone(),
+            message: e,
+        };
+        match &self.container {
+            Container::Bag {
+                bag,
+                topic_of_connection,
+            } => {
+                for record in bag.chunk_records() {
+                    let ChunkRecord::Chunk(chunk) = record.map_err(|e| corrupt(e.to_string()))?
+                    else {
+                        continue;
+                    };
+                    for msg in chunk.messages() {
+                        let MessageRecord::MessageData(m) =
+                            msg.map_err(|e| corrupt(e.to_string()))?
+                        else {
+                            continue;
+                        };
+                        let topic = *topic_of_connection.get(&m.conn_id).ok_or_else(|| {
+                            corrupt(format!("a message of connection {} that the bag never defines", m.conn_id))
+                        })?;
+                        f(RawMessage {
+                            topic,
+                            log_time_ns: m.time,
+                            data: m.data,
+                        })?;
+                    }
+                }
+            }
+            Container::Mcap { bytes } => {
+                let mut topic_of_channel = HashMap::new();
+                for m in mcap::MessageStream::new(bytes).map_err(|e| corrupt(e.to_string()))? {
+                    let m = m.map_err(|e| corrupt(e.to_string()))?;
+                    let topic = *topic_of_channel
+                        .entry(m.channel.id)
+                        .or_insert_with(|| self.topic_index(&m.channel.topic).unwrap_or(usize::MAX));
+                    if topic == usize::MAX {
+                        return Err(corrupt(format!("channel {} missing from the listing", m.channel.id)));
+                    }
+                    f(RawMessage {
+                        topic,
+                        log_time_ns: m.log_time,
+                        data: &m.data,
+                    })?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Adds a topic, or checks that a second connection / channel of it has the same type.
+fn add_topic(
+    topics: &mut Vec<Topic>,
+    path: &Path,
+    name: &str,
+    type_name: &str,
+    decoder: impl FnOnce() -> Result<(Schema, Encoding), String>,
+) -> Result<usize, RosError> {
+    if let Some(i) = topics.iter().position(|t| t.name == name) {
+        if normalize_type_name(&topics[i].type_name) != normalize_type_name(type_name) {
+            return Err(RosError::Format {
+                path: path.to_path_buf(),
+                message: format!(
+                    "topic `{name}` carries two message types, `{}` and `{type_name}`",
+                    topics[i].type_name
+                ),
+            });
+        }
+        return Ok(i);
+    }
+    topics.push(Topic {
+        name: name.to_string(),
+        type_name: type_name.to_string(),
+        count: 0,
+        decoder: decoder(),
+    });
+    Ok(topics.len() - 1)
+}
+
+fn open_bag(path: &Path) -> Result<RosLog, RosError> {
+    let bag = RosBag::new(path).map_err(|e| RosError::Format {
+        path: path.to_path_buf(),
+        message: format!("not a ROS 1 bag (format 2.0): {e}"),
+    })?;
+    let mut topics = Vec::new();
+    let mut topic_of_connection = HashMap::new();
+    let mut add = |c: &rosbag::record_types::Connection<'_>| -> Result<(), RosError> {
+        if topic_of_connection.contains_key(&c.id) {
+            return Ok(());
+        }
+        let i = add_topic(&mut topics, path, c.topic, c.tp, || {
+            parse_definition(c.tp, c.message_definition, false)
+                .map(|s| (s, Encoding::Ros1))
+                .map_err(|e| e.to_string())
+        })?;
+        topic_of_connection.insert(c.id, i);
+        Ok(())
+    };
+    let corrupt = |e: rosbag::Error| RosError::Format {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
+    // Connections are in the index section, and repeated in the chunks before their first
+    // message (a bag whose recording was cut has them only there).
+    for record in bag.index_records() {
+        if let IndexRecord::Connection(c) = record.map_err(corrupt)? {
+            add(&c)?;
+        }
+    }
+    for record in bag.chunk_records() {
+        if let ChunkRecord::Chunk(chunk) = record.map_err(corrupt)? {
+            for msg in chunk.messages() {
+                if let MessageRecord::Connection(c) = msg.map_err(corrupt)? {
+                    add(&c)?;
+                }
+            }
+        }
+    }
+    Ok(RosLog {
+        path: path.to_path_buf(),
+        format: LogFormat::Bag,
+        topics,
+        container: Container::Bag {
+            bag,
+            topic_of_connection,
+        },
+    })
+}
+
+/// The decoder of an MCAP channel: ROS 2 `.msg` text with CDR messages, or ROS 1 `.msg`
+/// text with ROS 1 messages.
+fn mcap_decoder(channel: &mcap::Channel<'_>) -> Result<(Schema, Encoding), String> {
+    let schema = channel
+        .schema
+        .as_ref()
+        .ok_or("the channel has no schema")?;
+    let text = std::str::from_utf8(&schema.data).map_err(|_| "its schema is not UTF-8 text")?;
+    let (ros2, encoding) = match (schema.encoding.as_str(), channel.message_encoding.as_str()) {
+        ("ros2msg", "cdr") => (true, Encoding::Cdr),
+        ("ros1msg", "ros1") => (false, Encoding::Ros1),
+        (s, m) => {
+            return Err(format!(
+                "schema encoding `{s}` with message encoding `{m}` (supported: ros2msg with cdr, ros1msg with ros1)"
+            ))
+        }
+    };
+    parse_definition(&schema.name, text, ros2)
+        .map(|s| (s, encoding))
+        .map_err(|e| e.to_string())
+}
+
+fn open_mcap(path: &Path) -> Result<RosLog, RosError> {
+    let bytes = std::fs::read(path).map_err(|e| RosError::Format {
+        path: path.to_path_buf(),
+        message: format!("cannot read: {e}"),
+    })?;
+    let corrupt = |e: mcap::McapError| RosError::Format {
+        path: path.to_path_buf(),
+        message: format!("not a readable MCAP file: {e}"),
+    };
+    let mut topics = Vec::new();
+    let mut seen = std::collections::HashSet::new();
+    for m in mcap::MessageStream::new(&bytes).map_err(corrupt)? {
+        let m = m.map_err(corrupt)?;
+        if seen.insert(m.channel.id) {
+            let type_name = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+            add_topic(&mut topics, path, &m.channel.topic, type_name, || {
+                mcap_decoder(&m.channel)
+            })?;
+        }
+    }
+    Ok(RosLog {
+        path: path.to_path_buf(),
+        format: LogFormat::Mcap,
+        topics,
+        container: Container::Mcap { bytes },
+    })
+}
