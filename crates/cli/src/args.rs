@@ -327,6 +327,23 @@ pub enum ImportDataset {
         #[arg(long)]
         out: PathBuf,
     },
+    /// A ROS 1 bag: the UWB, IMU, reference and rangefinder topics named by flags
+    /// (docs/recording-format.md#importing-ros-logs); `--list` prints its topics.
+    Rosbag {
+        /// The bag file.
+        #[arg(long)]
+        bag: PathBuf,
+        #[command(flatten)]
+        topics: RosTopics,
+    },
+    /// An MCAP file of ROS 2 (CDR) or ROS 1 messages, with the same flags as `rosbag`.
+    Mcap {
+        /// The MCAP file.
+        #[arg(long)]
+        file: PathBuf,
+        #[command(flatten)]
+        topics: RosTopics,
+    },
     /// Any CSV data set by a column map: a TOML file naming per sensor the file, the column
     /// of each quantity and its unit (docs/recording-format.md#importing-any-csv-data-set).
     Csv {
@@ -337,6 +354,51 @@ pub enum ImportDataset {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// Which topics of a ROS log become which part of the recording.
+#[derive(Args, Debug)]
+pub struct RosTopics {
+    /// Print the topics with their message types and counts, and stop.
+    #[arg(long)]
+    pub list: bool,
+    /// Output recording folder.
+    #[arg(long, required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// The UWB ranges' topic: sensor_msgs/Range (the frame id names the anchor), or any
+    /// message with --uwb-fields.
+    #[arg(long, required_unless_present = "list")]
+    pub uwb_topic: Option<String>,
+    /// Where a UWB message keeps its fields, e.g. 'range=distance,anchor=anchor_id,t=header.stamp';
+    /// `ranges[].distance` takes one range per array element; optional tag=FIELD, range_unit=mm.
+    #[arg(long)]
+    pub uwb_fields: Option<aoifusion_ros::UwbFields>,
+    /// The anchors, as the recording format's anchors.csv (id, x, y, z), in the reference's frame.
+    #[arg(long, required_unless_present = "list")]
+    pub anchors: Option<PathBuf>,
+    /// The tags' lever arms, as the recording format's tags.csv (id, lx, ly, lz).
+    #[arg(long)]
+    pub tags: Option<PathBuf>,
+    /// The IMU's topic (sensor_msgs/Imu).
+    #[arg(long)]
+    pub imu_topic: Option<String>,
+    /// The reference trajectory's topic: geometry_msgs/PoseStamped,
+    /// PoseWithCovarianceStamped, TransformStamped, nav_msgs/Odometry or tf2_msgs/TFMessage.
+    #[arg(long)]
+    pub truth_topic: Option<String>,
+    /// The reference's child frame on a TransformStamped or TFMessage topic (e.g. base_link).
+    #[arg(long)]
+    pub truth_child_frame: Option<String>,
+    /// A downward rangefinder's topic (sensor_msgs/Range), written as height.csv.
+    #[arg(long)]
+    pub height_topic: Option<String>,
+    /// Which time stamps the samples: `header` (the messages' header.stamp) or `log` (when the
+    /// recorder logged them).
+    #[arg(long, default_value = "header")]
+    pub stamps: aoifusion_ros::StampSource,
+    /// The recording's name (default: the file's name).
+    #[arg(long)]
+    pub name: Option<String>,
 }
 
 #[derive(Subcommand, Debug)]

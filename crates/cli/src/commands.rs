@@ -9,7 +9,9 @@ use aoifusion_pipeline::source::load_recording;
 use aoifusion_pipeline::{MethodId, MethodSelection, RunRequest};
 use aoifusion_sim::Scenario;
 
-use crate::args::{BenchTarget, Cli, Command, ConfigAction, ImportDataset, ScenarioAction};
+use crate::args::{
+    BenchTarget, Cli, Command, ConfigAction, ImportDataset, RosTopics, ScenarioAction,
+};
 
 /// Writes to stdout; a closed pipe (`aoifusion validate REC | head`) ends the program quietly
 /// instead of panicking.
@@ -35,6 +37,39 @@ macro_rules! emitln {
 /// The command line as typed, for run.json.
 fn command_line() -> String {
     std::env::args().collect::<Vec<_>>().join(" ")
+}
+
+/// `import rosbag` / `import mcap`: the listing on stdout, or the import's report on stderr.
+fn import_ros(
+    file: &std::path::Path,
+    format: aoifusion_ros::LogFormat,
+    t: RosTopics,
+) -> Result<()> {
+    if t.list {
+        for line in aoifusion_pipeline::import::list_ros(file, format)? {
+            emitln!("{line}");
+        }
+        return Ok(());
+    }
+    let (Some(out), Some(uwb_topic), Some(anchors)) = (t.out, t.uwb_topic, t.anchors) else {
+        anyhow::bail!("give --out, --uwb-topic and --anchors (or --list)");
+    };
+    let opts = aoifusion_ros::ImportOptions {
+        uwb_topic,
+        uwb_fields: t.uwb_fields,
+        anchors,
+        tags: t.tags,
+        imu_topic: t.imu_topic,
+        truth_topic: t.truth_topic,
+        truth_child_frame: t.truth_child_frame,
+        height_topic: t.height_topic,
+        stamps: t.stamps,
+        name: t.name,
+    };
+    for line in aoifusion_pipeline::import::import_ros(file, format, &opts, &out)? {
+        eprintln!("{line}");
+    }
+    Ok(())
 }
 
 /// Prints a run's table (or why it has none) and where its outputs are.
@@ -113,6 +148,12 @@ pub fn dispatch(cli: Cli) -> Result<()> {
                 eprintln!("{line}");
             }
         }
+        Command::Import {
+            dataset: ImportDataset::Rosbag { bag, topics },
+        } => import_ros(&bag, aoifusion_ros::LogFormat::Bag, topics)?,
+        Command::Import {
+            dataset: ImportDataset::Mcap { file, topics },
+        } => import_ros(&file, aoifusion_ros::LogFormat::Mcap, topics)?,
         Command::Import {
             dataset: ImportDataset::Csv { map, out },
         } => {

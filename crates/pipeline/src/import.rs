@@ -50,18 +50,73 @@ pub fn import_hanyang(run: &Path, trajectory: Option<&str>, out: &Path) -> Resul
 /// back through the recording reader (its checks); returns the summary lines.
 pub fn import_csv(map: &Path, out: &Path) -> Result<Vec<String>> {
     let rec = aoifusion_io::csv_map::import_csv_map(map).map_err(|e| anyhow::anyhow!("{e}"))?;
-    write_recording(out, &rec)
+    write_and_check(&rec, out)
+}
+
+/// Writes `rec` to `out` and reads it back through the recording reader (its checks);
+/// returns the summary line and the reader's warnings.
+fn write_and_check(rec: &aoifusion_core::Recording, out: &Path) -> Result<Vec<String>> {
+    write_recording(out, rec)
         .with_context(|| format!("cannot write the recording to {}", out.display()))?;
     let back = aoifusion_io::read_recording(out).map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut lines = vec![format!(
-        "wrote {} ({} ranges to {} anchors, {} IMU samples, {} reference samples)",
+        "wrote {} ({} ranges to {} anchors, {} IMU samples, {} reference samples, {} rangefinder readings)",
         out.display(),
         rec.uwb.len(),
         rec.anchors.len(),
         rec.imu.len(),
-        rec.truth.len()
+        rec.truth.len(),
+        rec.height.len()
     )];
     lines.extend(back.warnings.iter().map(|w| w.to_string()));
+    Ok(lines)
+}
+
+/// The topics of a ROS log as lines: name, message type, count, and whether it decodes.
+pub fn list_ros(file: &Path, format: aoifusion_ros::LogFormat) -> Result<Vec<String>> {
+    let log = aoifusion_ros::RosLog::open(file, format)?;
+    let width = log
+        .topics
+        .iter()
+        .map(|t| t.name.len())
+        .max()
+        .unwrap_or(5)
+        .max(5);
+    let type_width = log
+        .topics
+        .iter()
+        .map(|t| t.type_name.len())
+        .max()
+        .unwrap_or(4)
+        .max(4);
+    let mut lines = vec![format!(
+        "{:<width$}  {:<type_width$}  {:>8}  decodes",
+        "topic", "type", "messages"
+    )];
+    lines.extend(log.topics.iter().map(|t| {
+        let decodes = t
+            .decoder_problem()
+            .map_or("yes".to_string(), |why| format!("no: {why}"));
+        format!(
+            "{:<width$}  {:<type_width$}  {:>8}  {decodes}",
+            t.name, t.type_name, t.count
+        )
+    }));
+    Ok(lines)
+}
+
+/// Imports the topics `opts` names from a ROS log into `out`, reads the recording back
+/// through the reader (its checks); returns the summary and the import's report.
+pub fn import_ros(
+    file: &Path,
+    format: aoifusion_ros::LogFormat,
+    opts: &aoifusion_ros::ImportOptions,
+    out: &Path,
+) -> Result<Vec<String>> {
+    let log = aoifusion_ros::RosLog::open(file, format)?;
+    let imported = aoifusion_ros::import_log(&log, opts)?;
+    let mut lines = write_and_check(&imported.recording, out)?;
+    lines.extend(imported.report.lines());
     Ok(lines)
 }
 

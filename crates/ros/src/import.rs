@@ -96,11 +96,14 @@ impl FromStr for UwbFields {
         let tag = take("tag");
         let range_unit = match take("range_unit") {
             None => LengthUnit::Metres,
-            Some(u) => LengthUnit::deserialize(u.as_str().into_deserializer())
-                .map_err(|_: serde::de::value::Error| format!("range_unit `{u}` is not m, cm or mm"))?,
+            Some(u) => LengthUnit::deserialize(u.as_str().into_deserializer()).map_err(
+                |_: serde::de::value::Error| format!("range_unit `{u}` is not m, cm or mm"),
+            )?,
         };
         if let Some(k) = fields.keys().next() {
-            return Err(format!("unknown key `{k}` (keys: range, anchor, t, tag, range_unit)"));
+            return Err(format!(
+                "unknown key `{k}` (keys: range, anchor, t, tag, range_unit)"
+            ));
         }
         Ok(Self {
             range,
@@ -185,7 +188,10 @@ impl ImportReport {
         ));
         out.extend(self.notes.iter().cloned());
         if !self.not_imported.is_empty() {
-            out.push(format!("not imported ({} topics):", self.not_imported.len()));
+            out.push(format!(
+                "not imported ({} topics):",
+                self.not_imported.len()
+            ));
             out.extend(
                 self.not_imported
                     .iter()
@@ -231,7 +237,9 @@ impl TruthKind {
     fn paths(self) -> (&'static str, &'static str) {
         match self {
             Self::Pose => ("pose.position", "pose.orientation"),
-            Self::PoseWithCovariance | Self::Odometry => ("pose.pose.position", "pose.pose.orientation"),
+            Self::PoseWithCovariance | Self::Odometry => {
+                ("pose.pose.position", "pose.pose.orientation")
+            }
             Self::Transform | Self::Tf => ("transform.translation", "transform.rotation"),
         }
     }
@@ -269,11 +277,15 @@ fn at<'v>(v: &'v Value, path: &str) -> Result<&'v Value, FieldError> {
 }
 
 fn number(v: &Value, path: &str) -> Result<f64, FieldError> {
-    at(v, path)?.as_f64().ok_or_else(|| missing(path, "a number"))
+    at(v, path)?
+        .as_f64()
+        .ok_or_else(|| missing(path, "a number"))
 }
 
 fn xyz(v: &Value, path: &str) -> Result<[f64; 3], FieldError> {
-    at(v, path)?.as_xyz().ok_or_else(|| missing(path, "a vector with x, y, z"))
+    at(v, path)?
+        .as_xyz()
+        .ok_or_else(|| missing(path, "a vector with x, y, z"))
 }
 
 fn stamp(v: &Value, path: &str, log_time_ns: u64, source: StampSource) -> Result<i128, FieldError> {
@@ -285,12 +297,19 @@ fn stamp(v: &Value, path: &str, log_time_ns: u64, source: StampSource) -> Result
     }
 }
 
+/// A range before the time origin is known: ns, anchor, m, tag.
+type RangeNs = (i128, u32, f64, Option<u32>);
+/// An IMU sample: ns, specific force (m/s^2), angular rate (rad/s).
+type ImuNs = (i128, [f64; 3], [f64; 3]);
+/// A reference pose: ns, position (m), attitude quaternion xyzw.
+type PoseNs = (i128, [f64; 3], [f64; 4]);
+
 /// Samples in nanoseconds before the time origin is known.
 #[derive(Default)]
 struct Streams {
-    uwb: Vec<(i128, u32, f64, Option<u32>)>,
-    imu: Vec<(i128, [f64; 3], [f64; 3])>,
-    truth: Vec<(i128, [f64; 3], [f64; 4])>,
+    uwb: Vec<RangeNs>,
+    imu: Vec<ImuNs>,
+    truth: Vec<PoseNs>,
     height: Vec<(i128, f64)>,
     unknown_anchor: BTreeMap<u32, usize>,
     range_not_finite: usize,
@@ -326,7 +345,14 @@ pub fn import_log(log: &RosLog, opts: &ImportOptions) -> Result<Imported, RosErr
         match role {
             Role::Uwb(f) => uwb_samples(&v, f, m.log_time_ns, opts.stamps, &known, &mut streams),
             Role::Imu => imu_sample(&v, m.log_time_ns, opts.stamps).map(|s| streams.imu.push(s)),
-            Role::Truth(kind) => truth_samples(&v, *kind, child, m.log_time_ns, opts.stamps, &mut streams.truth),
+            Role::Truth(kind) => truth_samples(
+                &v,
+                *kind,
+                child,
+                m.log_time_ns,
+                opts.stamps,
+                &mut streams.truth,
+            ),
             Role::Height => height_sample(&v, m.log_time_ns, opts.stamps, &mut streams),
         }
         .map_err(take)
@@ -433,11 +459,16 @@ fn uwb_samples(
     known: &std::collections::HashSet<u32>,
     s: &mut Streams,
 ) -> Result<(), FieldError> {
-    let paths: Vec<&str> = [Some(&f.range), Some(&f.anchor), Some(&f.time), f.tag.as_ref()]
-        .into_iter()
-        .flatten()
-        .map(String::as_str)
-        .collect();
+    let paths: Vec<&str> = [
+        Some(&f.range),
+        Some(&f.anchor),
+        Some(&f.time),
+        f.tag.as_ref(),
+    ]
+    .into_iter()
+    .flatten()
+    .map(String::as_str)
+    .collect();
     let elements = match array_prefix(&paths)? {
         None => vec![None],
         Some(prefix) => match at(v, prefix)? {
@@ -459,7 +490,11 @@ fn uwb_samples(
         let tag = match &f.tag {
             Some(p) => {
                 let p = path(p);
-                Some(at(v, &p)?.as_id().ok_or_else(|| missing(&p, "a non-negative integer tag id"))?)
+                Some(
+                    at(v, &p)?
+                        .as_id()
+                        .ok_or_else(|| missing(&p, "a non-negative integer tag id"))?,
+                )
             }
             None => None,
         };
@@ -484,7 +519,10 @@ fn array_prefix<'p>(paths: &[&'p str]) -> Result<Option<&'p str>, FieldError> {
             }
             match prefix {
                 Some(q) if q != &p[..i] => {
-                    return Err((p.to_string(), format!("iterates another array than `{q}[]`")))
+                    return Err((
+                        p.to_string(),
+                        format!("iterates another array than `{q}[]`"),
+                    ))
                 }
                 _ => prefix = Some(&p[..i]),
             }
@@ -493,7 +531,7 @@ fn array_prefix<'p>(paths: &[&'p str]) -> Result<Option<&'p str>, FieldError> {
     Ok(prefix)
 }
 
-fn imu_sample(v: &Value, log_time_ns: u64, stamps: StampSource) -> Result<(i128, [f64; 3], [f64; 3]), FieldError> {
+fn imu_sample(v: &Value, log_time_ns: u64, stamps: StampSource) -> Result<ImuNs, FieldError> {
     Ok((
         stamp(v, "header.stamp", log_time_ns, stamps)?,
         xyz(v, "linear_acceleration")?,
@@ -507,11 +545,17 @@ fn truth_samples(
     child: Option<&str>,
     log_time_ns: u64,
     stamps: StampSource,
-    out: &mut Vec<(i128, [f64; 3], [f64; 4])>,
+    out: &mut Vec<PoseNs>,
 ) -> Result<(), FieldError> {
     let (pos, att) = kind.paths();
-    let one = |prefix: &str| -> Result<Option<(i128, [f64; 3], [f64; 4])>, FieldError> {
-        let p = |s: &str| if prefix.is_empty() { s.to_string() } else { format!("{prefix}.{s}") };
+    let one = |prefix: &str| -> Result<Option<PoseNs>, FieldError> {
+        let p = |s: &str| {
+            if prefix.is_empty() {
+                s.to_string()
+            } else {
+                format!("{prefix}.{s}")
+            }
+        };
         if matches!(kind, TruthKind::Transform | TruthKind::Tf) {
             if let Some(child) = child {
                 let frame = at(v, &p("child_frame_id"))?;
@@ -524,7 +568,11 @@ fn truth_samples(
         let q = at(v, &q_path)?
             .as_xyzw()
             .ok_or_else(|| missing(&q_path, "a quaternion with x, y, z, w"))?;
-        Ok(Some((stamp(v, &p("header.stamp"), log_time_ns, stamps)?, xyz(v, &p(pos))?, q)))
+        Ok(Some((
+            stamp(v, &p("header.stamp"), log_time_ns, stamps)?,
+            xyz(v, &p(pos))?,
+            q,
+        )))
     };
     if kind == TruthKind::Tf {
         let Value::Array(items) = at(v, "transforms")? else {
@@ -539,7 +587,12 @@ fn truth_samples(
     Ok(())
 }
 
-fn height_sample(v: &Value, log_time_ns: u64, stamps: StampSource, s: &mut Streams) -> Result<(), FieldError> {
+fn height_sample(
+    v: &Value,
+    log_time_ns: u64,
+    stamps: StampSource,
+    s: &mut Streams,
+) -> Result<(), FieldError> {
     let t = stamp(v, "header.stamp", log_time_ns, stamps)?;
     let range = number(v, "range")?;
     let (lo, hi) = (number(v, "min_range")?, number(v, "max_range")?);
@@ -570,16 +623,24 @@ fn assemble(
     mut s: Streams,
     report: &mut ImportReport,
 ) -> Result<Recording, RosError> {
-    let mut late = Vec::new();
-    late.push(("ranges", sort_by_time(&mut s.uwb, |x| x.0)));
-    late.push(("imu", sort_by_time(&mut s.imu, |x| x.0)));
-    late.push(("reference", sort_by_time(&mut s.truth, |x| x.0)));
-    late.push(("rangefinder", sort_by_time(&mut s.height, |x| x.0)));
-    let origin = [s.uwb.first().map(|x| x.0), s.imu.first().map(|x| x.0), s.truth.first().map(|x| x.0), s.height.first().map(|x| x.0)]
-        .into_iter()
-        .flatten()
-        .min()
-        .ok_or_else(|| RosError::Options(format!("no ranges on topic `{}` to import", opts.uwb_topic)))?;
+    let late = [
+        ("ranges", sort_by_time(&mut s.uwb, |x| x.0)),
+        ("imu", sort_by_time(&mut s.imu, |x| x.0)),
+        ("reference", sort_by_time(&mut s.truth, |x| x.0)),
+        ("rangefinder", sort_by_time(&mut s.height, |x| x.0)),
+    ];
+    let origin = [
+        s.uwb.first().map(|x| x.0),
+        s.imu.first().map(|x| x.0),
+        s.truth.first().map(|x| x.0),
+        s.height.first().map(|x| x.0),
+    ]
+    .into_iter()
+    .flatten()
+    .min()
+    .ok_or_else(|| {
+        RosError::Options(format!("no ranges on topic `{}` to import", opts.uwb_topic))
+    })?;
     let t_s = |ns: i128| (ns - origin) as f64 / 1e9;
     for (role, n) in late {
         if n > 0 {
@@ -587,7 +648,11 @@ fn assemble(
         }
     }
     if !s.unknown_anchor.is_empty() {
-        let ids: Vec<String> = s.unknown_anchor.iter().map(|(id, n)| format!("{id} ({n})")).collect();
+        let ids: Vec<String> = s
+            .unknown_anchor
+            .iter()
+            .map(|(id, n)| format!("{id} ({n})"))
+            .collect();
         report.notes.push(format!(
             "left out: {} ranges to ids not in {}: {}",
             s.unknown_anchor.values().sum::<usize>(),
@@ -596,16 +661,24 @@ fn assemble(
         ));
     }
     if s.range_not_finite > 0 {
-        report.notes.push(format!("left out: {} ranges that are not finite", s.range_not_finite));
+        report.notes.push(format!(
+            "left out: {} ranges that are not finite",
+            s.range_not_finite
+        ));
     }
     if s.height_outside > 0 {
         report.notes.push(format!("left out: {} rangefinder readings outside [min_range, max_range] or not finite (no return)", s.height_outside));
     }
-    let unit = |q: &[f64; 4]| (q.iter().map(|x| x * x).sum::<f64>().sqrt() - 1.0).abs() <= UNIT_QUATERNION_TOLERANCE;
+    let unit = |q: &[f64; 4]| {
+        (q.iter().map(|x| x * x).sum::<f64>().sqrt() - 1.0).abs() <= UNIT_QUATERNION_TOLERANCE
+    };
     let with_attitude = s.truth.iter().all(|x| unit(&x.2));
     if !with_attitude {
         let bad = s.truth.iter().filter(|x| !unit(&x.2)).count();
-        report.notes.push(format!("reference attitude left out: {bad} of {} orientations are not unit quaternions", s.truth.len()));
+        report.notes.push(format!(
+            "reference attitude left out: {bad} of {} orientations are not unit quaternions",
+            s.truth.len()
+        ));
     }
     let uwb: Vec<RangeSample> = s
         .uwb
@@ -639,7 +712,10 @@ fn assemble(
     let height: Vec<HeightSample> = s
         .height
         .iter()
-        .map(|&(t, range_m)| HeightSample { t_s: t_s(t), range_m })
+        .map(|&(t, range_m)| HeightSample {
+            t_s: t_s(t),
+            range_m,
+        })
         .collect();
     for u in &mut report.used {
         u.samples = match u.role {

@@ -38,6 +38,11 @@ impl Topic {
         normalize_type_name(&self.type_name)
     }
 
+    /// Why its messages cannot be decoded, if they cannot.
+    pub fn decoder_problem(&self) -> Option<&str> {
+        self.decoder.as_ref().err().map(String::as_str)
+    }
+
     /// Decodes one message of this topic (`index`: 1-based, for the error).
     pub fn decode(&self, index: usize, bytes: &[u8]) -> Result<Value, RosError> {
         let (schema, encoding) = self.decoder.as_ref().map_err(|why| RosError::Undecodable {
@@ -134,7 +139,10 @@ impl RosLog {
                             continue;
                         };
                         let topic = *topic_of_connection.get(&m.conn_id).ok_or_else(|| {
-                            corrupt(format!("a message of connection {} that the bag never defines", m.conn_id))
+                            corrupt(format!(
+                                "a message of connection {} that the bag never defines",
+                                m.conn_id
+                            ))
                         })?;
                         f(RawMessage {
                             topic,
@@ -148,11 +156,14 @@ impl RosLog {
                 let mut topic_of_channel = HashMap::new();
                 for m in mcap::MessageStream::new(bytes).map_err(|e| corrupt(e.to_string()))? {
                     let m = m.map_err(|e| corrupt(e.to_string()))?;
-                    let topic = *topic_of_channel
-                        .entry(m.channel.id)
-                        .or_insert_with(|| self.topic_index(&m.channel.topic).unwrap_or(usize::MAX));
+                    let topic = *topic_of_channel.entry(m.channel.id).or_insert_with(|| {
+                        self.topic_index(&m.channel.topic).unwrap_or(usize::MAX)
+                    });
                     if topic == usize::MAX {
-                        return Err(corrupt(format!("channel {} missing from the listing", m.channel.id)));
+                        return Err(corrupt(format!(
+                            "channel {} missing from the listing",
+                            m.channel.id
+                        )));
                     }
                     f(RawMessage {
                         topic,
@@ -195,7 +206,50 @@ fn add_topic(
     Ok(topics.len() - 1)
 }
 
+/// The bag header's `index_pos` field: where the index section starts.
+fn bag_index_pos(header: &[u8]) -> Option<u64> {
+    const MAGIC: &[u8] = b"#ROSBAG V2.0\n";
+    let rest = header.strip_prefix(MAGIC)?;
+    let len = u32::from_le_bytes(rest.get(..4)?.try_into().ok()?) as usize;
+    let mut fields = rest.get(4..4 + len)?;
+    while fields.len() >= 4 {
+        let n = u32::from_le_bytes(fields[..4].try_into().ok()?) as usize;
+        let field = fields.get(4..4 + n)?;
+        if let Some(value) = field.strip_prefix(b"index_pos=") {
+            return Some(u64::from_le_bytes(value.try_into().ok()?));
+        }
+        fields = &fields[4 + n..];
+    }
+    None
+}
+
+/// Checks what the bag reader takes on trust: that the file is a bag and holds its index
+/// section (a recording cut short has none; `rosbag reindex` writes it).
+fn check_bag_file(path: &Path) -> Result<(), RosError> {
+    let fail = |message: String| RosError::Format {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut head = Vec::new();
+    let file = std::fs::File::open(path).map_err(|e| fail(format!("cannot open: {e}")))?;
+    let size = file
+        .metadata()
+        .map_err(|e| fail(format!("cannot read: {e}")))?
+        .len();
+    std::io::Read::read_to_end(&mut std::io::Read::take(file, 8192), &mut head)
+        .map_err(|e| fail(format!("cannot read: {e}")))?;
+    let index_pos = bag_index_pos(&head)
+        .ok_or_else(|| fail("not a ROS 1 bag (format 2.0): no bag header".into()))?;
+    if index_pos == 0 || index_pos > size {
+        return Err(fail(format!(
+            "the bag has no index section (it would start at byte {index_pos} of {size}): a recording that was cut short; `rosbag reindex` repairs it"
+        )));
+    }
+    Ok(())
+}
+
 fn open_bag(path: &Path) -> Result<RosLog, RosError> {
+    check_bag_file(path)?;
     let bag = RosBag::new(path).map_err(|e| RosError::Format {
         path: path.to_path_buf(),
         message: format!("not a ROS 1 bag (format 2.0): {e}"),
@@ -248,10 +302,7 @@ fn open_bag(path: &Path) -> Result<RosLog, RosError> {
 /// The decoder of an MCAP channel: ROS 2 `.msg` text with CDR messages, or ROS 1 `.msg`
 /// text with ROS 1 messages.
 fn mcap_decoder(channel: &mcap::Channel<'_>) -> Result<(Schema, Encoding), String> {
-    let schema = channel
-        .schema
-        .as_ref()
-        .ok_or("the channel has no schema")?;
+    let schema = channel.schema.as_ref().ok_or("the channel has no schema")?;
     let text = std::str::from_utf8(&schema.data).map_err(|_| "its schema is not UTF-8 text")?;
     let (ros2, encoding) = match (schema.encoding.as_str(), channel.message_encoding.as_str()) {
         ("ros2msg", "cdr") => (true, Encoding::Cdr),
@@ -270,7 +321,7 @@ fn mcap_decoder(channel: &mcap::Channel<'_>) -> Result<(Schema, Encoding), Strin
 fn open_mcap(path: &Path) -> Result<RosLog, RosError> {
     let bytes = std::fs::read(path).map_err(|e| RosError::Format {
         path: path.to_path_buf(),
-        message: format!("cannot read: {e}"),
+        message: format!("cannot open: {e}"),
     })?;
     let corrupt = |e: mcap::McapError| RosError::Format {
         path: path.to_path_buf(),

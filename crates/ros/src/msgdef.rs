@@ -143,19 +143,23 @@ pub fn parse_definition(root: &str, text: &str, ros2: bool) -> Result<Schema, De
         line,
         message,
     };
-    // (type name, [(line, type token, array suffix, field name)])
-    let mut sections: Vec<(String, Vec<(usize, String, String, String)>)> =
-        vec![(root.clone(), Vec::new())];
+    let mut sections = vec![Section {
+        name: root.clone(),
+        fields: Vec::new(),
+    }];
     for (k, raw) in text.lines().enumerate() {
         let line = k + 1;
         let trimmed = raw.trim();
         if trimmed.starts_with("===") {
-            sections.push((String::new(), Vec::new()));
+            sections.push(Section {
+                name: String::new(),
+                fields: Vec::new(),
+            });
             continue;
         }
         if let Some(name) = trimmed.strip_prefix("MSG:") {
             let last = sections.last_mut().expect("sections start non-empty");
-            last.0 = normalize_type_name(name);
+            last.name = normalize_type_name(name);
             continue;
         }
         let content = trimmed.split('#').next().unwrap_or("").trim();
@@ -174,20 +178,39 @@ pub fn parse_definition(root: &str, text: &str, ros2: bool) -> Result<Schema, De
             None => (ty, ""),
         };
         let section = sections.last_mut().expect("sections start non-empty");
-        if section.0.is_empty() {
-            return Err(fail(line, "a type section without its `MSG: package/Type` line".into()));
+        if section.name.is_empty() {
+            return Err(fail(
+                line,
+                "a type section without its `MSG: package/Type` line".into(),
+            ));
         }
-        section
-            .1
-            .push((line, base.to_string(), suffix.to_string(), rest.to_string()));
+        section.fields.push(RawField {
+            line,
+            base: base.to_string(),
+            suffix: suffix.to_string(),
+            name: rest.to_string(),
+        });
     }
-    let names: Vec<String> = sections.iter().map(|s| s.0.clone()).collect();
+    let names: Vec<String> = sections.iter().map(|s| s.name.clone()).collect();
     let mut types = HashMap::new();
-    for (owner, fields) in &sections {
+    for Section {
+        name: owner,
+        fields,
+    } in &sections
+    {
         let mut resolved = Vec::with_capacity(fields.len());
-        for (line, base, suffix, name) in fields {
+        for RawField {
+            line,
+            base,
+            suffix,
+            name,
+        } in fields
+        {
             let arity = parse_arity(suffix).ok_or_else(|| {
-                fail(*line, format!("array suffix `{suffix}` of field `{name}` is not [], [N] or [<=N]"))
+                fail(
+                    *line,
+                    format!("array suffix `{suffix}` of field `{name}` is not [], [N] or [<=N]"),
+                )
             })?;
             let ty = match Primitive::parse(base, ros2) {
                 Some(p) => FieldType::Primitive(p),
@@ -206,6 +229,22 @@ pub fn parse_definition(root: &str, text: &str, ros2: bool) -> Result<Schema, De
         types.insert(owner.clone(), resolved);
     }
     Ok(Schema { root, types })
+}
+
+/// One type's section of the text.
+struct Section {
+    /// Full type name.
+    name: String,
+    fields: Vec<RawField>,
+}
+
+/// A field line before its type is resolved.
+struct RawField {
+    line: usize,
+    /// The type token without its array suffix.
+    base: String,
+    suffix: String,
+    name: String,
 }
 
 fn parse_arity(suffix: &str) -> Option<Arity> {
@@ -233,7 +272,9 @@ fn resolve_type(base: &str, owner: &str, names: &[String], ros2: bool) -> Option
     if base == "Header" && !ros2 && names.iter().any(|n| n == "std_msgs/Header") {
         return Some("std_msgs/Header".into());
     }
-    let mut same = names.iter().filter(|n| n.rsplit('/').next() == Some(base.as_str()));
+    let mut same = names
+        .iter()
+        .filter(|n| n.rsplit('/').next() == Some(base.as_str()));
     match (same.next(), same.next()) {
         (Some(one), None) => Some(one.clone()),
         _ => None,
@@ -257,7 +298,10 @@ mod tests {
         assert_eq!(root.len(), 2);
         assert_eq!(root[0].ty, FieldType::Message("std_msgs/Header".into()));
         assert_eq!(root[1].ty, FieldType::Message("geometry_msgs/Point".into()));
-        assert_eq!(s.types["std_msgs/Header"][1].ty, FieldType::Primitive(Primitive::Time));
+        assert_eq!(
+            s.types["std_msgs/Header"][1].ty,
+            FieldType::Primitive(Primitive::Time)
+        );
     }
 
     #[test]

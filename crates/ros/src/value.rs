@@ -48,9 +48,9 @@ impl Value {
                 let Value::Array(items) = v else {
                     return Err(format!("`{name}` is not an array"));
                 };
-                v = items
-                    .get(i)
-                    .ok_or_else(|| format!("`{name}` has {} elements, not {}", items.len(), i + 1))?;
+                v = items.get(i).ok_or_else(|| {
+                    format!("`{name}` has {} elements, not {}", items.len(), i + 1)
+                })?;
             }
         }
         Ok(v)
@@ -96,7 +96,10 @@ impl Value {
             Value::Time { sec, nsec } => Some(*sec as i128 * NS + *nsec as i128),
             Value::Struct(_) => {
                 let sec = self.field("sec").or(self.field("secs"))?;
-                let nsec = self.field("nanosec").or(self.field("nsec")).or(self.field("nsecs"))?;
+                let nsec = self
+                    .field("nanosec")
+                    .or(self.field("nsec"))
+                    .or(self.field("nsecs"))?;
                 Some(int_of(sec)? * NS + int_of(nsec)?)
             }
             Value::Float(s) if s.is_finite() => Some((s * 1e9).round() as i128),
@@ -171,7 +174,10 @@ mod tests {
     #[test]
     fn paths_times_and_errors() {
         let v = sample();
-        assert_eq!(v.get("header.stamp").unwrap().as_time_ns(), Some(12_000_000_005));
+        assert_eq!(
+            v.get("header.stamp").unwrap().as_time_ns(),
+            Some(12_000_000_005)
+        );
         assert_eq!(v.get("ranges[1].d").unwrap().as_f64(), Some(2.5));
         assert!(v.get("ranges[2].d").unwrap_err().contains("2 elements"));
         assert!(v.get("header.stomp").unwrap_err().contains("`stamp`"));

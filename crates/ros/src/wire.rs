@@ -62,7 +62,11 @@ pub fn decode(schema: &Schema, bytes: &[u8], encoding: Encoding) -> Result<Value
     if r.pos != bytes.len() {
         return Err(err(
             "",
-            format!("{} bytes left after the message ({} used)", bytes.len() - r.pos, r.pos),
+            format!(
+                "{} bytes left after the message ({} used)",
+                bytes.len() - r.pos,
+                r.pos
+            ),
         ));
     }
     Ok(v)
@@ -136,7 +140,13 @@ impl Reader<'_> {
         Ok(Value::Struct(out))
     }
 
-    fn many(&mut self, schema: &Schema, ty: &FieldType, n: usize, path: &str) -> Result<Value, WireError> {
+    fn many(
+        &mut self,
+        schema: &Schema,
+        ty: &FieldType,
+        n: usize,
+        path: &str,
+    ) -> Result<Value, WireError> {
         (0..n)
             .map(|i| self.one(schema, ty, &format!("{path}[{i}]")))
             .collect::<Result<_, _>>()
@@ -161,7 +171,11 @@ impl Reader<'_> {
         if end > self.data.len() {
             return Err(err(
                 path,
-                format!("message ends early (needs {n} bytes at offset {} of {})", self.pos, self.data.len()),
+                format!(
+                    "message ends early (needs {n} bytes at offset {} of {})",
+                    self.pos,
+                    self.data.len()
+                ),
             ));
         }
         let bytes = &self.data[self.pos..end];
@@ -170,7 +184,10 @@ impl Reader<'_> {
     }
 
     fn fixed<const N: usize>(&mut self, path: &str) -> Result<[u8; N], WireError> {
-        let mut b: [u8; N] = self.take(N, N, path)?.try_into().expect("take returns N bytes");
+        let mut b: [u8; N] = self
+            .take(N, N, path)?
+            .try_into()
+            .expect("take returns N bytes");
         if self.big_endian {
             b.reverse();
         }
@@ -225,7 +242,13 @@ struct Writer {
 }
 
 impl Writer {
-    fn message(&mut self, schema: &Schema, ty: &str, value: Option<&Value>, path: &str) -> Result<(), WireError> {
+    fn message(
+        &mut self,
+        schema: &Schema,
+        ty: &str,
+        value: Option<&Value>,
+        path: &str,
+    ) -> Result<(), WireError> {
         if let Some(v) = value {
             if !matches!(v, Value::Struct(_)) {
                 return Err(err(path, format!("expected a `{ty}` message, got {v:?}")));
@@ -263,7 +286,13 @@ impl Writer {
         Ok(())
     }
 
-    fn one(&mut self, schema: &Schema, ty: &FieldType, v: Option<&Value>, path: &str) -> Result<(), WireError> {
+    fn one(
+        &mut self,
+        schema: &Schema,
+        ty: &FieldType,
+        v: Option<&Value>,
+        path: &str,
+    ) -> Result<(), WireError> {
         match ty {
             FieldType::Message(name) => self.message(schema, name, v, path),
             FieldType::Primitive(p) => self.primitive(*p, v, path),
@@ -272,7 +301,7 @@ impl Writer {
 
     fn put(&mut self, bytes: &[u8]) {
         if self.encoding == Encoding::Cdr && bytes.len() > 1 {
-            while (self.out.len() - self.origin) % bytes.len() != 0 {
+            while !(self.out.len() - self.origin).is_multiple_of(bytes.len()) {
                 self.out.push(0);
             }
         }
@@ -339,8 +368,14 @@ mod tests {
             ("flag".into(), Value::UInt(1)),
             ("x".into(), Value::Float(-2.25)),
             ("name".into(), Value::Str("a1".into())),
-            ("small".into(), Value::Array(vec![Value::Int(-3), Value::Int(4)])),
-            ("pair".into(), Value::Array(vec![Value::Float(0.5), Value::Float(1.5)])),
+            (
+                "small".into(),
+                Value::Array(vec![Value::Int(-3), Value::Int(4)]),
+            ),
+            (
+                "pair".into(),
+                Value::Array(vec![Value::Float(0.5), Value::Float(1.5)]),
+            ),
         ])
     }
 
