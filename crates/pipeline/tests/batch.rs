@@ -65,6 +65,15 @@ fn a_batch_summarizes_the_good_recordings_and_reports_the_broken_one() {
             quiet: true,
         })
         .unwrap();
+        // summary.csv holds the single run's metrics.csv lines, digit for digit
+        let summary_csv = std::fs::read_to_string(out.join("summary.csv")).unwrap();
+        let single_csv = std::fs::read_to_string(single.join("metrics.csv")).unwrap();
+        let prefix = format!("{name},");
+        let mine: Vec<&str> = summary_csv
+            .lines()
+            .filter_map(|l| l.strip_prefix(prefix.as_str()))
+            .collect();
+        assert_eq!(mine, single_csv.lines().skip(1).collect::<Vec<_>>(), "{name}");
         let expected = metrics(single.join("metrics.json"));
         assert_eq!(
             outcome.entries[i].rows.as_ref().unwrap(),
