@@ -580,19 +580,19 @@ fn forward(
             // the range is from the tag's antenna, at its lever arm from the body origin
             let lever = tag_lever(rec, &r);
             let x_lin = lin.and_then(|l| linearization_point(&x, l, t));
-            let (h, nu) = match &x_lin {
+            let (h, nu, nu_lin) = match &x_lin {
                 // a later smoother pass: the range linearized about the previous pass'
                 // trajectory, nu = z - h(x_lin) - H (x [-] x_lin)
                 Some(xl) => {
                     let (h, predicted) =
                         range_prediction(&models[a], xl, lever, cfg.ranges.bias.index(a), n);
                     let nu = r.range_m - predicted - h.dot(&x.boxminus(xl));
-                    (h, nu)
+                    (h, nu, Some(r.range_m - predicted))
                 }
                 None => {
                     let (h, predicted) =
                         range_prediction(&models[a], &x, lever, cfg.ranges.bias.index(a), n);
-                    (h, r.range_m - predicted)
+                    (h, r.range_m - predicted, None)
                 }
             };
             let r0 = cfg.ranges.sigma_range_m.powi(2);
@@ -601,7 +601,15 @@ fn forward(
             // the error state also has position at 0..3 and velocity at 3..6, as the range-only
             // filter's state: a lost track inflates the same blocks
             let mut dx = DVector::zeros(n);
-            let decision = cfg.ranges.robust.decide(nu, s);
+            let decision = match nu_lin {
+                // against a smoothed trajectory the residual is that trajectory's own, so it
+                // is weighed by the range noise alone, as a batch smoother's robust factor
+                // (iteratively reweighted): Huber without the gate, which is relative to
+                // the filter's spread and lets the biased (NLOS) ranges of sparse ranging
+                // through at full weight
+                Some(r_lin) => cfg.ranges.robust.without_gate().decide(r_lin, r0),
+                None => cfg.ranges.robust.decide(nu, s),
+            };
             let reset = cfg.reject_streak_reset;
             let used = robust_range_update(
                 &mut fw.counts,

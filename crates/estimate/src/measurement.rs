@@ -112,6 +112,14 @@ impl Default for RobustNoise {
 }
 
 impl RobustNoise {
+    /// The same Huber weighting with no gate.
+    pub fn without_gate(self) -> Self {
+        Self {
+            gate_chi2: f64::INFINITY,
+            ..self
+        }
+    }
+
     /// Decision for innovation `nu` with innovation variance `s`.
     pub fn decide(&self, nu: f64, s: f64) -> RobustDecision {
         let r2 = nu * nu / s.max(1e-18);

@@ -73,7 +73,11 @@ fn a_batch_summarizes_the_good_recordings_and_reports_the_broken_one() {
             .lines()
             .filter_map(|l| l.strip_prefix(prefix.as_str()))
             .collect();
-        assert_eq!(mine, single_csv.lines().skip(1).collect::<Vec<_>>(), "{name}");
+        assert_eq!(
+            mine,
+            single_csv.lines().skip(1).collect::<Vec<_>>(),
+            "{name}"
+        );
         let expected = metrics(single.join("metrics.json"));
         assert_eq!(
             outcome.entries[i].rows.as_ref().unwrap(),
