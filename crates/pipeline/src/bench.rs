@@ -93,6 +93,7 @@ pub fn bench_network(
     if target == NetBench::Infer {
         let _ = writeln!(s, "{:.1} windows/s", shape.batch as f64 / m);
     }
+    let _ = writeln!(s, "{}", crate::memory::peak_resident_line());
     Ok(s)
 }
 
@@ -173,5 +174,6 @@ pub fn bench_estimators(
             );
         }
     }
+    let _ = writeln!(s, "{}", crate::memory::peak_resident_line());
     Ok(s)
 }

@@ -12,6 +12,7 @@ pub mod estimator;
 pub mod export;
 pub mod import;
 pub mod learned;
+pub mod memory;
 pub mod method;
 pub mod residual_models;
 pub mod residuals;

@@ -86,6 +86,9 @@ struct Provenance {
     #[serde(skip_serializing_if = "Option::is_none")]
     learned_start: Option<String>,
     wall_time_s: f64,
+    /// Peak resident memory of the process when run.json was written, MiB (Linux only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    peak_resident_mib: Option<f64>,
 }
 
 #[derive(Serialize)]
@@ -460,6 +463,7 @@ fn provenance(
         evaluated: false,
         learned_start: None,
         wall_time_s,
+        peak_resident_mib: crate::memory::peak_resident_mib(),
     }
 }
 
