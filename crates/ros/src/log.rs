@@ -338,6 +338,19 @@ fn open_mcap(path: &Path) -> Result<RosLog, RosError> {
             })?;
         }
     }
+    // channels without a message are only in the summary section, when the file has one
+    if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
+        let mut silent: Vec<_> = summary
+            .channels
+            .values()
+            .filter(|c| !seen.contains(&c.id))
+            .collect();
+        silent.sort_by_key(|c| c.id);
+        for c in silent {
+            let type_name = c.schema.as_ref().map_or("", |s| s.name.as_str());
+            add_topic(&mut topics, path, &c.topic, type_name, || mcap_decoder(c))?;
+        }
+    }
     Ok(RosLog {
         path: path.to_path_buf(),
         format: LogFormat::Mcap,

@@ -356,6 +356,29 @@ fn the_listing_shows_every_topic_with_its_type_and_count() {
 }
 
 #[test]
+fn an_mcap_channel_without_messages_is_listed_with_count_zero() {
+    let tmp = tempfile::tempdir().unwrap();
+    let file = tmp.path().join("quiet.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&file).unwrap(),
+    ))
+    .unwrap();
+    let (name, text) = common::definition("sensor_msgs/Imu", true);
+    let schema = w.add_schema(&name, "ros2msg", text.as_bytes()).unwrap();
+    w.add_channel(schema, "/imu/silent", "cdr", &Default::default())
+        .unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let log = RosLog::open(&file, LogFormat::Mcap).unwrap();
+    let listed: Vec<(&str, &str, usize)> = log
+        .topics
+        .iter()
+        .map(|t| (t.name.as_str(), t.type_name.as_str(), t.count))
+        .collect();
+    assert_eq!(listed, vec![("/imu/silent", "sensor_msgs/msg/Imu", 0)]);
+}
+
+#[test]
 fn a_message_that_does_not_decode_names_topic_index_and_field() {
     let tmp = tempfile::tempdir().unwrap();
     let csv_dir = tmp.path().join("csv");
