@@ -605,6 +605,22 @@ fn height_sample(
     Ok(())
 }
 
+/// Refuses a stream whose header stamps are zero: a driver that does not stamp its messages,
+/// whose samples would all fall at the epoch.
+fn check_stamped(role: &str, stamps_ns: impl Iterator<Item = i128>) -> Result<(), RosError> {
+    let (mut zero, mut n) = (0usize, 0usize);
+    for t in stamps_ns {
+        n += 1;
+        zero += usize::from(t == 0);
+    }
+    if zero == 0 {
+        return Ok(());
+    }
+    Err(RosError::Options(format!(
+        "{role}: {zero} of {n} samples have a zero header stamp (the driver does not stamp its messages); import with --stamps log to use the recorder's times"
+    )))
+}
+
 /// Sorts a stream by time (stable) and returns how many samples were out of order.
 fn sort_by_time<T>(v: &mut [T], t: impl Fn(&T) -> i128) -> usize {
     let late = v.windows(2).filter(|w| t(&w[1]) < t(&w[0])).count();
@@ -623,6 +639,12 @@ fn assemble(
     mut s: Streams,
     report: &mut ImportReport,
 ) -> Result<Recording, RosError> {
+    if opts.stamps == StampSource::Header {
+        check_stamped("ranges", s.uwb.iter().map(|x| x.0))?;
+        check_stamped("imu", s.imu.iter().map(|x| x.0))?;
+        check_stamped("reference", s.truth.iter().map(|x| x.0))?;
+        check_stamped("rangefinder", s.height.iter().map(|x| x.0))?;
+    }
     let late = [
         ("ranges", sort_by_time(&mut s.uwb, |x| x.0)),
         ("imu", sort_by_time(&mut s.imu, |x| x.0)),

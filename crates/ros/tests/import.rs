@@ -477,6 +477,31 @@ fn log_times_shift_every_sample_by_the_recorder_delay() {
     }
 }
 
+#[test]
+fn unstamped_messages_ask_for_the_recorders_times() {
+    let tmp = tempfile::tempdir().unwrap();
+    let csv_dir = tmp.path().join("csv");
+    csv_recording(&csv_dir);
+    let mut msgs = messages(&expected(), false);
+    for m in msgs.iter_mut().filter(|m| m.topic == "/imu/data") {
+        if let Value::Struct(fields) = &mut m.value {
+            fields[0].1 = header(0, "imu", false);
+        }
+    }
+    let file = tmp.path().join("unstamped.bag");
+    write_bag(&file, &msgs, |_, _| {});
+    let log = RosLog::open(&file, LogFormat::Bag).unwrap();
+    let mut opts = options(&csv_dir, false);
+    let e = import_log(&log, &opts).unwrap_err().to_string();
+    assert!(
+        e.starts_with("imu: 256 of 256 samples have a zero header stamp")
+            && e.contains("--stamps log"),
+        "{e}"
+    );
+    opts.stamps = StampSource::Log;
+    assert_eq!(import_log(&log, &opts).unwrap().recording.imu.len(), 256);
+}
+
 /// Each reference message kind gives the same positions and attitudes.
 #[test]
 fn every_reference_message_kind_reads_the_same_pose() {
