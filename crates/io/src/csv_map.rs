@@ -30,13 +30,12 @@
 use std::path::{Path, PathBuf};
 
 use aoifusion_core::{
-    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, Tag, TruthSample, Units,
-    Vec3,
+    Anchor, ImuSample, RangeSample, Recording, RecordingMeta, Tag, TruthSample, Units, Vec3,
 };
 use serde::Deserialize;
 
 use crate::error::{InputError, RecordingError};
-use crate::table::{check_time_order, check_time_span, mean_rate_hz, read_numeric_table, Row};
+use crate::table::{check_time_order, check_time_span, measured_rates, read_numeric_table, Row};
 
 /// The column map.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -328,11 +327,7 @@ pub fn import_csv_map(map_path: &Path) -> Result<Recording, RecordingError> {
         name,
         frame: "local".into(),
         origin_lla: None,
-        rates: SensorRates {
-            uwb_hz: mean_rate_hz(uwb.iter().map(|r| r.t_s)) / anchors.len().max(1) as f64,
-            imu_hz: mean_rate_hz(imu.iter().map(|s| s.t_s)),
-            truth_hz: mean_rate_hz(truth.iter().map(|s| s.t_s)),
-        },
+        rates: measured_rates(anchors.len(), &uwb, &imu, &truth),
         units: Units::default(),
         has_imu: !imu.is_empty(),
         imu_yaw0_rad: None,

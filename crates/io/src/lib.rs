@@ -23,5 +23,5 @@ pub mod writer;
 pub use error::{InputError, RecordingError, Warning};
 pub use reader::{read_recording, ReadOutcome};
 pub use summary::{summarize, RecordingSummary};
-pub use table::mean_rate_hz;
+pub use table::measured_rates;
 pub use writer::write_recording;

@@ -13,12 +13,12 @@ use std::path::{Path, PathBuf};
 
 use aoifusion_core::units::SPEED_OF_LIGHT_MPS;
 use aoifusion_core::{
-    Anchor, HeightSample, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates,
-    Tag, TruthSample, Units, Vec3,
+    Anchor, HeightSample, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta, Tag,
+    TruthSample, Units, Vec3,
 };
 use yaml_rust2::{Yaml, YamlLoader};
 
-use crate::table::{check_time_order, check_time_span, mean_rate_hz, read_numeric_table, Row};
+use crate::table::{check_time_order, check_time_span, measured_rates, read_numeric_table, Row};
 use crate::{InputError, RecordingError};
 
 /// Anchor constellation of the `cirObstacles` experiments.
@@ -303,11 +303,7 @@ pub fn import_miluv(
         name: format!("{name}-{drone}"),
         frame: "local".into(),
         origin_lla: None,
-        rates: SensorRates {
-            uwb_hz: mean_rate_hz(uwb.iter().map(|r| r.t_s)) / anchors.len().max(1) as f64,
-            imu_hz: mean_rate_hz(imu.iter().map(|s| s.t_s)),
-            truth_hz: mean_rate_hz(truth.iter().map(|s| s.t_s)),
-        },
+        rates: measured_rates(anchors.len(), &uwb, &imu, &truth),
         units: Units::default(),
         has_imu: true,
         imu_yaw0_rad: None,

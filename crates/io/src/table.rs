@@ -3,6 +3,8 @@
 use std::collections::HashMap;
 use std::path::Path;
 
+use aoifusion_core::{ImuSample, RangeSample, SensorRates, TruthSample};
+
 use crate::error::InputError;
 
 /// One parsed data row: its 1-based line and one value per requested column (NaN for an
@@ -141,9 +143,25 @@ pub(crate) fn read_table(
     Some(NumTable { rows, present })
 }
 
+/// A recording's rates as its samples show them: per-anchor UWB rate (all ranges over
+/// `n_anchors`), IMU and reference rate, each [`mean_rate_hz`]; what an importer writes into
+/// `recording.toml`.
+pub fn measured_rates(
+    n_anchors: usize,
+    uwb: &[RangeSample],
+    imu: &[ImuSample],
+    truth: &[TruthSample],
+) -> SensorRates {
+    SensorRates {
+        uwb_hz: mean_rate_hz(uwb.iter().map(|r| r.t_s)) / n_anchors.max(1) as f64,
+        imu_hz: mean_rate_hz(imu.iter().map(|s| s.t_s)),
+        truth_hz: mean_rate_hz(truth.iter().map(|s| s.t_s)),
+    }
+}
+
 /// Mean rate of increasing sample times, Hz: samples per second over their span (0 with fewer
 /// than two distinct times).
-pub fn mean_rate_hz(times: impl IntoIterator<Item = f64>) -> f64 {
+pub(crate) fn mean_rate_hz(times: impl IntoIterator<Item = f64>) -> f64 {
     let times: Vec<f64> = times.into_iter().collect();
     match (times.first(), times.last()) {
         (Some(a), Some(b)) if b > a => times.len() as f64 / (b - a),

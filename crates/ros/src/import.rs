@@ -15,8 +15,7 @@ use std::path::PathBuf;
 use std::str::FromStr;
 
 use aoifusion_core::{
-    HeightSample, ImuSample, RangeSample, Recording, RecordingMeta, SensorRates, TruthSample,
-    Units, Vec3,
+    HeightSample, ImuSample, RangeSample, Recording, RecordingMeta, TruthSample, Units, Vec3,
 };
 use aoifusion_io::csv_map::{LengthUnit, Unit};
 use serde::de::IntoDeserializer;
@@ -255,6 +254,16 @@ enum Role {
 }
 
 impl Role {
+    /// The samples of `rec` that this role produced.
+    fn samples_in(&self, rec: &Recording) -> usize {
+        match self {
+            Role::Uwb(_) => rec.uwb.len(),
+            Role::Imu => rec.imu.len(),
+            Role::Truth(_) => rec.truth.len(),
+            Role::Height => rec.height.len(),
+        }
+    }
+
     fn name(&self) -> &'static str {
         match self {
             Role::Uwb(_) => "ranges",
@@ -358,21 +367,21 @@ pub fn import_log(log: &RosLog, opts: &ImportOptions) -> Result<Imported, RosErr
         .map_err(take)
     })?;
     let mut report = ImportReport::default();
-    for (i, t) in log.topics.iter().enumerate() {
-        match &roles[i] {
+    let recording = assemble(log, opts, anchors, tags, streams, &mut report)?;
+    for (t, role) in log.topics.iter().zip(&roles) {
+        match role {
             Some(role) => report.used.push(TopicUse {
                 role: role.name(),
                 topic: t.name.clone(),
                 type_name: t.type_name.clone(),
-                messages: messages[i],
-                samples: 0,
+                messages: t.count,
+                samples: role.samples_in(&recording),
             }),
             None => report
                 .not_imported
                 .push((t.name.clone(), t.type_name.clone(), t.count)),
         }
     }
-    let recording = assemble(log, opts, anchors, tags, streams, &mut report)?;
     Ok(Imported { recording, report })
 }
 
@@ -739,16 +748,7 @@ fn assemble(
             range_m,
         })
         .collect();
-    for u in &mut report.used {
-        u.samples = match u.role {
-            "ranges" => uwb.len(),
-            "imu" => imu.len(),
-            "reference" => truth.len(),
-            _ => height.len(),
-        };
-    }
     report.time_origin_ns = origin;
-    let rate = |t: &mut dyn Iterator<Item = f64>| aoifusion_io::mean_rate_hz(t);
     let command = match log.format {
         LogFormat::Bag => "rosbag --bag",
         LogFormat::Mcap => "mcap --file",
@@ -761,11 +761,7 @@ fn assemble(
         }),
         frame: "local".into(),
         origin_lla: None,
-        rates: SensorRates {
-            uwb_hz: rate(&mut uwb.iter().map(|r| r.t_s)) / anchors.len().max(1) as f64,
-            imu_hz: rate(&mut imu.iter().map(|r| r.t_s)),
-            truth_hz: rate(&mut truth.iter().map(|r| r.t_s)),
-        },
+        rates: aoifusion_io::measured_rates(anchors.len(), &uwb, &imu, &truth),
         units: Units::default(),
         has_imu: !imu.is_empty(),
         imu_yaw0_rad: None,

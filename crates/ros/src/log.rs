@@ -75,6 +75,7 @@ enum Container {
     },
     Mcap {
         bytes: Vec<u8>,
+        topic_of_channel: HashMap<u16, usize>,
     },
 }
 
@@ -91,21 +92,12 @@ pub struct RosLog {
 
 impl RosLog {
     /// Opens `path` as `format`, reading every record once to list the topics and count
-    /// their messages.
+    /// their messages (in the same pass).
     pub fn open(path: &Path, format: LogFormat) -> Result<Self, RosError> {
-        let mut log = match format {
-            LogFormat::Bag => open_bag(path)?,
-            LogFormat::Mcap => open_mcap(path)?,
-        };
-        let mut counts = vec![0usize; log.topics.len()];
-        log.for_each(|m| {
-            counts[m.topic] += 1;
-            Ok(())
-        })?;
-        for (t, n) in log.topics.iter_mut().zip(counts) {
-            t.count = n;
+        match format {
+            LogFormat::Bag => open_bag(path),
+            LogFormat::Mcap => open_mcap(path),
         }
-        Ok(log)
     }
 
     /// The index of topic `name`.
@@ -152,19 +144,15 @@ impl RosLog {
                     }
                 }
             }
-            Container::Mcap { bytes } => {
-                let mut topic_of_channel = HashMap::new();
+            Container::Mcap {
+                bytes,
+                topic_of_channel,
+            } => {
                 for m in mcap::MessageStream::new(bytes).map_err(|e| corrupt(e.to_string()))? {
                     let m = m.map_err(|e| corrupt(e.to_string()))?;
-                    let topic = *topic_of_channel.entry(m.channel.id).or_insert_with(|| {
-                        self.topic_index(&m.channel.topic).unwrap_or(usize::MAX)
-                    });
-                    if topic == usize::MAX {
-                        return Err(corrupt(format!(
-                            "channel {} missing from the listing",
-                            m.channel.id
-                        )));
-                    }
+                    let topic = *topic_of_channel.get(&m.channel.id).ok_or_else(|| {
+                        corrupt(format!("channel {} missing from the listing", m.channel.id))
+                    })?;
                     f(RawMessage {
                         topic,
                         log_time_ns: m.log_time,
@@ -248,6 +236,25 @@ fn check_bag_file(path: &Path) -> Result<(), RosError> {
     Ok(())
 }
 
+/// Lists a bag connection's topic (once per connection id).
+fn add_connection(
+    topics: &mut Vec<Topic>,
+    topic_of_connection: &mut HashMap<u32, usize>,
+    path: &Path,
+    c: &rosbag::record_types::Connection<'_>,
+) -> Result<(), RosError> {
+    if topic_of_connection.contains_key(&c.id) {
+        return Ok(());
+    }
+    let i = add_topic(topics, path, c.topic, c.tp, || {
+        parse_definition(c.tp, c.message_definition, false)
+            .map(|s| (s, Encoding::Ros1))
+            .map_err(|e| e.to_string())
+    })?;
+    topic_of_connection.insert(c.id, i);
+    Ok(())
+}
+
 fn open_bag(path: &Path) -> Result<RosLog, RosError> {
     check_bag_file(path)?;
     let bag = RosBag::new(path).map_err(|e| RosError::Format {
@@ -256,34 +263,34 @@ fn open_bag(path: &Path) -> Result<RosLog, RosError> {
     })?;
     let mut topics = Vec::new();
     let mut topic_of_connection = HashMap::new();
-    let mut add = |c: &rosbag::record_types::Connection<'_>| -> Result<(), RosError> {
-        if topic_of_connection.contains_key(&c.id) {
-            return Ok(());
-        }
-        let i = add_topic(&mut topics, path, c.topic, c.tp, || {
-            parse_definition(c.tp, c.message_definition, false)
-                .map(|s| (s, Encoding::Ros1))
-                .map_err(|e| e.to_string())
-        })?;
-        topic_of_connection.insert(c.id, i);
-        Ok(())
-    };
-    let corrupt = |e: rosbag::Error| RosError::Format {
+    let corrupt = |message: String| RosError::Format {
         path: path.to_path_buf(),
-        message: e.to_string(),
+        message,
     };
     // Connections are in the index section, and repeated in the chunks before their first
     // message (a bag whose recording was cut has them only there).
     for record in bag.index_records() {
-        if let IndexRecord::Connection(c) = record.map_err(corrupt)? {
-            add(&c)?;
+        if let IndexRecord::Connection(c) = record.map_err(|e| corrupt(e.to_string()))? {
+            add_connection(&mut topics, &mut topic_of_connection, path, &c)?;
         }
     }
     for record in bag.chunk_records() {
-        if let ChunkRecord::Chunk(chunk) = record.map_err(corrupt)? {
-            for msg in chunk.messages() {
-                if let MessageRecord::Connection(c) = msg.map_err(corrupt)? {
-                    add(&c)?;
+        let ChunkRecord::Chunk(chunk) = record.map_err(|e| corrupt(e.to_string()))? else {
+            continue;
+        };
+        for msg in chunk.messages() {
+            match msg.map_err(|e| corrupt(e.to_string()))? {
+                MessageRecord::Connection(c) => {
+                    add_connection(&mut topics, &mut topic_of_connection, path, &c)?
+                }
+                MessageRecord::MessageData(m) => {
+                    let topic = *topic_of_connection.get(&m.conn_id).ok_or_else(|| {
+                        corrupt(format!(
+                            "a message of connection {} that the bag never defines",
+                            m.conn_id
+                        ))
+                    })?;
+                    topics[topic].count += 1;
                 }
             }
         }
@@ -328,33 +335,42 @@ fn open_mcap(path: &Path) -> Result<RosLog, RosError> {
         message: format!("not a readable MCAP file: {e}"),
     };
     let mut topics = Vec::new();
-    let mut seen = std::collections::HashSet::new();
+    let mut topic_of_channel = HashMap::new();
+    let add = |topics: &mut Vec<Topic>, c: &mcap::Channel<'_>| -> Result<usize, RosError> {
+        let type_name = c.schema.as_ref().map_or("", |s| s.name.as_str());
+        add_topic(topics, path, &c.topic, type_name, || mcap_decoder(c))
+    };
     for m in mcap::MessageStream::new(&bytes).map_err(corrupt)? {
         let m = m.map_err(corrupt)?;
-        if seen.insert(m.channel.id) {
-            let type_name = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-            add_topic(&mut topics, path, &m.channel.topic, type_name, || {
-                mcap_decoder(&m.channel)
-            })?;
-        }
+        let topic = match topic_of_channel.get(&m.channel.id) {
+            Some(&i) => i,
+            None => {
+                let i = add(&mut topics, &m.channel)?;
+                topic_of_channel.insert(m.channel.id, i);
+                i
+            }
+        };
+        topics[topic].count += 1;
     }
     // channels without a message are only in the summary section, when the file has one
     if let Ok(Some(summary)) = mcap::Summary::read(&bytes) {
         let mut silent: Vec<_> = summary
             .channels
             .values()
-            .filter(|c| !seen.contains(&c.id))
+            .filter(|c| !topic_of_channel.contains_key(&c.id))
             .collect();
         silent.sort_by_key(|c| c.id);
         for c in silent {
-            let type_name = c.schema.as_ref().map_or("", |s| s.name.as_str());
-            add_topic(&mut topics, path, &c.topic, type_name, || mcap_decoder(c))?;
+            add(&mut topics, c)?;
         }
     }
     Ok(RosLog {
         path: path.to_path_buf(),
         format: LogFormat::Mcap,
         topics,
-        container: Container::Mcap { bytes },
+        container: Container::Mcap {
+            bytes,
+            topic_of_channel,
+        },
     })
 }
