@@ -13,6 +13,9 @@ use aoifusion_pipeline::config::{Augmentation, HeightPrior, QAccel};
 use aoifusion_pipeline::{MethodId, RunConfig, Source};
 use clap::{Args, Parser, Subcommand};
 
+/// The methods of `run`, `batch` and `sweep` when `--methods` is not given.
+const DEFAULT_METHODS: &str = "uwb-only,lc-akf";
+
 /// UWB-IMU trajectory estimation under sparse, intermittent ranging.
 #[derive(Parser, Debug)]
 #[command(name = "aoifusion", version, about, long_about = None)]
@@ -122,7 +125,7 @@ pub enum Command {
         /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts,
         /// tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan), or `all`: every
         /// method the recording can run.
-        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
         settings: SettingsArgs,
@@ -146,7 +149,7 @@ pub enum Command {
         #[arg(long, num_args = 1..)]
         merge: Vec<PathBuf>,
         /// Comma-separated methods, or `all` (as for `run`).
-        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<String>,
         /// Recordings run at the same time [default: the number of cores].
         #[arg(long)]
@@ -266,7 +269,7 @@ pub enum Command {
         #[arg(long, default_value = "0..5")]
         seeds: String,
         /// Comma-separated methods.
-        #[arg(long, default_value = "uwb-only,lc-akf", value_delimiter = ',')]
+        #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<MethodId>,
         /// Protocol whose rows are summarized: absolute or window-relative.
         #[arg(long, default_value = "absolute")]

@@ -1,23 +1,11 @@
 //! The real binary in a temporary folder: the main job, validation, scenarios, errors.
 
+mod binary;
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
-fn aoifusion(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aoifusion"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use binary::{aoifusion, text};
 
 #[test]
 fn run_writes_every_documented_output() {

@@ -1,30 +1,15 @@
 //! `aoifusion import rosbag` / `import mcap` through the real binary: the listing, an import
 //! that `validate` accepts and that reports the topic it left, and a clear error.
 
+mod binary;
 #[path = "../../ros/tests/common/mod.rs"]
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Output};
 
 use aoifusion_ros::Value;
+use binary::{aoifusion, text};
 use common::{header, s, write_bag, write_mcap, xyz, xyzw, Msg};
-
-fn aoifusion(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_aoifusion"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "status {:?}\n--- stdout\n{}\n--- stderr\n{}",
-        o.status.code(),
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 const T0_NS: u64 = 1_700_000_000_000_000_000;
 
