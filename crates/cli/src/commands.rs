@@ -79,8 +79,7 @@ fn report_outcome(outcome: &aoifusion_pipeline::RunOutcome, out: &std::path::Pat
     } else {
         emitln!("no metrics: the recording has no reference (truth.csv); trajectories, fixes and run.json are written");
     }
-    let memory = aoifusion_pipeline::memory::peak_resident_mib()
-        .map_or(String::new(), |m| format!(", peak memory {m:.0} MiB"));
+    let memory = aoifusion_pipeline::memory::peak_resident_suffix();
     eprintln!(
         "done in {:.2} s{memory}; outputs in {}",
         outcome.wall_time_s,
@@ -322,8 +321,7 @@ fn estimate(command: Command) -> Result<()> {
                 &job.settings.resolve()?,
                 &job.out,
             )?;
-            let memory = aoifusion_pipeline::memory::peak_resident_mib()
-                .map_or(String::new(), |m| format!(", peak memory {m:.0} MiB"));
+            let memory = aoifusion_pipeline::memory::peak_resident_suffix();
             emitln!("trained {net} on {} and {} extra rides: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s{memory}; model in {}", s.source_name, s.extra_rides, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
         }
         Command::Predict {

@@ -9,6 +9,11 @@ pub fn peak_resident_mib() -> Option<f64> {
     Some(kib / 1024.0)
 }
 
+/// `, peak memory X MiB` for the end-of-command lines (empty where the system does not say).
+pub fn peak_resident_suffix() -> String {
+    peak_resident_mib().map_or(String::new(), |m| format!(", peak memory {m:.0} MiB"))
+}
+
 /// `peak resident memory: X MiB` (or that the system does not say), for the benchmarks.
 pub fn peak_resident_line() -> String {
     match peak_resident_mib() {
