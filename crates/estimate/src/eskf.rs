@@ -18,13 +18,13 @@ use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
-use nalgebra::{DMatrix, DVector, Rotation3};
+use nalgebra::{DMatrix, DVector, Rotation3, SMatrix, SVector};
 
 use crate::imu_start::{attitude_covariance, start_hypotheses, Start};
 use crate::measurement::{RangeModel, Rangefinder};
 use crate::multilateration::Fix;
 use crate::range_filter::{
-    bias_estimates, lost_track_inflation, robust_range_update, scalar_update, tight_output,
+    add_lost_track_inflation, bias_estimates, robust_range_update, scalar_update, tight_output,
     RangeCounts, RangeUpdateConfig, TightOutput,
 };
 use crate::rts::{rts_smooth, ErrorState, SmootherNode};
@@ -185,14 +185,20 @@ fn skew(w: &Vec3) -> Mat3 {
 
 /// Nominal propagation over one IMU interval.
 pub fn propagate_nominal(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3, dt: f64) -> NavState {
-    let f = accel_b - x.ba;
-    let w = gyro_b - x.bg;
-    let a = x.rot * f - Vec3::new(0.0, 0.0, GRAVITY_MPS2);
-    NavState {
-        p: x.p + x.v * dt + a * (dt * dt / 2.0),
-        v: x.v + a * dt,
-        rot: x.rot * Rotation3::from_scaled_axis(w * dt),
-        ..x.clone()
+    let mut out = x.clone();
+    out.advance(accel_b, gyro_b, dt);
+    out
+}
+
+impl NavState {
+    /// [`propagate_nominal`] in place (no copy of the range biases).
+    fn advance(&mut self, accel_b: &Vec3, gyro_b: &Vec3, dt: f64) {
+        let f = accel_b - self.ba;
+        let w = gyro_b - self.bg;
+        let a = self.rot * f - Vec3::new(0.0, 0.0, GRAVITY_MPS2);
+        self.p += self.v * dt + a * (dt * dt / 2.0);
+        self.v += a * dt;
+        self.rot *= Rotation3::from_scaled_axis(w * dt);
     }
 }
 
@@ -215,27 +221,155 @@ pub fn error_dynamics(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3) -> DMatrix<f6
     f
 }
 
-/// Phi and Q_d of one IMU interval.
-fn discretize(f: &DMatrix<f64>, dt: f64, qc: &DMatrix<f64>) -> (DMatrix<f64>, DMatrix<f64>) {
-    let n = f.nrows();
-    let fdt = f * dt;
-    let phi = DMatrix::identity(n, n) + &fdt + &fdt * &fdt * 0.5;
-    let qd = (&phi * qc * phi.transpose() + qc) * (dt / 2.0);
-    (phi, qd)
+/// A matrix over the core error state (without range biases).
+type CoreMat = SMatrix<f64, CORE_DIM, CORE_DIM>;
+/// The diagonal of a core error-state matrix.
+type CoreDiag = SVector<f64, CORE_DIM>;
+
+/// Phi = I + F dt + (F dt)^2 / 2 of one IMU interval, held as its 3 x 3 blocks that are
+/// neither 0 nor I: the products with Phi touch those only, without the dense 15 x 15 ones.
+/// With A = -R [f]x, B = -R and W = -[w]x (block rows and columns P, V, TH, BA, BG):
+/// P: [I, I dt, A dt^2/2, B dt^2/2, 0]; V: [0, I, A dt + A W dt^2/2, B dt, -A dt^2/2];
+/// TH: [0, 0, I + W dt + W^2 dt^2/2, 0, -I dt - W dt^2/2]; BA, BG: identity rows. The range
+/// biases' block is I.
+struct Transition {
+    dt: f64,
+    p_th: Mat3,
+    p_ba: Mat3,
+    v_th: Mat3,
+    v_ba: Mat3,
+    v_bg: Mat3,
+    th_th: Mat3,
+    th_bg: Mat3,
 }
 
-fn continuous_noise(n: usize, cfg: &EskfConfig) -> DMatrix<f64> {
-    let mut qc = DMatrix::zeros(n, n);
-    for i in 0..3 {
-        qc[(V + i, V + i)] = cfg.accel_noise_density.powi(2);
-        qc[(TH + i, TH + i)] = cfg.gyro_noise_density.powi(2);
-        qc[(BA + i, BA + i)] = cfg.accel_bias_walk.powi(2);
-        qc[(BG + i, BG + i)] = cfg.gyro_bias_walk.powi(2);
+impl Transition {
+    /// The transition at the nominal state and measurements over `dt` s.
+    fn new(x: &NavState, accel_b: &Vec3, gyro_b: &Vec3, dt: f64) -> Self {
+        let r = *x.rot.matrix();
+        let a = -r * skew(&(accel_b - x.ba));
+        let b = -r;
+        let w = -skew(&(gyro_b - x.bg));
+        let half_dt2 = dt * dt / 2.0;
+        Self {
+            dt,
+            p_th: a * half_dt2,
+            p_ba: b * half_dt2,
+            v_th: a * dt + a * w * half_dt2,
+            v_ba: b * dt,
+            v_bg: -a * half_dt2,
+            th_th: Mat3::identity() + w * dt + w * w * half_dt2,
+            th_bg: -Mat3::identity() * dt - w * half_dt2,
+        }
     }
-    for i in CORE_DIM..n {
-        qc[(i, i)] = cfg.ranges.bias_walk.powi(2);
+
+    /// Phi m.
+    fn apply(&self, m: &CoreMat) -> CoreMat {
+        let rows = |b: usize| m.fixed_view::<3, CORE_DIM>(b, 0);
+        let mut out = *m; // the BA and BG rows stay
+        out.fixed_view_mut::<3, CORE_DIM>(P, 0).copy_from(
+            &(rows(P) + rows(V) * self.dt + self.p_th * rows(TH) + self.p_ba * rows(BA)),
+        );
+        out.fixed_view_mut::<3, CORE_DIM>(V, 0).copy_from(
+            &(rows(V) + self.v_th * rows(TH) + self.v_ba * rows(BA) + self.v_bg * rows(BG)),
+        );
+        out.fixed_view_mut::<3, CORE_DIM>(TH, 0)
+            .copy_from(&(self.th_th * rows(TH) + self.th_bg * rows(BG)));
+        out
     }
-    qc
+
+    /// The process noise since the last node carried over this interval, Phi q Phi^T + Q_d
+    /// with the trapezoidal Q_d = (Phi Q_c Phi^T + Q_c) dt / 2, written as
+    /// Phi (q + Q_c dt/2) Phi^T + Q_c dt/2 (one congruence instead of two); `half_qc_dt` is
+    /// the diagonal of Q_c dt / 2 and `q` symmetric.
+    fn carry_noise(&self, q: &CoreMat, half_qc_dt: &CoreDiag) -> CoreMat {
+        let mut m = *q;
+        m.set_diagonal(&(m.diagonal() + half_qc_dt));
+        // Phi m Phi^T = Phi (Phi m)^T for a symmetric m
+        let mut out = self.apply(&self.apply(&m).transpose());
+        out.set_diagonal(&(out.diagonal() + half_qc_dt));
+        out
+    }
+}
+
+/// What the error went through since the last node: the product of the transitions and the
+/// process noise carried with them. The range biases' part of both is diagonal (identity,
+/// and the same variance on each), so only the core's is held.
+struct SinceNode {
+    phi: CoreMat,
+    q: CoreMat,
+    q_bias_m2: f64,
+}
+
+impl SinceNode {
+    /// Nothing since the node yet.
+    fn start() -> Self {
+        Self {
+            phi: CoreMat::identity(),
+            q: CoreMat::zeros(),
+            q_bias_m2: 0.0,
+        }
+    }
+
+    /// One more IMU interval.
+    fn step(&mut self, tr: &Transition, noise: &ProcessNoise) {
+        let half_qc_dt = noise.core_psd * (tr.dt / 2.0);
+        self.phi = tr.apply(&self.phi);
+        self.q = tr.carry_noise(&self.q, &half_qc_dt);
+        self.q_bias_m2 += noise.bias_psd * tr.dt;
+    }
+
+    /// Phi P Phi^T + Q for the covariance `p` at the last node (any number of range biases).
+    fn propagate(&self, p: &DMatrix<f64>) -> DMatrix<f64> {
+        let n = p.nrows();
+        let mut out = p.clone();
+        let core: CoreMat = p.fixed_view::<CORE_DIM, CORE_DIM>(0, 0).into_owned();
+        out.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+            .copy_from(&(self.phi * core * self.phi.transpose() + self.q));
+        if n > CORE_DIM {
+            let nb = n - CORE_DIM;
+            let cross = self.phi * p.view((0, CORE_DIM), (CORE_DIM, nb));
+            out.view_mut((0, CORE_DIM), (CORE_DIM, nb))
+                .copy_from(&cross);
+            out.view_mut((CORE_DIM, 0), (nb, CORE_DIM))
+                .copy_from(&cross.transpose());
+            for j in CORE_DIM..n {
+                out[(j, j)] += self.q_bias_m2;
+            }
+        }
+        out
+    }
+
+    /// The transition as an `n` x `n` matrix (the smoother's).
+    fn phi_matrix(&self, n: usize) -> DMatrix<f64> {
+        let mut out = DMatrix::identity(n, n);
+        out.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+            .copy_from(&self.phi);
+        out
+    }
+}
+
+/// The continuous process noise: the diagonal of Q_c over the core error state and the
+/// range biases' walk, per second.
+struct ProcessNoise {
+    core_psd: CoreDiag,
+    bias_psd: f64,
+}
+
+impl ProcessNoise {
+    fn new(cfg: &EskfConfig) -> Self {
+        let mut core_psd = CoreDiag::zeros();
+        for i in 0..3 {
+            core_psd[V + i] = cfg.accel_noise_density.powi(2);
+            core_psd[TH + i] = cfg.gyro_noise_density.powi(2);
+            core_psd[BA + i] = cfg.accel_bias_walk.powi(2);
+            core_psd[BG + i] = cfg.gyro_bias_walk.powi(2);
+        }
+        Self {
+            core_psd,
+            bias_psd: cfg.ranges.bias_walk.powi(2),
+        }
+    }
 }
 
 /// Method name suffix for the options (as for the range-only filter).
@@ -354,11 +488,10 @@ fn latest_fix(fixes: &[Option<Fix>], grid: &TimeGrid, k: usize, t_s: f64) -> Opt
 /// Starts the track again at `pos_m`: the position and velocity uncertainty inflated as for a
 /// lost track (into the process noise too, so that the smoother stays consistent), then the
 /// position updated with the fix.
-fn reinitialize(x: &mut NavState, p: &mut DMatrix<f64>, q_acc: &mut DMatrix<f64>, pos_m: &Vec3) {
+fn reinitialize(x: &mut NavState, p: &mut DMatrix<f64>, since: &mut SinceNode, pos_m: &Vec3) {
     let n = p.nrows();
-    let extra = lost_track_inflation(n);
-    *p += &extra;
-    *q_acc += extra;
+    add_lost_track_inflation(p);
+    add_lost_track_inflation(&mut since.q);
     for axis in 0..3 {
         let mut h = DVector::zeros(n);
         h[P + axis] = 1.0;
@@ -457,7 +590,7 @@ fn forward(
             sigma_m: cfg.ranges.sigma_range_m,
         })
         .collect();
-    let qc = continuous_noise(n, cfg);
+    let noise = ProcessNoise::new(cfg);
     let mut fw = Forward::empty(grid.len(), Some(*start));
     let mut recent = RecentRanges::default();
     let k0 = start.k0;
@@ -510,19 +643,18 @@ fn forward(
     for j in CORE_DIM..n {
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
-    let mut phi_acc = DMatrix::identity(n, n);
-    let mut q_acc = DMatrix::zeros(n, n);
+    let mut since = SinceNode::start();
+    // the last node's filtered state and covariance
     let mut last: Option<(NavState, DMatrix<f64>)> = None;
     let push = |fw: &mut Forward,
                 x: &NavState,
                 p: &DMatrix<f64>,
                 t: f64,
-                phi_acc: &mut DMatrix<f64>,
-                q_acc: &mut DMatrix<f64>,
+                since: &mut SinceNode,
                 pred: Option<NavState>,
                 last: &mut Option<(NavState, DMatrix<f64>)>| {
         let (predicted, p_predicted) = match (last.as_ref(), pred) {
-            (Some((_, pf)), Some(xp)) => (xp, &*phi_acc * pf * phi_acc.transpose() + &*q_acc),
+            (Some((_, pf)), Some(xp)) => (xp, since.propagate(pf)),
             _ => (x.clone(), p.clone()),
         };
         fw.nodes.push(SmootherNode {
@@ -531,45 +663,42 @@ fn forward(
             p_filtered: p.clone(),
             predicted,
             p_predicted,
-            phi: phi_acc.clone(),
+            phi: since.phi_matrix(n),
         });
         *last = Some((x.clone(), p.clone()));
-        *phi_acc = DMatrix::identity(n, n);
-        *q_acc = DMatrix::zeros(n, n);
+        *since = SinceNode::start();
     };
     // the nominal state propagated from the last node without updates (the RTS prediction)
     let mut x_pred: Option<NavState> = None;
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut hi = rec.height.partition_point(|h| h.t_s <= rec.imu[i].t_s);
     let mut k = k0;
-    push(
-        &mut fw,
-        &x,
-        &p,
-        rec.imu[i].t_s,
-        &mut phi_acc,
-        &mut q_acc,
-        None,
-        &mut last,
-    );
+    push(&mut fw, &x, &p, rec.imu[i].t_s, &mut since, None, &mut last);
     fw.grid_node[k0] = Some(0);
     k += 1;
     while i + 1 < rec.imu.len() && k < grid.len() {
         let (s0, s1) = (&rec.imu[i], &rec.imu[i + 1]);
         let dt = s1.t_s - s0.t_s;
-        let f = error_dynamics(&x, &s0.accel_b_mps2, &s0.gyro_b_radps);
-        let (phi, qd) = discretize(&f, dt, &qc);
-        x = propagate_nominal(&x, &s0.accel_b_mps2, &s0.gyro_b_radps, dt);
-        x_pred = Some(match x_pred {
-            Some(xp) => propagate_nominal(&xp, &s0.accel_b_mps2, &s0.gyro_b_radps, dt),
-            None => x.clone(),
-        });
-        // P = Phi P Phi^T + Q_d
-        p = &phi * &p * phi.transpose() + &qd;
-        q_acc = &phi * &q_acc * phi.transpose() + qd;
-        phi_acc = &phi * &phi_acc;
+        since.step(
+            &Transition::new(&x, &s0.accel_b_mps2, &s0.gyro_b_radps, dt),
+            &noise,
+        );
+        x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
+        match x_pred.as_mut() {
+            Some(xp) => xp.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt),
+            None => x_pred = Some(x.clone()),
+        }
         i += 1;
         let t = s1.t_s;
+        let at_grid = t >= grid.t_s[k];
+        let ranged = ri < rec.uwb.len() && rec.uwb[ri].t_s <= t;
+        let height_read = hi < rec.height.len() && rec.height[hi].t_s <= t;
+        if !(at_grid || ranged || height_read) {
+            // nothing to update or store: P is only needed at a node, from the last one
+            continue;
+        }
+        // P = Phi P Phi^T + Q since the last node
+        p = since.propagate(&last.as_ref().expect("the first node").1);
         let mut updated = false;
         while ri < rec.uwb.len() && rec.uwb[ri].t_s <= t {
             let r = rec.uwb[ri];
@@ -617,7 +746,7 @@ fn forward(
                 reset,
                 &mut dx,
                 &mut p,
-                &mut q_acc,
+                &mut since.q,
                 &h,
                 nu,
                 r0,
@@ -630,7 +759,7 @@ fn forward(
                 // most recent ranges disagree with the track: start again from the latest
                 // robust multilateration fix instead of coasting on the IMU
                 if let Some(fix) = latest_fix(inp.fixes, grid, k, r.t_s) {
-                    reinitialize(&mut x, &mut p, &mut q_acc, &fix.pos_m);
+                    reinitialize(&mut x, &mut p, &mut since, &fix.pos_m);
                     fw.reinitializations += 1;
                     updated = true;
                 }
@@ -657,7 +786,7 @@ fn forward(
                     usize::MAX,
                     &mut dx,
                     &mut p,
-                    &mut q_acc,
+                    &mut since.q,
                     &h,
                     nu,
                     r0,
@@ -667,7 +796,6 @@ fn forward(
                 }
             }
         }
-        let at_grid = t >= grid.t_s[k];
         if at_grid && from_rest && t <= inp.calibration.rest_end_s {
             if let Some(sigma) = cfg.rest_velocity_sigma_mps {
                 // still in the leading rest: the platform does not move
@@ -693,16 +821,7 @@ fn forward(
         }
         if updated || at_grid {
             let pred = x_pred.take();
-            push(
-                &mut fw,
-                &x,
-                &p,
-                t,
-                &mut phi_acc,
-                &mut q_acc,
-                pred,
-                &mut last,
-            );
+            push(&mut fw, &x, &p, t, &mut since, pred, &mut last);
             while k < grid.len() && t >= grid.t_s[k] {
                 fw.grid_node[k] = Some(fw.nodes.len() - 1);
                 k += 1;
@@ -1064,6 +1183,82 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A symmetric positive definite core matrix with every entry nonzero.
+    fn spd() -> CoreMat {
+        let a = CoreMat::from_fn(|i, j| ((i * 7 + j * 3) % 11) as f64 * 0.1 - 0.4);
+        a * a.transpose() + CoreMat::identity()
+    }
+
+    #[test]
+    fn the_block_transition_is_the_dense_second_order_one() {
+        // Phi = I + F dt + (F dt)^2 / 2 with F from error_dynamics, as the filter had it
+        let x = state();
+        let (fm, wm, dt) = (Vec3::new(0.3, -0.2, 9.9), Vec3::new(0.5, -0.2, 1.0), 0.01);
+        let fdt = error_dynamics(&x, &fm, &wm) * dt;
+        let dense = DMatrix::identity(CORE_DIM, CORE_DIM) + &fdt + &fdt * &fdt * 0.5;
+        let tr = Transition::new(&x, &fm, &wm, dt);
+        let m = spd();
+        let want = &dense * DMatrix::from_column_slice(CORE_DIM, CORE_DIM, m.as_slice());
+        let got = tr.apply(&m);
+        for i in 0..CORE_DIM {
+            for j in 0..CORE_DIM {
+                assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-13, "({i},{j})");
+            }
+        }
+        // the noise carried: Phi q Phi^T + (Phi Q_c Phi^T + Q_c) dt / 2
+        let noise = ProcessNoise::new(&EskfConfig::default());
+        let qc = DMatrix::from_diagonal(&DVector::from_column_slice(noise.core_psd.as_slice()));
+        let q = DMatrix::from_column_slice(CORE_DIM, CORE_DIM, m.as_slice());
+        let want =
+            &dense * &q * dense.transpose() + (&dense * &qc * dense.transpose() + &qc) * (dt / 2.0);
+        let got = tr.carry_noise(&m, &(noise.core_psd * (dt / 2.0)));
+        for i in 0..CORE_DIM {
+            for j in 0..CORE_DIM {
+                assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-12, "({i},{j})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_covariance_since_a_node_is_the_stepwise_one_with_range_biases() {
+        // two intervals lumped against P stepped through each, with two range-bias states
+        let x = state();
+        let cfg = EskfConfig::default();
+        let noise = ProcessNoise::new(&cfg);
+        let n = CORE_DIM + 2;
+        let mut p0 = DMatrix::identity(n, n) * 0.5;
+        p0.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+            .copy_from(&spd());
+        for j in 0..CORE_DIM {
+            p0[(j, CORE_DIM)] = 0.01 * j as f64;
+            p0[(CORE_DIM, j)] = 0.01 * j as f64;
+        }
+        let mut since = SinceNode::start();
+        let mut stepped = p0.clone();
+        for (fm, wm, dt) in [
+            (Vec3::new(0.3, -0.2, 9.9), Vec3::new(0.5, -0.2, 1.0), 0.01),
+            (Vec3::new(-1.0, 0.4, 9.5), Vec3::new(-0.3, 0.1, 0.2), 0.005),
+        ] {
+            let tr = Transition::new(&x, &fm, &wm, dt);
+            since.step(&tr, &noise);
+            let mut phi = DMatrix::identity(n, n);
+            let core = tr.apply(&CoreMat::identity());
+            phi.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+                .copy_from(&core);
+            let mut qc = DMatrix::zeros(n, n);
+            for j in 0..CORE_DIM {
+                qc[(j, j)] = noise.core_psd[j];
+            }
+            for j in CORE_DIM..n {
+                qc[(j, j)] = noise.bias_psd;
+            }
+            let qd = (&phi * &qc * phi.transpose() + &qc) * (dt / 2.0);
+            stepped = &phi * &stepped * phi.transpose() + qd;
+        }
+        let lumped = since.propagate(&p0);
+        assert!((lumped - stepped).abs().max() < 1e-12);
     }
 
     #[test]

@@ -372,9 +372,13 @@ pub(crate) fn scalar_update(
     let s = h.dot(&ph) + r;
     let k = &ph / s;
     *x += &k * nu;
-    // P = (I - k h^T) P (I - k h^T)^T + k r k^T
-    let ikh = DMatrix::identity(x.len(), x.len()) - &k * h.transpose();
-    *p = &ikh * &*p * ikh.transpose() + &k * k.transpose() * r;
+    // the Joseph form (I - k h^T) P (I - k h^T)^T + k r k^T by rank-one steps, O(n^2)
+    // instead of two products: A = P - k (h^T P), then A - (A h) k^T, then + r k k^T
+    let htp = p.tr_mul(h);
+    p.ger(-1.0, &k, &htp, 1.0);
+    let ah = &*p * h;
+    p.ger(-1.0, &ah, &k, 1.0);
+    p.ger(r, &k, &k, 1.0);
     nu * nu / s
 }
 
@@ -626,30 +630,30 @@ impl RangeCounts {
     }
 
     /// Counts a rejected range. After `limit` consecutive rejections the track is taken as
-    /// lost: returns the inflation (2 m)^2 on position (states 0..3) and (1 m/s)^2 on
-    /// velocity (3..6) of a `dim` state, to add to P and, so that the smoother stays
-    /// consistent, to the process noise since the last node.
-    pub(crate) fn reject(&mut self, limit: usize, dim: usize) -> Option<DMatrix<f64>> {
+    /// lost: returns true, and the caller adds [`add_lost_track_inflation`] to P and, so
+    /// that the smoother stays consistent, to the process noise since the last node.
+    pub(crate) fn reject(&mut self, limit: usize) -> bool {
         self.rejected += 1;
         self.streak += 1;
         if self.streak < limit {
-            return None;
+            return false;
         }
         self.streak = 0;
-        Some(lost_track_inflation(dim))
+        true
     }
 }
 
-/// What a lost track adds to the covariance of a `dim` state whose position is at 0..3 and
+/// Adds what a lost track adds to the covariance of a state whose position is at 0..3 and
 /// velocity at 3..6 (the range-only filter's state and the IMU filter's error state alike):
 /// (2 m)^2 on position and (1 m/s)^2 on velocity.
-pub(crate) fn lost_track_inflation(dim: usize) -> DMatrix<f64> {
-    let mut extra = DMatrix::zeros(dim, dim);
+pub(crate) fn add_lost_track_inflation<M>(m: &mut M)
+where
+    M: std::ops::IndexMut<(usize, usize), Output = f64>,
+{
     for i in 0..3 {
-        extra[(i, i)] = 4.0;
-        extra[(3 + i, 3 + i)] = 1.0;
+        m[(i, i)] += 4.0;
+        m[(3 + i, 3 + i)] += 1.0;
     }
-    extra
 }
 
 /// One range's robust update, shared by the range-only and the IMU-driven filters: a
@@ -664,16 +668,16 @@ pub(crate) fn robust_range_update(
     reject_streak_reset: usize,
     x: &mut DVector<f64>,
     p: &mut DMatrix<f64>,
-    pending_q: &mut DMatrix<f64>,
+    pending_q: &mut impl std::ops::IndexMut<(usize, usize), Output = f64>,
     h: &DVector<f64>,
     nu: f64,
     r0: f64,
 ) -> bool {
     match decision {
         RobustDecision::Reject => {
-            if let Some(extra) = counts.reject(reject_streak_reset, p.nrows()) {
-                *p += &extra;
-                *pending_q += extra;
+            if counts.reject(reject_streak_reset) {
+                add_lost_track_inflation(p);
+                add_lost_track_inflation(pending_q);
             }
             false
         }
@@ -832,4 +836,27 @@ pub fn range_rts_resolved<'a>(
             ..MethodInfo::default()
         },
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_rank_one_joseph_update_is_the_dense_one() {
+        let n = 7;
+        let a = DMatrix::from_fn(n, n, |i, j| ((i * 5 + j * 3) % 7) as f64 * 0.2 - 0.5);
+        let p0 = &a * a.transpose() + DMatrix::identity(n, n);
+        let h = DVector::from_fn(n, |i, _| if i < 3 { 0.5 - 0.3 * i as f64 } else { 0.0 });
+        let (nu, r) = (0.4, 0.0225);
+        let (mut x, mut p) = (DVector::zeros(n), p0.clone());
+        let nis = scalar_update(&mut x, &mut p, &h, nu, r);
+        let s = h.dot(&(&p0 * &h)) + r;
+        let k = &p0 * &h / s;
+        let ikh = DMatrix::identity(n, n) - &k * h.transpose();
+        let want = &ikh * &p0 * ikh.transpose() + &k * k.transpose() * r;
+        assert!((p - want).abs().max() < 1e-14);
+        assert!((x - k * nu).abs().max() < 1e-15);
+        assert!((nis - nu * nu / s).abs() < 1e-15);
+    }
 }
