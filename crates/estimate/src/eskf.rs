@@ -263,42 +263,50 @@ impl Transition {
         }
     }
 
-    /// Phi m.
-    fn apply(&self, m: &CoreMat) -> CoreMat {
-        let rows = |b: usize| m.fixed_view::<3, CORE_DIM>(b, 0);
-        let mut out = *m; // the BA and BG rows stay
-        out.fixed_view_mut::<3, CORE_DIM>(P, 0).copy_from(
-            &(rows(P) + rows(V) * self.dt + self.p_th * rows(TH) + self.p_ba * rows(BA)),
-        );
-        out.fixed_view_mut::<3, CORE_DIM>(V, 0).copy_from(
-            &(rows(V) + self.v_th * rows(TH) + self.v_ba * rows(BA) + self.v_bg * rows(BG)),
-        );
-        out.fixed_view_mut::<3, CORE_DIM>(TH, 0)
-            .copy_from(&(self.th_th * rows(TH) + self.th_bg * rows(BG)));
-        out
+    /// Phi m in place for a column-major `m` of `nrows` rows whose first [`CORE_DIM`] are the
+    /// core error state's (the range biases' rows stay), column by column.
+    fn apply_in_place(&self, m: &mut [f64], nrows: usize) {
+        for col in m.chunks_exact_mut(nrows) {
+            let block = |b: usize| Vec3::new(col[b], col[b + 1], col[b + 2]);
+            let (mp, mv, mth, mba, mbg) = (block(P), block(V), block(TH), block(BA), block(BG));
+            let op = mp + mv * self.dt + self.p_th * mth + self.p_ba * mba;
+            let ov = mv + self.v_th * mth + self.v_ba * mba + self.v_bg * mbg;
+            let oth = self.th_th * mth + self.th_bg * mbg;
+            for i in 0..3 {
+                col[P + i] = op[i];
+                col[V + i] = ov[i];
+                col[TH + i] = oth[i];
+            }
+        }
     }
 
-    /// The process noise since the last node carried over this interval, Phi q Phi^T + Q_d
-    /// with the trapezoidal Q_d = (Phi Q_c Phi^T + Q_c) dt / 2, written as
-    /// Phi (q + Q_c dt/2) Phi^T + Q_c dt/2 (one congruence instead of two); `half_qc_dt` is
-    /// the diagonal of Q_c dt / 2 and `q` symmetric.
-    fn carry_noise(&self, q: &CoreMat, half_qc_dt: &CoreDiag) -> CoreMat {
-        let mut m = *q;
-        m.set_diagonal(&(m.diagonal() + half_qc_dt));
-        // Phi m Phi^T = Phi (Phi m)^T for a symmetric m
-        let mut out = self.apply(&self.apply(&m).transpose());
-        out.set_diagonal(&(out.diagonal() + half_qc_dt));
-        out
+    /// The covariance carried over this interval, P = Phi P Phi^T + Q_d with the trapezoidal
+    /// Q_d = (Phi Q_c Phi^T + Q_c) dt / 2, written as Phi (P + D) Phi^T + D with
+    /// D = Q_c dt / 2 on the core (one congruence instead of two); the range biases only
+    /// walk. `p` is symmetric, `n` x `n` with the range biases after the core.
+    fn carry_covariance(&self, p: &mut DMatrix<f64>, noise: &ProcessNoise) {
+        let n = p.nrows();
+        let half_qc_dt = noise.core_psd * (self.dt / 2.0);
+        for i in 0..CORE_DIM {
+            p[(i, i)] += half_qc_dt[i];
+        }
+        // Phi (P + D) Phi^T = Phi (Phi (P + D))^T for a symmetric P + D
+        self.apply_in_place(p.as_mut_slice(), n);
+        p.transpose_mut();
+        self.apply_in_place(p.as_mut_slice(), n);
+        for i in 0..CORE_DIM {
+            p[(i, i)] += half_qc_dt[i];
+        }
+        for j in CORE_DIM..n {
+            p[(j, j)] += noise.bias_psd * self.dt;
+        }
     }
 }
 
-/// What the error went through since the last node: the product of the transitions and the
-/// process noise carried with them. The range biases' part of both is diagonal (identity,
-/// and the same variance on each), so only the core's is held.
+/// The product of the error's transitions since the last node (the range biases' part is
+/// the identity, so only the core's is held).
 struct SinceNode {
     phi: CoreMat,
-    q: CoreMat,
-    q_bias_m2: f64,
 }
 
 impl SinceNode {
@@ -306,38 +314,12 @@ impl SinceNode {
     fn start() -> Self {
         Self {
             phi: CoreMat::identity(),
-            q: CoreMat::zeros(),
-            q_bias_m2: 0.0,
         }
     }
 
     /// One more IMU interval.
-    fn step(&mut self, tr: &Transition, noise: &ProcessNoise) {
-        let half_qc_dt = noise.core_psd * (tr.dt / 2.0);
-        self.phi = tr.apply(&self.phi);
-        self.q = tr.carry_noise(&self.q, &half_qc_dt);
-        self.q_bias_m2 += noise.bias_psd * tr.dt;
-    }
-
-    /// Phi P Phi^T + Q for the covariance `p` at the last node (any number of range biases).
-    fn propagate(&self, p: &DMatrix<f64>) -> DMatrix<f64> {
-        let n = p.nrows();
-        let mut out = p.clone();
-        let core: CoreMat = p.fixed_view::<CORE_DIM, CORE_DIM>(0, 0).into_owned();
-        out.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
-            .copy_from(&(self.phi * core * self.phi.transpose() + self.q));
-        if n > CORE_DIM {
-            let nb = n - CORE_DIM;
-            let cross = self.phi * p.view((0, CORE_DIM), (CORE_DIM, nb));
-            out.view_mut((0, CORE_DIM), (CORE_DIM, nb))
-                .copy_from(&cross);
-            out.view_mut((CORE_DIM, 0), (nb, CORE_DIM))
-                .copy_from(&cross.transpose());
-            for j in CORE_DIM..n {
-                out[(j, j)] += self.q_bias_m2;
-            }
-        }
-        out
+    fn step(&mut self, tr: &Transition) {
+        tr.apply_in_place(self.phi.as_mut_slice(), CORE_DIM);
     }
 
     /// The transition as an `n` x `n` matrix (the smoother's).
@@ -488,10 +470,15 @@ fn latest_fix(fixes: &[Option<Fix>], grid: &TimeGrid, k: usize, t_s: f64) -> Opt
 /// Starts the track again at `pos_m`: the position and velocity uncertainty inflated as for a
 /// lost track (into the process noise too, so that the smoother stays consistent), then the
 /// position updated with the fix.
-fn reinitialize(x: &mut NavState, p: &mut DMatrix<f64>, since: &mut SinceNode, pos_m: &Vec3) {
+fn reinitialize(
+    x: &mut NavState,
+    p: &mut DMatrix<f64>,
+    p_predicted: &mut DMatrix<f64>,
+    pos_m: &Vec3,
+) {
     let n = p.nrows();
     add_lost_track_inflation(p);
-    add_lost_track_inflation(&mut since.q);
+    add_lost_track_inflation(p_predicted);
     for axis in 0..3 {
         let mut h = DVector::zeros(n);
         h[P + axis] = 1.0;
@@ -644,19 +631,14 @@ fn forward(
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
     let mut since = SinceNode::start();
-    // the last node's filtered state and covariance
-    let mut last: Option<(NavState, DMatrix<f64>)> = None;
+    // pred: the state and covariance carried from the last node, None at the first
     let push = |fw: &mut Forward,
                 x: &NavState,
                 p: &DMatrix<f64>,
                 t: f64,
                 since: &mut SinceNode,
-                pred: Option<NavState>,
-                last: &mut Option<(NavState, DMatrix<f64>)>| {
-        let (predicted, p_predicted) = match (last.as_ref(), pred) {
-            (Some((_, pf)), Some(xp)) => (xp, since.propagate(pf)),
-            _ => (x.clone(), p.clone()),
-        };
+                pred: Option<(NavState, DMatrix<f64>)>| {
+        let (predicted, p_predicted) = pred.unwrap_or_else(|| (x.clone(), p.clone()));
         fw.nodes.push(SmootherNode {
             t_s: t,
             filtered: x.clone(),
@@ -665,7 +647,6 @@ fn forward(
             p_predicted,
             phi: since.phi_matrix(n),
         });
-        *last = Some((x.clone(), p.clone()));
         *since = SinceNode::start();
     };
     // the nominal state propagated from the last node without updates (the RTS prediction)
@@ -673,16 +654,15 @@ fn forward(
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut hi = rec.height.partition_point(|h| h.t_s <= rec.imu[i].t_s);
     let mut k = k0;
-    push(&mut fw, &x, &p, rec.imu[i].t_s, &mut since, None, &mut last);
+    push(&mut fw, &x, &p, rec.imu[i].t_s, &mut since, None);
     fw.grid_node[k0] = Some(0);
     k += 1;
     while i + 1 < rec.imu.len() && k < grid.len() {
         let (s0, s1) = (&rec.imu[i], &rec.imu[i + 1]);
         let dt = s1.t_s - s0.t_s;
-        since.step(
-            &Transition::new(&x, &s0.accel_b_mps2, &s0.gyro_b_radps, dt),
-            &noise,
-        );
+        let tr = Transition::new(&x, &s0.accel_b_mps2, &s0.gyro_b_radps, dt);
+        tr.carry_covariance(&mut p, &noise);
+        since.step(&tr);
         x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
         match x_pred.as_mut() {
             Some(xp) => xp.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt),
@@ -694,11 +674,11 @@ fn forward(
         let ranged = ri < rec.uwb.len() && rec.uwb[ri].t_s <= t;
         let height_read = hi < rec.height.len() && rec.height[hi].t_s <= t;
         if !(at_grid || ranged || height_read) {
-            // nothing to update or store: P is only needed at a node, from the last one
             continue;
         }
-        // P = Phi P Phi^T + Q since the last node
-        p = since.propagate(&last.as_ref().expect("the first node").1);
+        // the smoother's prediction from the last node; a lost track's inflation at this
+        // sample joins it, as process noise
+        let mut p_predicted = p.clone();
         let mut updated = false;
         while ri < rec.uwb.len() && rec.uwb[ri].t_s <= t {
             let r = rec.uwb[ri];
@@ -746,7 +726,7 @@ fn forward(
                 reset,
                 &mut dx,
                 &mut p,
-                &mut since.q,
+                &mut p_predicted,
                 &h,
                 nu,
                 r0,
@@ -759,7 +739,7 @@ fn forward(
                 // most recent ranges disagree with the track: start again from the latest
                 // robust multilateration fix instead of coasting on the IMU
                 if let Some(fix) = latest_fix(inp.fixes, grid, k, r.t_s) {
-                    reinitialize(&mut x, &mut p, &mut since, &fix.pos_m);
+                    reinitialize(&mut x, &mut p, &mut p_predicted, &fix.pos_m);
                     fw.reinitializations += 1;
                     updated = true;
                 }
@@ -786,7 +766,7 @@ fn forward(
                     usize::MAX,
                     &mut dx,
                     &mut p,
-                    &mut since.q,
+                    &mut p_predicted,
                     &h,
                     nu,
                     r0,
@@ -820,8 +800,8 @@ fn forward(
             }
         }
         if updated || at_grid {
-            let pred = x_pred.take();
-            push(&mut fw, &x, &p, t, &mut since, pred, &mut last);
+            let pred = x_pred.take().map(|xp| (xp, p_predicted));
+            push(&mut fw, &x, &p, t, &mut since, pred);
             while k < grid.len() && t >= grid.t_s[k] {
                 fw.grid_node[k] = Some(fw.nodes.len() - 1);
                 k += 1;
@@ -1201,52 +1181,44 @@ mod tests {
         let tr = Transition::new(&x, &fm, &wm, dt);
         let m = spd();
         let want = &dense * DMatrix::from_column_slice(CORE_DIM, CORE_DIM, m.as_slice());
-        let got = tr.apply(&m);
+        let mut got = m;
+        tr.apply_in_place(got.as_mut_slice(), CORE_DIM);
         for i in 0..CORE_DIM {
             for j in 0..CORE_DIM {
                 assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-13, "({i},{j})");
             }
         }
-        // the noise carried: Phi q Phi^T + (Phi Q_c Phi^T + Q_c) dt / 2
-        let noise = ProcessNoise::new(&EskfConfig::default());
-        let qc = DMatrix::from_diagonal(&DVector::from_column_slice(noise.core_psd.as_slice()));
-        let q = DMatrix::from_column_slice(CORE_DIM, CORE_DIM, m.as_slice());
-        let want =
-            &dense * &q * dense.transpose() + (&dense * &qc * dense.transpose() + &qc) * (dt / 2.0);
-        let got = tr.carry_noise(&m, &(noise.core_psd * (dt / 2.0)));
-        for i in 0..CORE_DIM {
-            for j in 0..CORE_DIM {
-                assert!((got[(i, j)] - want[(i, j)]).abs() < 1e-12, "({i},{j})");
-            }
-        }
     }
 
     #[test]
-    fn the_covariance_since_a_node_is_the_stepwise_one_with_range_biases() {
-        // two intervals lumped against P stepped through each, with two range-bias states
+    fn the_covariance_carried_is_the_dense_trapezoidal_one_with_range_biases() {
+        // P = Phi P Phi^T + (Phi Q_c Phi^T + Q_c) dt / 2 with dense matrices, as the filter
+        // had it, with two range-bias states
         let x = state();
-        let cfg = EskfConfig::default();
-        let noise = ProcessNoise::new(&cfg);
+        let noise = ProcessNoise::new(&EskfConfig::default());
         let n = CORE_DIM + 2;
-        let mut p0 = DMatrix::identity(n, n) * 0.5;
-        p0.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+        let mut p = DMatrix::identity(n, n) * 0.5;
+        p.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
             .copy_from(&spd());
         for j in 0..CORE_DIM {
-            p0[(j, CORE_DIM)] = 0.01 * j as f64;
-            p0[(CORE_DIM, j)] = 0.01 * j as f64;
+            p[(j, CORE_DIM)] = 0.01 * j as f64;
+            p[(CORE_DIM, j)] = 0.01 * j as f64;
         }
+        let mut want = p.clone();
         let mut since = SinceNode::start();
-        let mut stepped = p0.clone();
+        let mut phi_product = DMatrix::identity(n, n);
         for (fm, wm, dt) in [
             (Vec3::new(0.3, -0.2, 9.9), Vec3::new(0.5, -0.2, 1.0), 0.01),
             (Vec3::new(-1.0, 0.4, 9.5), Vec3::new(-0.3, 0.1, 0.2), 0.005),
         ] {
             let tr = Transition::new(&x, &fm, &wm, dt);
-            since.step(&tr, &noise);
-            let mut phi = DMatrix::identity(n, n);
-            let core = tr.apply(&CoreMat::identity());
-            phi.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
-                .copy_from(&core);
+            tr.carry_covariance(&mut p, &noise);
+            since.step(&tr);
+            let mut fdt = DMatrix::zeros(n, n);
+            fdt.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
+                .copy_from(&error_dynamics(&x, &fm, &wm).fixed_view::<CORE_DIM, CORE_DIM>(0, 0));
+            fdt *= dt;
+            let phi = DMatrix::identity(n, n) + &fdt + &fdt * &fdt * 0.5;
             let mut qc = DMatrix::zeros(n, n);
             for j in 0..CORE_DIM {
                 qc[(j, j)] = noise.core_psd[j];
@@ -1255,10 +1227,11 @@ mod tests {
                 qc[(j, j)] = noise.bias_psd;
             }
             let qd = (&phi * &qc * phi.transpose() + &qc) * (dt / 2.0);
-            stepped = &phi * &stepped * phi.transpose() + qd;
+            want = &phi * &want * phi.transpose() + qd;
+            phi_product = &phi * phi_product;
         }
-        let lumped = since.propagate(&p0);
-        assert!((lumped - stepped).abs().max() < 1e-12);
+        assert!((p - want).abs().max() < 1e-12);
+        assert!((since.phi_matrix(n) - phi_product).abs().max() < 1e-13);
     }
 
     #[test]
