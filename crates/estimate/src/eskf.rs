@@ -649,8 +649,6 @@ fn forward(
         });
         *since = SinceNode::start();
     };
-    // the nominal state propagated from the last node without updates (the RTS prediction)
-    let mut x_pred: Option<NavState> = None;
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut hi = rec.height.partition_point(|h| h.t_s <= rec.imu[i].t_s);
     let mut k = k0;
@@ -664,10 +662,6 @@ fn forward(
         tr.carry_covariance(&mut p, &noise);
         since.step(&tr);
         x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
-        match x_pred.as_mut() {
-            Some(xp) => xp.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt),
-            None => x_pred = Some(x.clone()),
-        }
         i += 1;
         let t = s1.t_s;
         let at_grid = t >= grid.t_s[k];
@@ -676,8 +670,10 @@ fn forward(
         if !(at_grid || ranged || height_read) {
             continue;
         }
-        // the smoother's prediction from the last node; a lost track's inflation at this
-        // sample joins it, as process noise
+        // the smoother's prediction from the last node: updates happen at nodes only, so
+        // the state and covariance before this sample's are it (a lost track's inflation
+        // at this sample joins the covariance, as process noise)
+        let x_predicted = x.clone();
         let mut p_predicted = p.clone();
         let mut updated = false;
         while ri < rec.uwb.len() && rec.uwb[ri].t_s <= t {
@@ -800,8 +796,14 @@ fn forward(
             }
         }
         if updated || at_grid {
-            let pred = x_pred.take().map(|xp| (xp, p_predicted));
-            push(&mut fw, &x, &p, t, &mut since, pred);
+            push(
+                &mut fw,
+                &x,
+                &p,
+                t,
+                &mut since,
+                Some((x_predicted, p_predicted)),
+            );
             while k < grid.len() && t >= grid.t_s[k] {
                 fw.grid_node[k] = Some(fw.nodes.len() - 1);
                 k += 1;

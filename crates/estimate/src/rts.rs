@@ -56,14 +56,12 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
         nodes[n - 1].p_filtered.clone(),
     ));
     for i in (0..n - 1).rev() {
-        let (next_s, next_p) = out.last().expect("one smoothed node").clone();
-        let node = &nodes[i];
-        let next = &nodes[i + 1];
-        let Some(pp_inv) = next.p_predicted.clone().try_inverse() else {
+        let (node, next) = (&nodes[i], &nodes[i + 1]);
+        let (next_s, next_p) = out.last().expect("one smoothed node");
+        let Some(c) = smoother_gain(node, next) else {
             out.push((node.filtered.clone(), node.p_filtered.clone()));
             continue;
         };
-        let c = &node.p_filtered * next.phi.transpose() * pp_inv;
         let delta = &c * next_s.boxminus(&next.predicted);
         let x = node.filtered.boxplus(&delta);
         let mut p = &node.p_filtered + &c * (next_p - &next.p_predicted) * c.transpose();
@@ -72,4 +70,32 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
     }
     out.reverse();
     out
+}
+
+/// C = P_f Phi^T P_p^-1 from `node` to `next`: C^T = P_p^-1 (Phi P_f) through the Cholesky
+/// factor of the (symmetric) predicted covariance, by its inverse where that factor fails;
+/// `None` when P_p is singular. The IMU filter's 15 error states go through fixed-size
+/// matrices, whose factor and solves compile to unrolled code (the dynamic ones were a
+/// fifth of a `tc-rts` run).
+fn smoother_gain<S>(node: &SmootherNode<S>, next: &SmootherNode<S>) -> Option<DMatrix<f64>> {
+    const CORE: usize = 15;
+    type Core = nalgebra::SMatrix<f64, CORE, CORE>;
+    let phi_pf = &next.phi * &node.p_filtered;
+    if phi_pf.nrows() == CORE {
+        if let Some(chol) = Core::from_column_slice(next.p_predicted.as_slice()).cholesky() {
+            let ct = chol.solve(&Core::from_column_slice(phi_pf.as_slice()));
+            return Some(DMatrix::from_column_slice(
+                CORE,
+                CORE,
+                ct.transpose().as_slice(),
+            ));
+        }
+    }
+    match next.p_predicted.clone().cholesky() {
+        Some(chol) => Some(chol.solve(&phi_pf).transpose()),
+        None => {
+            let inverse = next.p_predicted.clone().try_inverse()?;
+            Some(phi_pf.transpose() * inverse)
+        }
+    }
 }

@@ -10,11 +10,26 @@
 //! Smaller blocks and everything it does not keep go to [`System`]. The numbers computed are
 //! unchanged: only where the bytes live changes.
 //!
-//! The binary installs it with `#[global_allocator]`.
+//! The binary installs it with `#[global_allocator]`. It counts the allocations made
+//! through it ([`allocations`]), which the benchmarks report.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::UnsafeCell;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+/// Allocation calls (alloc, alloc_zeroed, realloc) through any [`BlockCache`].
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+/// Allocation calls made through the installed [`BlockCache`] so far (0 in a process that
+/// does not install it, such as a test); differences between two calls count what ran
+/// between them (every thread's).
+pub fn allocations() -> u64 {
+    ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+fn count_allocation() {
+    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+}
 
 /// Blocks from this size up are cached, bytes.
 pub const MIN_CACHED_BLOCK_BYTES: usize = 256 << 10;
@@ -173,6 +188,7 @@ impl BlockCache {
 
 unsafe impl GlobalAlloc for BlockCache {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
         if layout.size() >= MIN_CACHED_BLOCK_BYTES {
             if let Some(p) = self.take(layout) {
                 return p;
@@ -183,6 +199,7 @@ unsafe impl GlobalAlloc for BlockCache {
     }
 
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count_allocation();
         if layout.size() >= MIN_CACHED_BLOCK_BYTES {
             if let Some(p) = self.take(layout) {
                 // SAFETY: the block has exactly `layout.size()` bytes and is ours.
@@ -208,6 +225,7 @@ unsafe impl GlobalAlloc for BlockCache {
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
         if layout.size() < MIN_CACHED_BLOCK_BYTES && new_size < MIN_CACHED_BLOCK_BYTES {
+            count_allocation();
             // SAFETY: forwarded; both sizes stay in System's own range.
             return unsafe { System.realloc(ptr, layout, new_size) };
         }

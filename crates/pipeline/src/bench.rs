@@ -130,8 +130,8 @@ pub fn bench_estimators(
     );
     let _ = writeln!(
         s,
-        "{:<14} {:>10} {:>14} {:>14} {:>16} {:>12}",
-        "method", "best s", "epochs/s", "ranges/s", "IMU samples/s", "ms/epoch"
+        "{:<14} {:>10} {:>14} {:>14} {:>16} {:>12} {:>13}",
+        "method", "best s", "epochs/s", "ranges/s", "IMU samples/s", "ms/epoch", "allocs/epoch"
     );
     for m in methods {
         if m == Method::UwbOnly {
@@ -143,10 +143,14 @@ pub fn bench_estimators(
             continue;
         }
         let mut best = f64::INFINITY;
+        let mut allocations = 0;
         for _ in 0..repeat {
-            let t = Instant::now();
+            let (t, before) = (Instant::now(), aoifusion_nn::alloc::allocations());
             match run_methods(rec, &prep, &[m], &pcfg) {
-                Ok(_) => best = best.min(t.elapsed().as_secs_f64()),
+                Ok(_) => {
+                    best = best.min(t.elapsed().as_secs_f64());
+                    allocations = aoifusion_nn::alloc::allocations() - before;
+                }
                 Err(e) => {
                     let _ = writeln!(s, "{:<14} skipped: {e}", m.name());
                     break;
@@ -164,13 +168,14 @@ pub fn bench_estimators(
             };
             let _ = writeln!(
                 s,
-                "{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4}",
+                "{:<14} {:>10.4} {:>14.0} {:>14.0} {:>16} {:>12.4} {:>13.1}",
                 m.name(),
                 best,
                 per(prep.grid.len()),
                 per(rec.uwb.len()),
                 imu,
-                1e3 * best / prep.grid.len() as f64
+                1e3 * best / prep.grid.len() as f64,
+                allocations as f64 / prep.grid.len() as f64
             );
         }
     }
