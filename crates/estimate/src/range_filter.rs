@@ -657,8 +657,10 @@ where
 }
 
 /// One range's robust update, shared by the range-only and the IMU-driven filters: a
-/// rejection is counted (after a streak, the covariance `p` and the process noise
-/// `pending_q` since the last node are inflated); an acceptance updates `x` (the state, or
+/// rejection is counted (after a streak, the covariance `p` and `smoother_record` are
+/// inflated: the process noise since the last node of the range-only filter, the predicted
+/// covariance of the IMU filter, so that the smoother stays consistent); an acceptance
+/// updates `x` (the state, or
 /// the error state) and `p` with the range variance `r0` scaled by the decision. Returns
 /// true when the range was used.
 #[allow(clippy::too_many_arguments)]
@@ -668,7 +670,7 @@ pub(crate) fn robust_range_update(
     reject_streak_reset: usize,
     x: &mut DVector<f64>,
     p: &mut DMatrix<f64>,
-    pending_q: &mut impl std::ops::IndexMut<(usize, usize), Output = f64>,
+    smoother_record: &mut impl std::ops::IndexMut<(usize, usize), Output = f64>,
     h: &DVector<f64>,
     nu: f64,
     r0: f64,
@@ -677,7 +679,7 @@ pub(crate) fn robust_range_update(
         RobustDecision::Reject => {
             if counts.reject(reject_streak_reset) {
                 add_lost_track_inflation(p);
-                add_lost_track_inflation(pending_q);
+                add_lost_track_inflation(smoother_record);
             }
             false
         }

@@ -75,8 +75,8 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
 /// C = P_f Phi^T P_p^-1 from `node` to `next`: C^T = P_p^-1 (Phi P_f) through the Cholesky
 /// factor of the (symmetric) predicted covariance, by its inverse where that factor fails;
 /// `None` when P_p is singular. The IMU filter's 15 error states go through fixed-size
-/// matrices, whose factor and solves compile to unrolled code (the dynamic ones were a
-/// fifth of a `tc-rts` run).
+/// matrices, whose factor and solves compile to unrolled code (nalgebra's dynamic ones are
+/// generic loops, and the heaviest part of the smoother).
 fn smoother_gain<S>(node: &SmootherNode<S>, next: &SmootherNode<S>) -> Option<DMatrix<f64>> {
     const CORE: usize = 15;
     type Core = nalgebra::SMatrix<f64, CORE, CORE>;
