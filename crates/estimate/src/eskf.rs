@@ -666,7 +666,9 @@ fn forward(
         let t = s1.t_s;
         let at_grid = t >= grid.t_s[k];
         let ranged = ri < rec.uwb.len() && rec.uwb[ri].t_s <= t;
-        let height_read = hi < rec.height.len() && rec.height[hi].t_s <= t;
+        // the rangefinder's readings only count where they are used
+        let height_read =
+            cfg.rangefinder.is_some() && hi < rec.height.len() && rec.height[hi].t_s <= t;
         if !(at_grid || ranged || height_read) {
             continue;
         }

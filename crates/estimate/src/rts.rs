@@ -78,24 +78,21 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
 /// matrices, whose factor and solves compile to unrolled code (nalgebra's dynamic ones are
 /// generic loops, and the heaviest part of the smoother).
 fn smoother_gain<S>(node: &SmootherNode<S>, next: &SmootherNode<S>) -> Option<DMatrix<f64>> {
-    const CORE: usize = 15;
-    type Core = nalgebra::SMatrix<f64, CORE, CORE>;
+    use crate::eskf::CORE_DIM;
+    type Core = nalgebra::SMatrix<f64, CORE_DIM, CORE_DIM>;
     let phi_pf = &next.phi * &node.p_filtered;
-    if phi_pf.nrows() == CORE {
-        if let Some(chol) = Core::from_column_slice(next.p_predicted.as_slice()).cholesky() {
-            let ct = chol.solve(&Core::from_column_slice(phi_pf.as_slice()));
-            return Some(DMatrix::from_column_slice(
-                CORE,
-                CORE,
-                ct.transpose().as_slice(),
-            ));
-        }
-    }
-    match next.p_predicted.clone().cholesky() {
-        Some(chol) => Some(chol.solve(&phi_pf).transpose()),
-        None => {
-            let inverse = next.p_predicted.clone().try_inverse()?;
-            Some(phi_pf.transpose() * inverse)
-        }
-    }
+    let gain = if phi_pf.nrows() == CORE_DIM {
+        Core::from_column_slice(next.p_predicted.as_slice())
+            .cholesky()
+            .map(|chol| {
+                let ct = chol.solve(&Core::from_column_slice(phi_pf.as_slice()));
+                DMatrix::from_column_slice(CORE_DIM, CORE_DIM, ct.transpose().as_slice())
+            })
+    } else {
+        next.p_predicted
+            .clone()
+            .cholesky()
+            .map(|chol| chol.solve(&phi_pf).transpose())
+    };
+    gain.or_else(|| Some(phi_pf.transpose() * next.p_predicted.clone().try_inverse()?))
 }
