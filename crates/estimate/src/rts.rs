@@ -10,6 +10,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::eskf::CORE_DIM;
+
 /// A state with a box-plus / box-minus pair (plain + and - for vector states).
 pub trait ErrorState: Clone {
     /// x [+] d.
@@ -74,20 +76,11 @@ pub fn rts_smooth<S: ErrorState>(nodes: &[SmootherNode<S>]) -> Vec<(S, DMatrix<f
 
 /// C = P_f Phi^T P_p^-1 from `node` to `next`: C^T = P_p^-1 (Phi P_f) through the Cholesky
 /// factor of the (symmetric) predicted covariance, by its inverse where that factor fails;
-/// `None` when P_p is singular. The IMU filter's 15 error states go through fixed-size
-/// matrices, whose factor and solves compile to unrolled code (nalgebra's dynamic ones are
-/// generic loops, and the heaviest part of the smoother).
+/// `None` when P_p is singular. The IMU filter's 15 error states take [`core_gain`].
 fn smoother_gain<S>(node: &SmootherNode<S>, next: &SmootherNode<S>) -> Option<DMatrix<f64>> {
-    use crate::eskf::CORE_DIM;
-    type Core = nalgebra::SMatrix<f64, CORE_DIM, CORE_DIM>;
     let phi_pf = &next.phi * &node.p_filtered;
     let gain = if phi_pf.nrows() == CORE_DIM {
-        Core::from_column_slice(next.p_predicted.as_slice())
-            .cholesky()
-            .map(|chol| {
-                let ct = chol.solve(&Core::from_column_slice(phi_pf.as_slice()));
-                DMatrix::from_column_slice(CORE_DIM, CORE_DIM, ct.transpose().as_slice())
-            })
+        core_gain(&next.p_predicted, &phi_pf)
     } else {
         next.p_predicted
             .clone()
@@ -95,4 +88,71 @@ fn smoother_gain<S>(node: &SmootherNode<S>, next: &SmootherNode<S>) -> Option<DM
             .map(|chol| chol.solve(&phi_pf).transpose())
     };
     gain.or_else(|| Some(phi_pf.transpose() * next.p_predicted.clone().try_inverse()?))
+}
+
+/// C = B^T P_p^-1 for the 15 x 15 B = Phi P_f, through the Cholesky factor L of P_p:
+/// L Y = B, then L^T X = Y, X = C^T. Solved row by row over all 15 right-hand sides at once
+/// in fixed-size arrays, so that each step is one vectorized row operation (nalgebra's
+/// triangular solves go column by column through generic loops, and were the smoother's
+/// heaviest part). `None` when P_p is not positive definite.
+fn core_gain(p_predicted: &DMatrix<f64>, phi_pf: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    type Core = nalgebra::SMatrix<f64, CORE_DIM, CORE_DIM>;
+    let chol = Core::from_column_slice(p_predicted.as_slice()).cholesky()?;
+    let l = chol.l_dirty();
+    // rows[j] is row j of Y, then of X
+    let mut rows = [[0.0; CORE_DIM]; CORE_DIM];
+    for j in 0..CORE_DIM {
+        let mut row: [f64; CORE_DIM] = std::array::from_fn(|c| phi_pf[(j, c)]);
+        for (k, done) in rows.iter().enumerate().take(j) {
+            subtract_scaled(&mut row, l[(j, k)], done);
+        }
+        rows[j] = row.map(|v| v / l[(j, j)]);
+    }
+    for j in (0..CORE_DIM).rev() {
+        let mut row = rows[j];
+        for (k, done) in rows.iter().enumerate().skip(j + 1) {
+            subtract_scaled(&mut row, l[(k, j)], done);
+        }
+        rows[j] = row.map(|v| v / l[(j, j)]);
+    }
+    // row j of C^T is column j of C: the rows laid end to end are C in column-major order
+    Some(DMatrix::from_column_slice(
+        CORE_DIM,
+        CORE_DIM,
+        rows.as_flattened(),
+    ))
+}
+
+/// row -= s * other.
+fn subtract_scaled(row: &mut [f64; CORE_DIM], s: f64, other: &[f64; CORE_DIM]) {
+    for (r, o) in row.iter_mut().zip(other) {
+        *r -= s * o;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn core_gain_is_b_transposed_times_the_inverse() {
+        // a well-conditioned symmetric positive definite P_p and an arbitrary B
+        let a = DMatrix::from_fn(CORE_DIM, CORE_DIM, |i, j| {
+            ((i * 7 + j * 3) % 11) as f64 - 5.0
+        });
+        let p_p = &a * a.transpose() + DMatrix::identity(CORE_DIM, CORE_DIM) * 2.0;
+        let b = DMatrix::from_fn(CORE_DIM, CORE_DIM, |i, j| (i as f64 - 2.0 * j as f64).sin());
+        let gain = core_gain(&p_p, &b).expect("positive definite");
+        let expected = b.transpose() * p_p.clone().try_inverse().expect("invertible");
+        assert!((&gain - &expected).amax() < 1e-9 * expected.amax());
+        // C P_p = B^T
+        assert!((gain * &p_p - b.transpose()).amax() < 1e-9 * b.amax());
+    }
+
+    #[test]
+    fn core_gain_refuses_a_matrix_that_is_not_positive_definite() {
+        let mut p_p = DMatrix::identity(CORE_DIM, CORE_DIM);
+        p_p[(4, 4)] = -1.0;
+        assert!(core_gain(&p_p, &DMatrix::identity(CORE_DIM, CORE_DIM)).is_none());
+    }
 }
