@@ -12,6 +12,7 @@ use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{window_steps, Batch, Normalization};
+use crate::matmul::linear;
 use crate::model::FusedLstm;
 use crate::training::{NetConfig, WindowNet};
 
@@ -127,7 +128,7 @@ impl LcBiLstm {
             x = layer.forward(x);
         }
         let [b, t, c] = x.dims();
-        self.head.forward(x.reshape([b * t, c])).reshape([b, t, 3])
+        linear(&self.head, x.reshape([b * t, c])).reshape([b, t, 3])
     }
 }
 

@@ -13,6 +13,7 @@ pub mod device;
 pub mod fused_lstm;
 pub mod fused_pooling;
 pub mod inference;
+pub mod matmul;
 pub mod model;
 pub mod residual;
 mod simd;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::window_steps;
 use crate::fused_lstm::lstm_recurrence_on_any_backend;
 use crate::fused_pooling::relu_weighted_sum;
+use crate::matmul::{linear, matmul_2d};
 
 /// Which availability the AoI decay multiplies in the aggregation weight.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -135,7 +136,7 @@ impl Mlp {
         let w_sum = w.sum_dim(2); // [B, T, 1]
         let weight = self.b.weight.val(); // [in, out]
         let out = weight.dims()[1];
-        let mut y = pooled.matmul(weight).reshape([b, t, out]);
+        let mut y = matmul_2d(pooled, weight).reshape([b, t, out]);
         if let Some(bias) = &self.b.bias {
             y = y + bias.val().reshape([1, 1, out]) * w_sum.clone();
         }
@@ -144,7 +145,7 @@ impl Mlp {
 
     /// `[..., in] -> [..., out]`.
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        linear_2d(x, |x| self.b.forward(relu(self.a.forward(x))))
+        linear_2d(x, |x| linear(&self.b, relu(linear(&self.a, x))))
     }
 }
 
@@ -194,7 +195,7 @@ impl FusedLstm {
 
     /// `[B, T, inputs] -> [B, T, H]`.
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        lstm_recurrence_on_any_backend(linear_2d(x, |x| self.input.forward(x)), self.w_hh.val())
+        lstm_recurrence_on_any_backend(linear_2d(x, |x| linear(&self.input, x)), self.w_hh.val())
     }
 }
 
