@@ -178,7 +178,7 @@ mod tests {
 
     fn bits<const D: usize>(t: Tensor<D>) -> Vec<u32> {
         t.into_data()
-            .to_vec::<f32>()
+            .try_to_vec::<f32>()
             .expect("float32")
             .into_iter()
             .map(f32::to_bits)
