@@ -227,13 +227,13 @@ struct Saved {
 
 /// The forward recurrence; returns the batch-major hidden states and, when asked, the saved
 /// activations. Chunks of batch rows run in parallel.
-fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Saved>) {
+fn forward(mut xw: Vec<f32>, w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Saved>) {
     use rayon::prelude::*;
     let Dims { b, t, h } = d;
     let mut out = vec![0.0f32; b * t * h];
     let chunks: Vec<Option<ChunkSaved>> = out
         .par_chunks_mut((ROWS_PER_CHUNK * t * h).max(1))
-        .zip(xw.par_chunks((ROWS_PER_CHUNK * t * 4 * h).max(1)))
+        .zip(xw.par_chunks_mut((ROWS_PER_CHUNK * t * 4 * h).max(1)))
         .map(|(out, xw)| forward_chunk(xw, w, t, h, out, save))
         .collect();
     let saved = save.then(|| Saved {
@@ -245,10 +245,11 @@ fn forward(xw: &[f32], w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Option<Save
 }
 
 on_widest_simd! {
-    /// The recurrence of one chunk of batch rows: `xw` `[rows, T, 4H]` in, hidden states
-    /// `[rows, T, H]` written to `out`.
+    /// The recurrence of one chunk of batch rows: `xw` `[rows, T, 4H]` in (each step's gate
+    /// pre-activations are completed and activated in place: no copy per step), hidden
+    /// states `[rows, T, H]` written to `out`.
     fn forward_chunk(
-        xw: &[f32],
+        xw: &mut [f32],
         w: &[f32],
         t: usize,
         h: usize,
@@ -259,7 +260,6 @@ on_widest_simd! {
         let b = out.len() / (t * h);
         let mut h_prev = vec![0.0f32; b * h];
         let mut c_prev = vec![0.0f32; b * h];
-        let mut gates = vec![0.0f32; b * g4];
         let (mut acts, mut cells, mut hidden) = if save {
             (
                 Vec::with_capacity(t * b * g4),
@@ -270,16 +270,13 @@ on_widest_simd! {
             (Vec::new(), Vec::new(), Vec::new())
         };
         for step in 0..t {
-            for bi in 0..b {
-                let src = (bi * t + step) * g4;
-                gates[bi * g4..(bi + 1) * g4].copy_from_slice(&xw[src..src + g4]);
-            }
+            // the step's rows of xw, T 4H apart: xw += h_{t-1} W_hh
             gemm_f32(
                 b,
                 g4,
                 h,
-                &mut gates,
-                (g4, 1),
+                &mut xw[step * g4..],
+                (t * g4, 1),
                 true,
                 &h_prev,
                 (h, 1),
@@ -287,7 +284,7 @@ on_widest_simd! {
                 (g4, 1),
             );
             for bi in 0..b {
-                let g = &mut gates[bi * g4..(bi + 1) * g4];
+                let g = &mut xw[(bi * t + step) * g4..][..g4];
                 for j in 0..h {
                     let i = sigmoid(g[j]);
                     let f = sigmoid(g[h + j]);
@@ -303,9 +300,11 @@ on_widest_simd! {
                     g[2 * h + j] = c_hat;
                     g[3 * h + j] = o;
                 }
+                if save {
+                    acts.extend_from_slice(g);
+                }
             }
             if save {
-                acts.extend_from_slice(&gates);
                 cells.extend_from_slice(&c_prev);
                 hidden.extend_from_slice(&h_prev);
             }
@@ -431,7 +430,7 @@ on_widest_simd! {
 impl LstmBackend for Flex {
     fn lstm_recurrence(xw: FloatTensor<Self>, w_hh: FloatTensor<Self>) -> FloatTensor<Self> {
         let d = Dims::of(&xw, &w_hh);
-        let (out, _) = forward(&to_vec(xw), &to_vec(w_hh), d, false);
+        let (out, _) = forward(to_vec(xw), &to_vec(w_hh), d, false);
         from_vec(out, [d.b, d.t, d.h])
     }
 }
@@ -469,12 +468,12 @@ impl<C: CheckpointStrategy> LstmBackend for Autodiff<Flex, C> {
             .stateful()
         {
             OpsKind::Tracked(prep) => {
-                let (out, saved) = forward(&to_vec(xw_p), &to_vec(w_p), d, true);
+                let (out, saved) = forward(to_vec(xw_p), &to_vec(w_p), d, true);
                 let saved = Arc::new(saved.expect("saved when asked"));
                 prep.finish(saved, from_vec(out, [d.b, d.t, d.h]))
             }
             OpsKind::UnTracked(prep) => {
-                let (out, _) = forward(&to_vec(xw_p), &to_vec(w_p), d, false);
+                let (out, _) = forward(to_vec(xw_p), &to_vec(w_p), d, false);
                 prep.finish(from_vec(out, [d.b, d.t, d.h]))
             }
         }
