@@ -352,6 +352,9 @@ on_widest_simd! {
         let mut dh_next = vec![0.0f32; b * h];
         let mut dc_next = vec![0.0f32; b * h];
         let zeros = vec![0.0f32; h]; // the cell state before the first step
+        // W_hh^T [4H, H] laid out row-major once, so that every step's product reads it
+        // contiguously
+        let w_t: Vec<f32> = (0..g4 * h).map(|i| w_hh[(i % h) * g4 + i / h]).collect();
         for step in (0..t).rev() {
             let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
             let cells = &s.cells[step * b * h..(step + 1) * b * h];
@@ -394,8 +397,8 @@ on_widest_simd! {
                 false,
                 dg,
                 (g4, 1),
-                w_hh,
-                (1, g4),
+                &w_t,
+                (h, 1),
             );
         }
         // dW_hh = sum_t h_{t-1}^T dG_t: [H, (T-1) B] x [(T-1) B, 4H] (h_{-1} = 0 adds nothing)
