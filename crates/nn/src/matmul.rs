@@ -77,12 +77,16 @@ fn product(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
     let (l_rs, l_cs) = (ll.strides()[0], ll.strides()[1]);
     let (r_rs, r_cs) = (rl.strides()[0], rl.strides()[1]);
     let (l, r): (&[f32], &[f32]) = (lhs.storage(), rhs.storage());
-    // the last element each operand's view touches lies inside its storage
-    let last = |start: usize, rows: usize, cols: usize, rs: isize, cs: isize| {
-        start as isize + (rows as isize - 1) * rs + (cols as isize - 1) * cs
+    // every element each operand's view touches lies inside its storage (a flipped view has
+    // a negative stride; gemm walks it as burn-flex's call does)
+    let inside = |len: usize, start: usize, rows: usize, cols: usize, rs: isize, cs: isize| {
+        let (dr, dc) = ((rows as isize - 1) * rs, (cols as isize - 1) * cs);
+        let first = start as isize + dr.min(0) + dc.min(0);
+        let last = start as isize + dr.max(0) + dc.max(0);
+        first >= 0 && last < len as isize
     };
-    assert!(last(ll.start_offset(), m, k, l_rs, l_cs) < l.len() as isize && l_rs >= 0 && l_cs >= 0);
-    assert!(last(rl.start_offset(), k, n, r_rs, r_cs) < r.len() as isize && r_rs >= 0 && r_cs >= 0);
+    assert!(inside(l.len(), ll.start_offset(), m, k, l_rs, l_cs));
+    assert!(inside(r.len(), rl.start_offset(), k, n, r_rs, r_cs));
     let parallelism = if m * n * k >= PARALLEL_THRESHOLD {
         gemm::Parallelism::Rayon(0)
     } else {
@@ -202,6 +206,14 @@ mod tests {
             assert_eq!(bits(a1.grad(&g1).unwrap()), bits(a2.grad(&g2).unwrap()));
             assert_eq!(bits(b1.grad(&g1).unwrap()), bits(b2.grad(&g2).unwrap()));
         }
+    }
+
+    #[test]
+    fn a_flipped_operand_gives_burns_product() {
+        let device = Device::flex();
+        let (a, b) = (matrix(9, 4, 0.2, &device), matrix(9, 6, 0.9, &device));
+        let (a, b) = (a.flip([0]).transpose(), b.flip([1, 0]));
+        assert_eq!(bits(matmul_2d(a.clone(), b.clone())), bits(a.matmul(b)));
     }
 
     #[test]
