@@ -119,6 +119,23 @@ impl Dims {
     }
 }
 
+/// Whether every element of a `rows` x `cols` (both at least 1) view starting at `start`
+/// with row and column strides `rs`, `cs` (negative for a flipped view) lies in a buffer of
+/// `len` elements: the bounds check of every GEMM call here.
+pub(crate) fn view_fits(
+    len: usize,
+    start: usize,
+    rows: usize,
+    cols: usize,
+    rs: isize,
+    cs: isize,
+) -> bool {
+    let (dr, dc) = ((rows as isize - 1) * rs, (cols as isize - 1) * cs);
+    let first = start as isize + dr.min(0) + dc.min(0);
+    let last = start as isize + dr.max(0) + dc.max(0);
+    first >= 0 && last < len as isize
+}
+
 /// `dst (m x n) = [dst +] lhs (m x k) rhs (k x n)`, all given by row and column strides.
 #[allow(clippy::too_many_arguments)]
 fn gemm_f32(
@@ -136,10 +153,12 @@ fn gemm_f32(
     if m == 0 || n == 0 {
         return;
     }
-    // bounds: the last element each operand touches lies inside its slice
-    assert!((m - 1) * dst_rs + (n - 1) * dst_cs < dst.len());
-    assert!(k == 0 || (m - 1) * lhs_rs + (k - 1) * lhs_cs < lhs.len());
-    assert!(k == 0 || (k - 1) * rhs_rs + (n - 1) * rhs_cs < rhs.len());
+    let fits = |len: usize, rows: usize, cols: usize, rs: usize, cs: usize| {
+        view_fits(len, 0, rows, cols, rs as isize, cs as isize)
+    };
+    assert!(fits(dst.len(), m, n, dst_rs, dst_cs));
+    assert!(k == 0 || fits(lhs.len(), m, k, lhs_rs, lhs_cs));
+    assert!(k == 0 || fits(rhs.len(), k, n, rhs_rs, rhs_cs));
     // the callers run in parallel over batch chunks already
     let parallelism = gemm::Parallelism::None;
     // SAFETY: the asserts above keep every access inside the three slices, and `dst` is
@@ -221,8 +240,9 @@ struct Saved {
     dims: Dims,
     /// One entry per chunk of [`ROWS_PER_CHUNK`] batch rows, in batch order.
     chunks: Vec<ChunkSaved>,
-    /// Recurrent weights `[H, 4H]`.
-    w_hh: Vec<f32>,
+    /// The recurrent weights transposed, W_hh^T `[4H, H]` row-major: the backward pass's
+    /// per-step product then reads them contiguously.
+    w_hh_t: Vec<f32>,
 }
 
 /// The forward recurrence; returns the batch-major hidden states and, when asked, the saved
@@ -239,7 +259,7 @@ fn forward(mut xw: Vec<f32>, w: &[f32], d: Dims, save: bool) -> (Vec<f32>, Optio
     let saved = save.then(|| Saved {
         dims: d,
         chunks: chunks.into_iter().flatten().collect(),
-        w_hh: w.to_vec(),
+        w_hh_t: (0..4 * h * h).map(|i| w[(i % h) * 4 * h + i / h]).collect(),
     });
     (out, saved)
 }
@@ -330,7 +350,7 @@ fn backward(s: &Saved, dh_out: &[f32]) -> (Vec<f32>, Vec<f32>) {
         .par_chunks_mut((ROWS_PER_CHUNK * t * g4).max(1))
         .zip(dh_out.par_chunks((ROWS_PER_CHUNK * t * h).max(1)))
         .zip(s.chunks.par_iter())
-        .map(|((dxw, dh), saved)| backward_chunk(saved, &s.w_hh, t, h, dh, dxw))
+        .map(|((dxw, dh), saved)| backward_chunk(saved, &s.w_hh_t, t, h, dh, dxw))
         .collect();
     (dxw, sum_in_order(dws, h * g4))
 }
@@ -340,7 +360,7 @@ on_widest_simd! {
     /// gradients `[rows, T, 4H]` written to `dxw`; returns the chunk's `[H, 4H]` weight gradient.
     fn backward_chunk(
         s: &ChunkSaved,
-        w_hh: &[f32],
+        w_hh_t: &[f32],
         t: usize,
         h: usize,
         dh_out: &[f32],
@@ -352,9 +372,6 @@ on_widest_simd! {
         let mut dh_next = vec![0.0f32; b * h];
         let mut dc_next = vec![0.0f32; b * h];
         let zeros = vec![0.0f32; h]; // the cell state before the first step
-        // W_hh^T [4H, H] laid out row-major once, so that every step's product reads it
-        // contiguously
-        let w_t: Vec<f32> = (0..g4 * h).map(|i| w_hh[(i % h) * g4 + i / h]).collect();
         for step in (0..t).rev() {
             let acts = &s.acts[step * b * g4..(step + 1) * b * g4];
             let cells = &s.cells[step * b * h..(step + 1) * b * h];
@@ -397,7 +414,7 @@ on_widest_simd! {
                 false,
                 dg,
                 (g4, 1),
-                &w_t,
+                w_hh_t,
                 (h, 1),
             );
         }

@@ -20,7 +20,7 @@ use burn::backend::{backend_extension, Autodiff, Dispatch, Flex};
 use burn::nn::Linear;
 use burn::prelude::*;
 
-use crate::fused_lstm::from_vec;
+use crate::fused_lstm::{from_vec, view_fits};
 
 /// Backend operation: the product of two matrices.
 #[backend_extension(Flex, Autodiff)]
@@ -79,14 +79,8 @@ fn product(lhs: &FlexTensor, rhs: &FlexTensor) -> FlexTensor {
     let (l, r): (&[f32], &[f32]) = (lhs.storage(), rhs.storage());
     // every element each operand's view touches lies inside its storage (a flipped view has
     // a negative stride; gemm walks it as burn-flex's call does)
-    let inside = |len: usize, start: usize, rows: usize, cols: usize, rs: isize, cs: isize| {
-        let (dr, dc) = ((rows as isize - 1) * rs, (cols as isize - 1) * cs);
-        let first = start as isize + dr.min(0) + dc.min(0);
-        let last = start as isize + dr.max(0) + dc.max(0);
-        first >= 0 && last < len as isize
-    };
-    assert!(inside(l.len(), ll.start_offset(), m, k, l_rs, l_cs));
-    assert!(inside(r.len(), rl.start_offset(), k, n, r_rs, r_cs));
+    assert!(view_fits(l.len(), ll.start_offset(), m, k, l_rs, l_cs));
+    assert!(view_fits(r.len(), rl.start_offset(), k, n, r_rs, r_cs));
     let parallelism = if m * n * k >= PARALLEL_THRESHOLD {
         gemm::Parallelism::Rayon(0)
     } else {
