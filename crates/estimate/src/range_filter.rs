@@ -660,9 +660,8 @@ where
 /// rejection is counted (after a streak, the covariance `p` and `smoother_record` are
 /// inflated: the process noise since the last node of the range-only filter, the predicted
 /// covariance of the IMU filter, so that the smoother stays consistent); an acceptance
-/// updates `x` (the state, or
-/// the error state) and `p` with the range variance `r0` scaled by the decision. Returns
-/// true when the range was used.
+/// updates `x` (the state, or the error state) and `p` with the range variance `r0` scaled
+/// by the decision. Returns true when the range was used.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn robust_range_update(
     counts: &mut RangeCounts,
