@@ -185,6 +185,10 @@ pub enum Command {
         /// The network: aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm.
         #[arg(long, default_value = "aoi-fusionnet")]
         net: MethodId,
+        /// A dataset TOML instead of one recording: its `[[train]]` recordings train (whole,
+        /// each by its weight), its `[[validate]]` ones select (docs/datasets.md).
+        #[arg(long, conflicts_with_all = ["scenario", "scenario_file", "recording"])]
+        dataset: Option<PathBuf>,
         #[command(flatten)]
         job: LearnArgs,
     },

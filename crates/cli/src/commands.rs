@@ -313,16 +313,27 @@ fn estimate(command: Command) -> Result<()> {
             };
             emit!("{}", bench_network(target, net, preset, &shape, repeat)?);
         }
-        Command::Train { net, job } => {
-            let s = aoifusion_pipeline::train::train(
-                net,
-                &job.source.source(),
-                job.seed,
-                &job.settings.resolve()?,
-                &job.out,
-            )?;
+        Command::Train { net, dataset, job } => {
+            let settings = job.settings.resolve()?;
+            let s = match &dataset {
+                Some(path) => aoifusion_pipeline::train::train_dataset(
+                    net, path, job.seed, &settings, &job.out,
+                )?,
+                None => aoifusion_pipeline::train::train(
+                    net,
+                    &job.source.source(),
+                    job.seed,
+                    &settings,
+                    &job.out,
+                )?,
+            };
             let memory = aoifusion_pipeline::memory::peak_resident_suffix();
-            emitln!("trained {net} on {} and {} extra rides: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s{memory}; model in {}", s.source_name, s.extra_rides, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
+            let rides = if dataset.is_some() {
+                String::new()
+            } else {
+                format!(" and {} extra rides", s.extra_rides)
+            };
+            emitln!("trained {net} on {}{rides}: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s{memory}; model in {}", s.source_name, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
         }
         Command::Predict {
             model,

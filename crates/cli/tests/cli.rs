@@ -898,3 +898,81 @@ fn evo_reads_the_tum_files_as_written() {
     let ours = (sq.iter().sum::<f64>() / sq.len() as f64).sqrt();
     assert!((rmse - ours).abs() < 1e-5, "evo {rmse}, ours {ours}");
 }
+
+#[test]
+fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("flight3");
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario",
+        "drone-lab-dense",
+        "--seed",
+        "3",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let dataset = dir.path().join("dataset.toml");
+    std::fs::write(
+        &dataset,
+        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[train]]\nscenario = \"drone-lab-dense\"\nseed = 2\nweight = 0.5\n\n[[validate]]\nrecording = \"flight3\"\n",
+    )
+    .unwrap();
+    let model = dir.path().join("model");
+    let tiny = ["--epochs", "1", "--window", "40", "--stride", "40"];
+    let mut args = vec!["train", "--dataset", dataset.to_str().unwrap()];
+    args.extend(tiny);
+    args.extend(["--out", model.to_str().unwrap()]);
+    let o = aoifusion(&args);
+    assert!(o.status.success(), "{}", text(&o));
+    let prov: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("provenance.json")).unwrap())
+            .unwrap();
+    let recs = prov["recordings"].as_array().unwrap();
+    let roles: Vec<&str> = recs.iter().map(|r| r["role"].as_str().unwrap()).collect();
+    assert_eq!(roles, ["train", "train", "validate"]);
+    assert_eq!(recs[1]["weight"], 0.5);
+    assert!(recs[2]["name"].as_str().unwrap().ends_with("flight3"));
+    for r in recs {
+        let h = r["sha256"].as_str().unwrap();
+        assert!(
+            h.len() == 64 && h.chars().all(|c| c.is_ascii_hexdigit()),
+            "{h}"
+        );
+    }
+    assert_ne!(recs[0]["sha256"], recs[1]["sha256"]);
+    // the model applies to another recording of the layout
+    let o = aoifusion(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--window",
+        "40",
+        "--out",
+        dir.path().join("pred").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    // a broken entry: file, line and entry named, nothing trained
+    std::fs::write(
+        &dataset,
+        "[[train]]\nscenario = \"drone-lab-dense\"\n\n[[validate]]\nrecording = \"flight3\"\nscenario = \"drone-lab\"\n",
+    )
+    .unwrap();
+    let o = aoifusion(&[
+        "train",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--out",
+        dir.path().join("m2").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let want = format!(
+        "{}:4: [[validate]] entry 1: give exactly one of",
+        dataset.display()
+    );
+    assert!(text(&o).contains(&want), "{}", text(&o));
+    assert!(!dir.path().join("m2").exists());
+}

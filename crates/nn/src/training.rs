@@ -282,6 +282,9 @@ fn validate<N: WindowNet>(
 pub struct TrainingData<'a> {
     /// Training parts: windows and normalization come from these only.
     pub train: Vec<Part<'a>>,
+    /// Weight of each training part: the share of its windows in each epoch (see
+    /// [`epoch_windows`]); empty: every part 1.
+    pub weights: Vec<f64>,
     /// Validation part: model selection and early stopping.
     pub val: Part<'a>,
     /// Further validation parts pooled with `val` (extra rides held out for validation).
@@ -312,6 +315,7 @@ impl<'a> TrainingData<'a> {
                 steps: split.val.clone(),
             },
             extra_val: Vec::new(),
+            weights: Vec::new(),
             augment: None,
         }
     }
@@ -331,6 +335,59 @@ fn validation_windows<'b, 'a>(p: &'b Part<'a>, cfg: &TrainConfig) -> Vec<(&'b Pa
         .into_iter()
         .map(|t0| (p, t0))
         .collect()
+}
+
+/// The training parts' weights, checked: one per part, positive and finite (all 1 when
+/// none are given).
+fn part_weights(data: &TrainingData) -> Result<Vec<f64>, NnError> {
+    if data.weights.is_empty() {
+        return Ok(vec![1.0; data.train.len()]);
+    }
+    if data.weights.len() != data.train.len() {
+        return Err(NnError::Input(format!(
+            "{} weights for {} training parts",
+            data.weights.len(),
+            data.train.len()
+        )));
+    }
+    if let Some(w) = data.weights.iter().find(|w| !(w.is_finite() && **w > 0.0)) {
+        return Err(NnError::Input(format!(
+            "a training part's weight must be a positive number, not {w}"
+        )));
+    }
+    Ok(data.weights.clone())
+}
+
+/// One epoch's training windows (part index, start), shuffled by `rng`: part i's windows
+/// floor(w_i) times each plus a share frac(w_i) of them drawn by `pick` (rounded to whole
+/// windows), so that weight 1 is every window once, 2 twice and 0.5 a new half each epoch.
+/// With every weight 1 the epoch is `starts` shuffled, and `pick` is not drawn from.
+pub fn epoch_windows(
+    starts: &[(usize, usize)],
+    weights: &[f64],
+    rng: &mut ChaCha8Rng,
+    pick: &mut ChaCha8Rng,
+) -> Vec<(usize, usize)> {
+    let mut order: Vec<(usize, usize)> = if weights.iter().all(|&w| w == 1.0) {
+        starts.to_vec()
+    } else {
+        let mut out = Vec::new();
+        for (i, &w) in weights.iter().enumerate() {
+            let mut own: Vec<(usize, usize)> =
+                starts.iter().copied().filter(|s| s.0 == i).collect();
+            for _ in 0..w.floor() as usize {
+                out.extend_from_slice(&own);
+            }
+            let share = ((w - w.floor()) * own.len() as f64).round() as usize;
+            if share > 0 {
+                own.shuffle(pick);
+                out.extend_from_slice(&own[..share.min(own.len())]);
+            }
+        }
+        out
+    };
+    order.shuffle(rng);
+    order
 }
 
 /// Trains on the training parts and selects on the validation parts.
@@ -407,10 +464,11 @@ pub fn train<C: NetConfig>(
         cfg.max_epochs,
         "training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})",
     );
+    let weights = part_weights(data)?;
+    let mut weight_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x3E16_0000);
     for epoch in 0..cfg.max_epochs {
         let lr = learning_rate(cfg, epoch);
-        let mut order = train_starts.clone();
-        order.shuffle(&mut rng);
+        let order = epoch_windows(&train_starts, &weights, &mut rng, &mut weight_rng);
         let (mut sum, mut n) = (0.0, 0.0);
         for chunk in order.chunks(cfg.batch) {
             let windows: Vec<(&Part, usize)> =

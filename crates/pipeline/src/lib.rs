@@ -8,6 +8,7 @@ pub mod ablation;
 pub mod batch;
 pub mod bench;
 pub mod config;
+pub mod dataset;
 pub mod estimator;
 pub mod export;
 pub mod import;

@@ -113,6 +113,8 @@ pub struct LearningSetup {
     pub main: Labeled,
     /// Extra training rides.
     pub extra: Vec<Labeled>,
+    /// The scenario it was simulated from (none for a recording read from a folder).
+    pub scenario: Option<Scenario>,
 }
 
 /// Loads or simulates the source, prepares it and simulates the extra rides; a recording
@@ -138,5 +140,6 @@ pub fn learning_setup(source: &Source, seed: u64, cfg: &RunConfig) -> Result<Lea
         tcfg,
         main,
         extra,
+        scenario: loaded.scenario,
     })
 }

@@ -9,18 +9,22 @@ use aoifusion_core::Vec3;
 use aoifusion_eval::pipeline::{prepare, run_methods, PipelineConfig, Prepared};
 use aoifusion_eval::tables;
 use aoifusion_nn::bilstm::BiLstmConfig;
+use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::Prediction;
 use aoifusion_nn::model::ModelConfig;
+use aoifusion_nn::residual::augment::WindowAugment;
 use aoifusion_nn::residual::GeneratorKind;
 use aoifusion_nn::training::{EpochLog, NetConfig, TrainConfig, TrainingData};
 use aoifusion_preprocess::GridReference;
 
 use crate::config::RunConfig;
+use crate::dataset::{content_sha256, Dataset, Provenance, Role};
 use crate::learned::{
-    aoi_config, augment_settings, bilstm_settings, build_augmenter, training_data, write_gates,
+    aoi_config, augment_settings, bilstm_settings, build_augmenter, ride_seed, training_data,
+    write_gates, Labeled,
 };
 use crate::method::MethodId;
-use crate::setup::{learning_setup, LearningSetup};
+use crate::setup::{learning_setup, train_config, LearningSetup};
 use crate::source::Source;
 
 /// What `train` did.
@@ -55,12 +59,68 @@ pub fn train(
     let LearningSetup {
         rec,
         name,
-        tcfg,
         main,
         extra,
+        scenario,
         ..
     } = learning_setup(source, seed, cfg)?;
-    let mut data = training_data(&main, &extra);
+    let data = training_data(&main, &extra);
+    let (epochs, best_epoch, wall_s, best_val_endpoint_m) =
+        fit_and_save(net, data, rec.anchors.len(), cfg, seed, out)?;
+    let record = |role, name: String, sha256: String, steps| Provenance {
+        role,
+        name,
+        sha256,
+        steps,
+        weight: 1.0,
+    };
+    let own = content_sha256(source, scenario.as_ref(), seed)?;
+    let mut records = vec![
+        record(
+            Role::Train,
+            name.clone(),
+            own.clone(),
+            main.prep.split.train.len(),
+        ),
+        record(Role::Validate, name.clone(), own, main.prep.split.val.len()),
+    ];
+    for (i, ride) in extra.iter().enumerate() {
+        // a ride is the scenario varied by its own seed (see `simulate_rides`)
+        let s = ride_seed(seed, i);
+        let sha = content_sha256(source, scenario.as_ref(), s)?;
+        let (role, steps) = match ride.prep.split.train.len() {
+            0 => (Role::Validate, ride.prep.split.val.len()),
+            n => (Role::Train, n),
+        };
+        records.push(record(
+            role,
+            format!("{name}, extra ride {i} (seed {s})"),
+            sha,
+            steps,
+        ));
+    }
+    write_provenance(out, None, &records)?;
+    Ok(TrainSummary {
+        epochs,
+        best_epoch,
+        wall_s,
+        best_val_endpoint_m,
+        source_name: name,
+        extra_rides: extra.len(),
+    })
+}
+
+/// Trains `net` on `data` (with the residual augmentation its settings ask for) and saves it
+/// in `out`: epochs run, best epoch, wall time and best validation endpoint error.
+fn fit_and_save(
+    net: MethodId,
+    data: TrainingData,
+    anchors: usize,
+    cfg: &RunConfig,
+    seed: u64,
+    out: &Path,
+) -> Result<(usize, usize, f64, f64)> {
+    let tcfg = train_config(cfg, seed);
     let default_gen = (net == MethodId::AoiFusionNetDgan).then_some(GeneratorKind::Diffusion);
     let augment = augment_settings(cfg.augment.generator, default_gen, cfg, seed);
     if augment.is_some() && net == MethodId::LcBiLstm {
@@ -70,26 +130,132 @@ pub fn train(
         .as_ref()
         .map(|s| build_augmenter(&data.train, s, true))
         .transpose()?;
-    if let Some((a, fit_s, draw_s)) = &augmenter {
+    if let Some((_, fit_s, draw_s)) = &augmenter {
         eprintln!(
             "residual generator trained in {fit_s:.1} s, fake residuals drawn in {draw_s:.1} s"
         );
-        data.augment = Some(a);
     }
-    let (epochs, best_epoch, wall_s, best_val_endpoint_m) = match net {
+    let data = TrainingData {
+        augment: augmenter
+            .as_ref()
+            .map(|(a, _, _)| a as &dyn WindowAugment)
+            .or(data.augment),
+        ..data
+    };
+    match net {
         MethodId::LcBiLstm => {
             let (mcfg, tcfg) = bilstm_settings(cfg.lc_bilstm.preset, &tcfg);
-            train_and_save(&data, mcfg, &tcfg, out)?
+            train_and_save(&data, mcfg, &tcfg, out)
         }
-        _ => train_and_save(&data, aoi_config(rec.anchors.len(), cfg), &tcfg, out)?,
+        _ => train_and_save(&data, aoi_config(anchors, cfg), &tcfg, out),
+    }
+}
+
+/// Writes `out/provenance.json`: the recordings that trained and validated the model (and
+/// the dataset file, when one was used).
+fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) -> Result<()> {
+    let v = serde_json::json!({
+        "dataset": dataset.map(|p| p.display().to_string()),
+        "recordings": records,
+    });
+    let path = out.join("provenance.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&v)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// Trains `net` on the training recordings of the dataset file `path` (whole, each by its
+/// weight), selects on its validation recordings, and saves the model in `out` with its
+/// provenance. All recordings need a reference, the same anchors and an IMU; they are put
+/// on the first training recording's grid rate.
+pub fn train_dataset(
+    net: MethodId,
+    path: &Path,
+    seed: u64,
+    cfg: &RunConfig,
+    out: &Path,
+) -> Result<TrainSummary> {
+    if !net.is_learned() {
+        bail!("`{net}` is not a learned method (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
+    }
+    cfg.validate()?;
+    let dataset = Dataset::from_path(path)?;
+    let mut loaded: Vec<(Role, usize, Labeled, Provenance)> = Vec::new();
+    let mut grid_hz = cfg.grid.rate_hz;
+    for role in [Role::Train, Role::Validate] {
+        for (i, e) in dataset.entries(role).iter().enumerate() {
+            let what = format!("{}: [[{role}]] entry {}", path.display(), i + 1);
+            let l = e.source.load(e.seed, |m| eprintln!("      {m} ({what})"))?;
+            if l.recording.truth.is_empty() {
+                bail!(
+                    "{what} ({}) has no reference trajectory (truth.csv) to train or validate on",
+                    l.name
+                );
+            }
+            let mut pcfg = cfg.pipeline(Some(&l.recording));
+            // one grid for all: the model's step is the first training recording's
+            let hz = *grid_hz.get_or_insert(pcfg.grid.rate_hz);
+            pcfg.grid.rate_hz = hz;
+            let labeled = Labeled::prepare(&l.recording, &pcfg)
+                .with_context(|| format!("{what} ({})", l.name))?;
+            let steps = labeled.prep.grid.len();
+            let rec = Provenance {
+                role,
+                name: l.name.clone(),
+                sha256: content_sha256(&e.source, l.scenario.as_ref(), e.seed)?,
+                steps,
+                weight: e.weight,
+            };
+            loaded.push((role, i, labeled, rec));
+        }
+    }
+    let first = &loaded[0].2.prep.grid;
+    for (role, i, l, rec) in &loaded {
+        let g = &l.prep.grid;
+        if g.anchor_ids != first.anchor_ids {
+            bail!(
+                "{}: [[{role}]] entry {} ({}) has anchors {:?}, the first training recording {:?}: \
+                 a model with per-anchor embeddings learns one layout",
+                path.display(), i + 1, rec.name, g.anchor_ids, first.anchor_ids
+            );
+        }
+        if g.imu.is_none() {
+            bail!(
+                "{}: [[{role}]] entry {} ({}) has no usable IMU",
+                path.display(),
+                i + 1,
+                rec.name
+            );
+        }
+    }
+    fn part(l: &Labeled) -> Part<'_> {
+        Part {
+            grid: &l.prep.grid,
+            reference: &l.reference,
+            uwb_fix_m: &l.prep.uwb.estimate.pos_m,
+            steps: 0..l.prep.grid.len(),
+        }
+    }
+    let of = |r: Role| loaded.iter().filter(move |x| x.0 == r);
+    let mut val = of(Role::Validate).map(|x| part(&x.2));
+    let data = TrainingData {
+        train: of(Role::Train).map(|x| part(&x.2)).collect(),
+        weights: of(Role::Train).map(|x| x.3.weight).collect(),
+        val: val.next().expect("a dataset has a validation entry"),
+        extra_val: val.collect(),
+        augment: None,
     };
+    let anchors = first.anchor_ids.len();
+    let (epochs, best_epoch, wall_s, best_val_endpoint_m) =
+        fit_and_save(net, data, anchors, cfg, seed, out)?;
+    let records: Vec<Provenance> = loaded.into_iter().map(|x| x.3).collect();
+    write_provenance(out, Some(path), &records)?;
     Ok(TrainSummary {
         epochs,
         best_epoch,
         wall_s,
         best_val_endpoint_m,
-        source_name: name,
-        extra_rides: extra.len(),
+        source_name: path.display().to_string(),
+        extra_rides: 0,
     })
 }
 

@@ -1,0 +1,134 @@
+//! Training on several recordings: the weighted epoch and normalization from the training
+//! recordings only.
+
+use aoifusion_eval::pipeline::{prepare, PipelineConfig, Prepared};
+use aoifusion_nn::bilstm::{BiLstmConfig, BiLstmPreset};
+use aoifusion_nn::data::{Normalization, Part};
+use aoifusion_nn::training::{epoch_windows, train, TrainConfig, TrainingData};
+use aoifusion_preprocess::GridReference;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn starts() -> Vec<(usize, usize)> {
+    (0..10)
+        .map(|k| (0, k))
+        .chain((0..8).map(|k| (1, 100 + k)))
+        .collect()
+}
+
+fn count(order: &[(usize, usize)], w: (usize, usize)) -> usize {
+    order.iter().filter(|&&x| x == w).count()
+}
+
+#[test]
+fn unit_weights_shuffle_the_windows_as_an_unweighted_epoch() {
+    use rand::seq::SliceRandom;
+    let s = starts();
+    let (mut a, mut pick) = (ChaCha8Rng::seed_from_u64(3), ChaCha8Rng::seed_from_u64(9));
+    let mut b = ChaCha8Rng::seed_from_u64(3);
+    let order = epoch_windows(&s, &[1.0, 1.0], &mut a, &mut pick);
+    let mut plain = s.clone();
+    plain.shuffle(&mut b);
+    assert_eq!(order, plain);
+    let untouched = ChaCha8Rng::seed_from_u64(9);
+    assert_eq!(pick.get_word_pos(), untouched.get_word_pos());
+}
+
+#[test]
+fn weights_repeat_whole_windows_and_draw_a_new_share_each_epoch() {
+    let s = starts();
+    let (mut rng, mut pick) = (ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2));
+    let first = epoch_windows(&s, &[2.0, 0.5], &mut rng, &mut pick);
+    let second = epoch_windows(&s, &[2.0, 0.5], &mut rng, &mut pick);
+    for order in [&first, &second] {
+        assert_eq!(order.len(), 2 * 10 + 4);
+        for k in 0..10 {
+            assert_eq!(count(order, (0, k)), 2, "weight 2: every window twice");
+        }
+        let halves: Vec<_> = order.iter().filter(|w| w.0 == 1).collect();
+        assert_eq!(halves.len(), 4, "weight 0.5: half of the 8 windows");
+        assert!(
+            halves.iter().all(|w| count(order, **w) == 1),
+            "drawn without repeats"
+        );
+    }
+    let share = |o: &[(usize, usize)]| {
+        let mut v: Vec<_> = o.iter().filter(|w| w.0 == 1).copied().collect();
+        v.sort();
+        v
+    };
+    assert_ne!(
+        share(&first),
+        share(&second),
+        "each epoch draws its own half"
+    );
+}
+
+fn prepared(scenario: &str, seed: u64) -> (Prepared, GridReference) {
+    let s = aoifusion_sim::Scenario::builtin(scenario).unwrap();
+    let rec = aoifusion_sim::simulate(&s, seed).unwrap();
+    let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = GridReference::from_recording(&rec, &prep.grid);
+    (prep, reference)
+}
+
+fn whole<'a>(p: &'a (Prepared, GridReference)) -> Part<'a> {
+    Part {
+        grid: &p.0.grid,
+        reference: &p.1,
+        uwb_fix_m: &p.0.uwb.estimate.pos_m,
+        steps: 0..p.0.grid.len(),
+    }
+}
+
+#[test]
+fn normalization_comes_from_the_training_recordings_only() {
+    let a = prepared("drone-lab-dense", 1);
+    let b = prepared("drone-lab-dense", 2);
+    let mut v = prepared("drone-lab-dense", 3);
+    // a validation recording far from the training ones: its fixes 50 m away
+    for f in v.0.uwb.estimate.pos_m.iter_mut().flatten() {
+        f.x += 50.0;
+    }
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 40,
+        batch: 16,
+        max_epochs: 1,
+        ..BiLstmConfig::train_config(0)
+    };
+    let net = BiLstmConfig {
+        hidden: 8,
+        layers: 1,
+        ..BiLstmConfig::new(BiLstmPreset::Default)
+    };
+    let data = TrainingData {
+        train: vec![whole(&a), whole(&b)],
+        weights: vec![1.0, 2.0],
+        val: whole(&v),
+        extra_val: Vec::new(),
+        augment: None,
+    };
+    let trained = train(&data, net, &cfg, false).unwrap();
+    let expected = Normalization {
+        context_steps: cfg.context_steps,
+        ..Normalization::fit(&data.train, cfg.range_rate_baseline_steps).unwrap()
+    };
+    assert_eq!(trained.normalization, expected);
+    let with_val = Normalization::fit(
+        &[whole(&a), whole(&b), whole(&v)],
+        cfg.range_rate_baseline_steps,
+    )
+    .unwrap();
+    assert_ne!(trained.normalization.uwb_mean_m, with_val.uwb_mean_m);
+    // one weight per training part
+    let wrong = TrainingData {
+        weights: vec![1.0],
+        ..data
+    };
+    let e = train(&wrong, net, &cfg, false).err().expect("refused");
+    assert!(
+        e.to_string().contains("1 weights for 2 training parts"),
+        "{e}"
+    );
+}
