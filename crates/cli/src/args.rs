@@ -189,8 +189,25 @@ pub enum Command {
         /// each by its weight), its `[[validate]]` ones select (docs/datasets.md).
         #[arg(long, conflicts_with_all = ["scenario", "scenario_file", "recording"])]
         dataset: Option<PathBuf>,
+        /// Go on with the interrupted training of this model folder from its last checkpoint
+        /// (written after every epoch), with the data, seed and settings it was started with;
+        /// it ends with the same model as an uninterrupted run.
+        #[arg(long, value_name = "MODEL", conflicts_with_all = ["dataset", "scenario", "scenario_file", "recording", "out", "seed", "net", "config"])]
+        resume: Option<PathBuf>,
+        /// Stop after this many epochs of the schedule, keeping the checkpoint (continue with
+        /// `--resume`).
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        stop_after_epochs: Option<u64>,
         #[command(flatten)]
-        job: LearnArgs,
+        source: SourceArgs,
+        /// Seed of the simulation and of the training.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Output folder (the model folder).
+        #[arg(long, required_unless_present = "resume")]
+        out: Option<PathBuf>,
     },
     /// Apply a trained network to a recording: trajectory (and, for AoI-FusionNet, the gate
     /// weights) per step.

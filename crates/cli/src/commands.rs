@@ -6,6 +6,7 @@ use aoifusion_nn::bench::BenchShape;
 use aoifusion_pipeline::bench::{bench_estimators, bench_network, default_hidden, NetBench};
 use aoifusion_pipeline::residuals::ResidualSource;
 use aoifusion_pipeline::source::load_recording;
+use aoifusion_pipeline::train::{TrainFrom, TrainRequest};
 use aoifusion_pipeline::{MethodId, MethodSelection, RunRequest};
 use aoifusion_sim::Scenario;
 
@@ -313,27 +314,55 @@ fn estimate(command: Command) -> Result<()> {
             };
             emit!("{}", bench_network(target, net, preset, &shape, repeat)?);
         }
-        Command::Train { net, dataset, job } => {
-            let settings = job.settings.resolve()?;
-            let s = match &dataset {
-                Some(path) => aoifusion_pipeline::train::train_dataset(
-                    net, path, job.seed, &settings, &job.out,
-                )?,
-                None => aoifusion_pipeline::train::train(
-                    net,
-                    &job.source.source(),
-                    job.seed,
-                    &settings,
-                    &job.out,
-                )?,
+        Command::Train {
+            net,
+            dataset,
+            resume,
+            stop_after_epochs,
+            source,
+            seed,
+            settings,
+            out,
+        } => {
+            let stop = stop_after_epochs.map(|n| n as usize);
+            let (s, out) = match resume {
+                Some(dir) => {
+                    if settings.resolve()? != aoifusion_pipeline::RunConfig::default() {
+                        anyhow::bail!("--resume goes on with the settings the training was started with; give no settings flags");
+                    }
+                    (aoifusion_pipeline::train::resume(&dir, stop)?, dir)
+                }
+                None => {
+                    let out = out.expect("clap requires --out without --resume");
+                    let from = match dataset {
+                        Some(path) => TrainFrom::Dataset(path),
+                        None => TrainFrom::Source(source.source()),
+                    };
+                    let req = TrainRequest {
+                        net,
+                        from,
+                        seed,
+                        config: settings.resolve()?,
+                        out: out.clone(),
+                        resume: false,
+                        stop_after_epochs: stop,
+                    };
+                    (aoifusion_pipeline::train::train(&req)?, out)
+                }
             };
             let memory = aoifusion_pipeline::memory::peak_resident_suffix();
-            let rides = if dataset.is_some() {
-                String::new()
+            if !s.finished {
+                emitln!(
+                    "stopped as asked{memory}; continue with `aoifusion train --resume {}`",
+                    out.display()
+                );
             } else {
-                format!(" and {} extra rides", s.extra_rides)
-            };
-            emitln!("trained {net} on {}{rides}: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s{memory}; model in {}", s.source_name, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, job.out.display());
+                let rides = match s.extra_rides {
+                    0 => String::new(),
+                    n => format!(" and {n} extra rides"),
+                };
+                emitln!("trained {} on {}{rides}: {} epochs, best epoch {} (validation endpoint error {:.3} m), {:.1} s{memory}; model in {}", s.net, s.source_name, s.epochs, s.best_epoch, s.best_val_endpoint_m, s.wall_s, out.display());
+            }
         }
         Command::Predict {
             model,

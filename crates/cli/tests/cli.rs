@@ -976,3 +976,91 @@ fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
     assert!(text(&o).contains(&want), "{}", text(&o));
     assert!(!dir.path().join("m2").exists());
 }
+
+#[test]
+fn a_stopped_training_resumes_to_the_same_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let train = |out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "train",
+            "--scenario",
+            "drone-lab-dense",
+            "--epochs",
+            "4",
+            "--window",
+            "40",
+            "--stride",
+            "40",
+            "--train-rides",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        aoifusion(&args)
+    };
+    let (whole, parts) = (dir.path().join("whole"), dir.path().join("parts"));
+    let o = train(&whole, &[]);
+    assert!(o.status.success(), "{}", text(&o));
+    let o = train(&parts, &["--stop-after-epochs", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(
+        text(&o).contains("continue with `aoifusion train --resume"),
+        "{}",
+        text(&o)
+    );
+    assert!(parts.join("checkpoint/state.json").exists() && !parts.join("model.bpk").exists());
+    // settings come from the job; flags are refused
+    let resume = |extra: &[&str]| {
+        let mut args = vec!["train", "--resume", parts.to_str().unwrap()];
+        args.extend(extra);
+        aoifusion(&args)
+    };
+    let o = resume(&["--epochs", "9"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("give no settings flags"), "{}", text(&o));
+    let o = resume(&[]);
+    assert!(o.status.success(), "{}", text(&o));
+    assert!(!parts.join("checkpoint").exists() && !parts.join("train_job.json").exists());
+    let log = |d: &Path| -> Vec<String> {
+        std::fs::read_to_string(d.join("training_log.csv"))
+            .unwrap()
+            .lines()
+            // the elapsed time differs
+            .map(|l| l.rsplit_once(',').unwrap().0.to_string())
+            .collect()
+    };
+    assert_eq!(log(&parts), log(&whole));
+    assert_eq!(log(&whole).len(), 5);
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&[
+        "simulate",
+        "--scenario",
+        "drone-lab-dense",
+        "--seed",
+        "7",
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let predicted = |m: &Path| {
+        let out = m.with_extension("pred");
+        let o = aoifusion(&[
+            "predict",
+            "--model",
+            m.to_str().unwrap(),
+            "--recording",
+            rec.to_str().unwrap(),
+            "--window",
+            "40",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        std::fs::read_to_string(out.join("trajectory_aoi-fusionnet.csv")).unwrap()
+    };
+    assert_eq!(predicted(&parts), predicted(&whole));
+    let o = resume(&[]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("this training finished"), "{}", text(&o));
+}

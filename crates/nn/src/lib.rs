@@ -8,6 +8,7 @@ pub mod alloc;
 pub mod averaging;
 pub mod bench;
 pub mod bilstm;
+pub mod checkpoint;
 pub mod data;
 pub mod device;
 pub mod fused_lstm;
@@ -39,4 +40,7 @@ pub enum NnError {
     /// Reading or writing a model folder failed.
     #[error("{path}: {message}")]
     Io { path: String, message: String },
+    /// Training stopped on request before its end, its checkpoint written.
+    #[error("{0}")]
+    Stopped(String),
 }

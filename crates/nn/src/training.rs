@@ -16,6 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::Checkpointing;
 use crate::data::{
     make_batch, make_batch_with, window_starts, Batch, Normalization, Part, RangeOverrides,
     RANGE_RATE_BASELINE_STEPS,
@@ -397,6 +398,19 @@ pub fn train<C: NetConfig>(
     cfg: &TrainConfig,
     progress: bool,
 ) -> Result<Trained<C>, NnError> {
+    train_with_checkpoints(data, model_config, cfg, progress, None)
+}
+
+/// [`train`], writing a checkpoint after every epoch into `checkpoints.dir` (and, with
+/// `checkpoints.resume`, going on from the one there): a resumed training ends with the same
+/// model as an uninterrupted one.
+pub fn train_with_checkpoints<C: NetConfig>(
+    data: &TrainingData,
+    model_config: C,
+    cfg: &TrainConfig,
+    progress: bool,
+    checkpoints: Option<&Checkpointing>,
+) -> Result<Trained<C>, NnError> {
     let norm = Normalization {
         context_steps: cfg.context_steps,
         ..Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?
@@ -458,15 +472,56 @@ pub fn train<C: NetConfig>(
     let mut best: Option<(f64, C::Net, usize)> = None;
     let mut average = (cfg.weight_average_decay > 0.0).then(|| model.valid());
     let mut updates = 0;
+    let weights = part_weights(data)?;
+    let mut weight_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x3E16_0000);
+    let data_id = checkpoints.map(|c| {
+        format!(
+            "{} ({} training, {} validation windows)",
+            c.data_id,
+            train_starts.len(),
+            val_starts.len()
+        )
+    });
+    let mut first_epoch = 0;
+    let mut elapsed_before = 0.0;
+    if let (Some(ck), Some(id)) = (checkpoints.filter(|c| c.resume), &data_id) {
+        let r = crate::checkpoint::load(&ck.dir, &mcfg, cfg, id, &device, &inner)?;
+        model = r.model;
+        optim = optim.load_record(r.optimizer);
+        average = r.average;
+        best = match (r.best, r.state.best) {
+            (Some(net), Some((epoch, end))) => Some((end, net, epoch)),
+            _ => None,
+        };
+        updates = r.state.updates;
+        first_epoch = r.state.epochs_done;
+        elapsed_before = r.state.log.last().map_or(0.0, |l| l.elapsed_s);
+        log = r.state.log;
+        let rngs = [&mut rng, &mut aug_rng, &mut context_rng, &mut weight_rng];
+        for (g, pos) in rngs.into_iter().zip(&r.state.rng_word_pos) {
+            g.set_word_pos(pos.parse().map_err(|_| {
+                NnError::Input(format!(
+                    "{}: a broken random stream position",
+                    ck.dir.display()
+                ))
+            })?);
+        }
+    }
     let start = Instant::now();
     let bar = crate::progress_bar(
         progress,
         cfg.max_epochs,
         "training {bar:30} epoch {pos}/{len} {msg} ({elapsed}, eta {eta})",
     );
-    let weights = part_weights(data)?;
-    let mut weight_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x3E16_0000);
-    for epoch in 0..cfg.max_epochs {
+    bar.set_position(first_epoch as u64);
+    let stopped_early = |log: &[EpochLog], best: &Option<(f64, C::Net, usize)>| {
+        log.last()
+            .is_some_and(|l| l.epoch - best.as_ref().map_or(0, |b| b.2) >= cfg.patience)
+    };
+    if stopped_early(&log, &best) {
+        first_epoch = cfg.max_epochs;
+    }
+    for epoch in first_epoch..cfg.max_epochs {
         let lr = learning_rate(cfg, epoch);
         let order = epoch_windows(&train_starts, &weights, &mut rng, &mut weight_rng);
         let (mut sum, mut n) = (0.0, 0.0);
@@ -507,7 +562,7 @@ pub fn train<C: NetConfig>(
             val_loss,
             val_endpoint_m: val_end,
             lr,
-            elapsed_s: start.elapsed().as_secs_f64(),
+            elapsed_s: elapsed_before + start.elapsed().as_secs_f64(),
         });
         bar.set_message(format!(
             "train {:.4} val {:.4} endpoint {:.3} m",
@@ -519,7 +574,33 @@ pub fn train<C: NetConfig>(
         let improved = best.as_ref().is_none_or(|(b, _, _)| val_end < *b);
         if improved {
             best = Some((val_end, valid, epoch + 1));
-        } else if epoch + 1 - best.as_ref().map_or(0, |b| b.2) >= cfg.patience {
+        }
+        if let (Some(ck), Some(id)) = (checkpoints, &data_id) {
+            let state = crate::checkpoint::State {
+                epochs_done: epoch + 1,
+                updates,
+                best: best.as_ref().map(|b| (b.2, b.0)),
+                rng_word_pos: [&rng, &aug_rng, &context_rng, &weight_rng]
+                    .iter()
+                    .map(|g| g.get_word_pos().to_string())
+                    .collect(),
+                log: log.clone(),
+                train_config: *cfg,
+                model_config: serde_json::to_value(&mcfg).expect("serializable"),
+                data_id: id.clone(),
+            };
+            let best_net = best.as_ref().map(|b| &b.1);
+            crate::checkpoint::save(&ck.dir, &state, &model, average.as_ref(), best_net, &optim)?;
+            if ck.stop_after_epochs == Some(epoch + 1) {
+                bar.finish_and_clear();
+                return Err(NnError::Stopped(format!(
+                    "training stopped after epoch {} as asked; its checkpoint is in {}",
+                    epoch + 1,
+                    ck.dir.display()
+                )));
+            }
+        }
+        if !improved && stopped_early(&log, &best) {
             break;
         }
     }

@@ -132,3 +132,83 @@ fn normalization_comes_from_the_training_recordings_only() {
         "{e}"
     );
 }
+
+#[test]
+fn a_training_resumed_from_its_checkpoint_ends_with_the_same_model() {
+    use aoifusion_nn::checkpoint::Checkpointing;
+    use aoifusion_nn::model::ModelConfig;
+    use aoifusion_nn::training::train_with_checkpoints;
+    use aoifusion_nn::NnError;
+    let a = prepared("drone-lab-dense", 1);
+    let v = prepared("drone-lab-dense", 2);
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 20,
+        batch: 16,
+        max_epochs: 4,
+        context_steps: 10,
+        ..TrainConfig::default()
+    };
+    let net = ModelConfig {
+        hidden: 16,
+        ..ModelConfig::new(a.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+    };
+    let data = TrainingData {
+        train: vec![whole(&a)],
+        weights: vec![1.5],
+        val: whole(&v),
+        extra_val: Vec::new(),
+        augment: None,
+    };
+    let outputs = |m: &aoifusion_nn::model::AoiFusionNet, norm| {
+        let steps = 0..v.0.grid.len();
+        let fixes = &v.0.uwb.estimate.pos_m;
+        aoifusion_nn::inference::predict(
+            m,
+            norm,
+            &v.0.grid,
+            fixes,
+            Default::default(),
+            steps,
+            40,
+            "x",
+        )
+        .unwrap()
+        .estimate
+        .pos_m
+    };
+    let whole_run = train(&data, net, &cfg, false).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut ck = Checkpointing {
+        dir: dir.path().join("checkpoint"),
+        resume: false,
+        data_id: "test data".into(),
+        stop_after_epochs: Some(2),
+    };
+    let e = train_with_checkpoints(&data, net, &cfg, false, Some(&ck)).err();
+    assert!(matches!(e, Some(NnError::Stopped(_))), "{e:?}");
+    ck.resume = true;
+    ck.stop_after_epochs = None;
+    // another data set is refused
+    let other = Checkpointing {
+        data_id: "other data".into(),
+        ..ck.clone()
+    };
+    let e = train_with_checkpoints(&data, net, &cfg, false, Some(&other))
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("written for other data"), "{e}");
+    let resumed = train_with_checkpoints(&data, net, &cfg, false, Some(&ck)).unwrap();
+    assert_eq!(resumed.best_epoch, whole_run.best_epoch);
+    assert_eq!(resumed.log.len(), whole_run.log.len());
+    for (x, y) in resumed.log.iter().zip(&whole_run.log) {
+        assert_eq!(
+            (x.train_loss, x.val_endpoint_m),
+            (y.train_loss, y.val_endpoint_m)
+        );
+    }
+    assert_eq!(
+        outputs(&resumed.model, &resumed.normalization),
+        outputs(&whole_run.model, &whole_run.normalization)
+    );
+}

@@ -9,6 +9,7 @@ use aoifusion_core::Vec3;
 use aoifusion_eval::pipeline::{prepare, run_methods, PipelineConfig, Prepared};
 use aoifusion_eval::tables;
 use aoifusion_nn::bilstm::BiLstmConfig;
+use aoifusion_nn::checkpoint::Checkpointing;
 use aoifusion_nn::data::Part;
 use aoifusion_nn::inference::Prediction;
 use aoifusion_nn::model::ModelConfig;
@@ -30,6 +31,8 @@ use crate::source::Source;
 /// What `train` did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainSummary {
+    /// The network trained.
+    pub net: MethodId,
     /// Epochs run.
     pub epochs: usize,
     /// The epoch kept.
@@ -42,20 +45,194 @@ pub struct TrainSummary {
     pub source_name: String,
     /// Extra rides used.
     pub extra_rides: usize,
+    /// False when it stopped before the end as asked, its checkpoint kept.
+    pub finished: bool,
 }
 
-/// Trains `net` on the source's training part (and extra rides) and saves it in `out`.
-pub fn train(
-    net: MethodId,
-    source: &Source,
-    seed: u64,
-    cfg: &RunConfig,
-    out: &Path,
-) -> Result<TrainSummary> {
-    if !net.is_learned() {
-        bail!("`{net}` is not a learned method (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
+impl TrainSummary {
+    /// A training that stopped as asked before its end.
+    fn stopped(net: MethodId) -> Self {
+        Self {
+            net,
+            epochs: 0,
+            best_epoch: 0,
+            wall_s: 0.0,
+            best_val_endpoint_m: f64::NAN,
+            source_name: String::new(),
+            extra_rides: 0,
+            finished: false,
+        }
     }
-    cfg.validate()?;
+}
+
+/// What `train` trains on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrainFrom {
+    /// One recording or scenario: its training part and extra simulated rides.
+    Source(Source),
+    /// A dataset TOML ([`Dataset`]).
+    Dataset(PathBuf),
+}
+
+/// A training: what `aoifusion train` asks for.
+#[derive(Debug, Clone)]
+pub struct TrainRequest {
+    /// The network.
+    pub net: MethodId,
+    /// What it trains on.
+    pub from: TrainFrom,
+    /// Seed of the simulation and of the training.
+    pub seed: u64,
+    /// The settings.
+    pub config: RunConfig,
+    /// The model folder.
+    pub out: PathBuf,
+    /// Go on from the checkpoint in `out` (see [`resume`]).
+    pub resume: bool,
+    /// Stop after this many epochs of the schedule, keeping the checkpoint (`None`: train to
+    /// the end).
+    pub stop_after_epochs: Option<usize>,
+}
+
+/// The file in a model folder that holds its training job while it trains.
+pub const JOB_FILE: &str = "train_job.json";
+/// The checkpoint folder inside a model folder while it trains.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
+
+/// A training job as saved for `train --resume`: paths absolute, settings as TOML.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+struct TrainJob {
+    net: String,
+    seed: u64,
+    recording: Option<PathBuf>,
+    scenario: Option<String>,
+    scenario_file: Option<PathBuf>,
+    dataset: Option<PathBuf>,
+    config: String,
+}
+
+impl TrainJob {
+    fn of(req: &TrainRequest) -> Result<Self> {
+        let abs = |p: &PathBuf| {
+            std::path::absolute(p).with_context(|| format!("cannot resolve {}", p.display()))
+        };
+        let mut job = TrainJob {
+            net: req.net.name().to_string(),
+            seed: req.seed,
+            recording: None,
+            scenario: None,
+            scenario_file: None,
+            dataset: None,
+            config: req.config.to_toml(),
+        };
+        match &req.from {
+            TrainFrom::Source(Source::Recording(p)) => job.recording = Some(abs(p)?),
+            TrainFrom::Source(Source::Builtin(n)) => job.scenario = Some(n.clone()),
+            TrainFrom::Source(Source::ScenarioFile(p)) => job.scenario_file = Some(abs(p)?),
+            TrainFrom::Dataset(p) => job.dataset = Some(abs(p)?),
+        }
+        Ok(job)
+    }
+
+    fn from(&self) -> Result<TrainFrom> {
+        Ok(
+            match (
+                &self.recording,
+                &self.scenario,
+                &self.scenario_file,
+                &self.dataset,
+            ) {
+                (Some(p), None, None, None) => TrainFrom::Source(Source::Recording(p.clone())),
+                (None, Some(n), None, None) => TrainFrom::Source(Source::Builtin(n.clone())),
+                (None, None, Some(p), None) => TrainFrom::Source(Source::ScenarioFile(p.clone())),
+                (None, None, None, Some(p)) => TrainFrom::Dataset(p.clone()),
+                _ => bail!("names no single recording, scenario or dataset"),
+            },
+        )
+    }
+}
+
+/// Trains the request's network and saves it in its model folder, writing a checkpoint after
+/// every epoch (removed at the end) and the job (`train_job.json`) that [`resume`] reads.
+pub fn train(req: &TrainRequest) -> Result<TrainSummary> {
+    if !req.net.is_learned() {
+        bail!(
+            "`{}` is not a learned method (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)",
+            req.net
+        );
+    }
+    req.config.validate()?;
+    let summary = match &req.from {
+        TrainFrom::Source(source) => train_single(req, source)?,
+        TrainFrom::Dataset(path) => train_dataset(req, path)?,
+    };
+    if summary.finished {
+        let job = req.out.join(JOB_FILE);
+        std::fs::remove_file(&job).with_context(|| format!("cannot remove {}", job.display()))?;
+    }
+    Ok(summary)
+}
+
+/// Goes on with the training whose model folder `out` holds a checkpoint (the job it was
+/// started with, its settings included, comes from `out/train_job.json`), to the end or
+/// until `stop_after_epochs`; it ends with the same model as an uninterrupted run.
+pub fn resume(out: &Path, stop_after_epochs: Option<usize>) -> Result<TrainSummary> {
+    let path = out.join(JOB_FILE);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        let finished = out.join("model.bpk").exists();
+        anyhow::anyhow!(
+            "{}: {e}: {}",
+            path.display(),
+            if finished {
+                "this training finished, there is nothing to resume"
+            } else {
+                "no training to resume (is this a model folder written by `aoifusion train`?)"
+            }
+        )
+    })?;
+    let job: TrainJob =
+        serde_json::from_str(&text).with_context(|| format!("{}", path.display()))?;
+    let req = TrainRequest {
+        net: job
+            .net
+            .parse()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?,
+        from: job.from().with_context(|| format!("{}", path.display()))?,
+        seed: job.seed,
+        config: RunConfig::from_toml(&job.config).with_context(|| format!("{}", path.display()))?,
+        out: out.to_path_buf(),
+        // killed before its first epoch ended: nothing to go on from, the job starts again
+        resume: aoifusion_nn::checkpoint::exists(&out.join(CHECKPOINT_DIR)),
+        stop_after_epochs,
+    };
+    train(&req)
+}
+
+/// The checkpointing of a training of `req` on the recordings `records`.
+fn checkpointing(req: &TrainRequest, records: &[Provenance]) -> Checkpointing {
+    Checkpointing {
+        dir: req.out.join(CHECKPOINT_DIR),
+        resume: req.resume,
+        data_id: data_id(records),
+        stop_after_epochs: req.stop_after_epochs,
+    }
+}
+
+/// What identifies the data of a training: the recordings' roles, weights and contents
+/// (not their names: a resumed job reads them by absolute path), hashed.
+fn data_id(records: &[Provenance]) -> String {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    for r in records {
+        h.update(format!("{} {} {} {};", r.role, r.weight, r.steps, r.sha256));
+    }
+    let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    format!("{} recordings, content {}", records.len(), &hex[..16])
+}
+
+/// Trains on one source's training part (and extra rides).
+fn train_single(req: &TrainRequest, source: &Source) -> Result<TrainSummary> {
+    let (cfg, seed, out) = (&req.config, req.seed, req.out.as_path());
     let LearningSetup {
         rec,
         name,
@@ -64,9 +241,6 @@ pub fn train(
         scenario,
         ..
     } = learning_setup(source, seed, cfg)?;
-    let data = training_data(&main, &extra);
-    let (epochs, best_epoch, wall_s, best_val_endpoint_m) =
-        fit_and_save(net, data, rec.anchors.len(), cfg, seed, out)?;
     let record = |role, name: String, sha256: String, steps| Provenance {
         role,
         name,
@@ -99,27 +273,36 @@ pub fn train(
             steps,
         ));
     }
+    let data = training_data(&main, &extra);
+    let ckpt = checkpointing(req, &records);
+    let Some((epochs, best_epoch, wall_s, best_val_endpoint_m)) =
+        fit_and_save(req, data, rec.anchors.len(), &ckpt)?
+    else {
+        return Ok(TrainSummary::stopped(req.net));
+    };
     write_provenance(out, None, &records)?;
     Ok(TrainSummary {
+        net: req.net,
         epochs,
         best_epoch,
         wall_s,
         best_val_endpoint_m,
         source_name: name,
         extra_rides: extra.len(),
+        finished: true,
     })
 }
 
 /// Trains `net` on `data` (with the residual augmentation its settings ask for) and saves it
-/// in `out`: epochs run, best epoch, wall time and best validation endpoint error.
+/// in `out`: epochs run, best epoch, wall time and best validation endpoint error (`None`:
+/// stopped as asked before the end).
 fn fit_and_save(
-    net: MethodId,
+    req: &TrainRequest,
     data: TrainingData,
     anchors: usize,
-    cfg: &RunConfig,
-    seed: u64,
-    out: &Path,
-) -> Result<(usize, usize, f64, f64)> {
+    ckpt: &Checkpointing,
+) -> Result<Option<(usize, usize, f64, f64)>> {
+    let (net, cfg, seed, out) = (req.net, &req.config, req.seed, req.out.as_path());
     let tcfg = train_config(cfg, seed);
     let default_gen = (net == MethodId::AoiFusionNetDgan).then_some(GeneratorKind::Diffusion);
     let augment = augment_settings(cfg.augment.generator, default_gen, cfg, seed);
@@ -135,6 +318,9 @@ fn fit_and_save(
             "residual generator trained in {fit_s:.1} s, fake residuals drawn in {draw_s:.1} s"
         );
     }
+    if !req.resume {
+        write_job(req)?;
+    }
     let data = TrainingData {
         augment: augmenter
             .as_ref()
@@ -145,10 +331,25 @@ fn fit_and_save(
     match net {
         MethodId::LcBiLstm => {
             let (mcfg, tcfg) = bilstm_settings(cfg.lc_bilstm.preset, &tcfg);
-            train_and_save(&data, mcfg, &tcfg, out)
+            train_and_save(&data, mcfg, &tcfg, ckpt, out)
         }
-        _ => train_and_save(&data, aoi_config(anchors, cfg), &tcfg, out),
+        _ => train_and_save(&data, aoi_config(anchors, cfg), &tcfg, ckpt, out),
     }
+}
+
+/// Writes the job into the (new) model folder, once the data is loaded and checked.
+fn write_job(req: &TrainRequest) -> Result<()> {
+    std::fs::create_dir_all(&req.out)
+        .with_context(|| format!("cannot create {}", req.out.display()))?;
+    if aoifusion_nn::checkpoint::exists(&req.out.join(CHECKPOINT_DIR)) {
+        eprintln!(
+            "note: {} held the checkpoint of an unfinished training; starting afresh",
+            req.out.display()
+        );
+    }
+    let job = serde_json::to_string_pretty(&TrainJob::of(req)?)? + "\n";
+    let path = req.out.join(JOB_FILE);
+    std::fs::write(&path, job).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Writes `out/provenance.json`: the recordings that trained and validated the model (and
@@ -167,17 +368,8 @@ fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) 
 /// weight), selects on its validation recordings, and saves the model in `out` with its
 /// provenance. All recordings need a reference, the same anchors and an IMU; they are put
 /// on the first training recording's grid rate.
-pub fn train_dataset(
-    net: MethodId,
-    path: &Path,
-    seed: u64,
-    cfg: &RunConfig,
-    out: &Path,
-) -> Result<TrainSummary> {
-    if !net.is_learned() {
-        bail!("`{net}` is not a learned method (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
-    }
-    cfg.validate()?;
+fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
+    let (cfg, out) = (&req.config, req.out.as_path());
     let dataset = Dataset::from_path(path)?;
     let mut loaded: Vec<(Role, usize, Labeled, Provenance)> = Vec::new();
     let mut grid_hz = cfg.grid.rate_hz;
@@ -245,30 +437,46 @@ pub fn train_dataset(
         augment: None,
     };
     let anchors = first.anchor_ids.len();
-    let (epochs, best_epoch, wall_s, best_val_endpoint_m) =
-        fit_and_save(net, data, anchors, cfg, seed, out)?;
-    let records: Vec<Provenance> = loaded.into_iter().map(|x| x.3).collect();
+    let records: Vec<Provenance> = loaded.iter().map(|x| x.3.clone()).collect();
+    let ckpt = checkpointing(req, &records);
+    let Some((epochs, best_epoch, wall_s, best_val_endpoint_m)) =
+        fit_and_save(req, data, anchors, &ckpt)?
+    else {
+        return Ok(TrainSummary::stopped(req.net));
+    };
     write_provenance(out, Some(path), &records)?;
     Ok(TrainSummary {
+        net: req.net,
         epochs,
         best_epoch,
         wall_s,
         best_val_endpoint_m,
         source_name: path.display().to_string(),
         extra_rides: 0,
+        finished: true,
     })
 }
 
-/// Trains a network of config `C`, saves it in `out` and returns its [`summary`].
+/// Trains a network of config `C`, saves it in `out` and returns its [`summary`]; `None`
+/// when it stopped early as asked (`--stop-after-epochs`), its checkpoint kept.
 fn train_and_save<C: NetConfig>(
     data: &TrainingData,
     net: C,
     tcfg: &TrainConfig,
+    ckpt: &Checkpointing,
     out: &Path,
-) -> Result<(usize, usize, f64, f64)> {
-    let t = aoifusion_nn::training::train(data, net, tcfg, true)?;
+) -> Result<Option<(usize, usize, f64, f64)>> {
+    let t = match aoifusion_nn::training::train_with_checkpoints(data, net, tcfg, true, Some(ckpt))
+    {
+        Err(aoifusion_nn::NnError::Stopped(why)) => {
+            eprintln!("{why}");
+            return Ok(None);
+        }
+        other => other?,
+    };
     aoifusion_nn::training::save(&t, out)?;
-    Ok(summary(&t.log, t.best_epoch))
+    aoifusion_nn::checkpoint::remove(&ckpt.dir)?;
+    Ok(Some(summary(&t.log, t.best_epoch)))
 }
 
 /// Epochs run, best epoch, training wall time and best validation endpoint error of a log.
