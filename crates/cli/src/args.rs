@@ -600,6 +600,12 @@ pub struct SettingsArgs {
     /// default; docs/aoi-fusionnet.md), i.e. the paper's per-anchor inputs exactly.
     #[arg(long)]
     pub no_range_rate: bool,
+    /// aoi-fusionnet(-dgan): what identifies an anchor to the network, `embedding` (the
+    /// paper's learned per-anchor embedding: the model works on its training layout only) or
+    /// `geometry` (the anchor's distance and direction from the held UWB-only fix and the
+    /// range's residual against it: any layout; docs/aoi-fusionnet.md).
+    #[arg(long, value_name = "INPUT")]
+    pub anchor_input: Option<aoifusion_nn::data::AnchorInput>,
     /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
     /// `wgan-gp`, `crms-gan`, or `none` [default: diffusion for aoi-fusionnet-dgan, none
     /// otherwise].
@@ -634,6 +640,7 @@ fn settings_defaults() -> Vec<(&'static str, String)> {
         ("epochs", c.learning.epochs.to_string()),
         ("stride", c.learning.stride.to_string()),
         ("context_steps", c.aoi_fusionnet.context_steps.to_string()),
+        ("anchor_input", c.aoi_fusionnet.anchor_input.to_string()),
         ("batch", c.learning.batch.to_string()),
         (
             "ride_speed_spread",
@@ -717,6 +724,7 @@ impl SettingsArgs {
             l.val_rides = self.val_rides;
         }
         set(&mut c.aoi_fusionnet.context_steps, self.context_steps);
+        set(&mut c.aoi_fusionnet.anchor_input, self.anchor_input);
         c.aoi_fusionnet.range_rate &= !self.no_range_rate;
         set(&mut c.lc_bilstm.preset, self.bilstm_preset);
         set(&mut c.augment.generator, self.augment);

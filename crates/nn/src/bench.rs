@@ -71,6 +71,7 @@ pub fn synthetic_batch(s: &BenchShape, device: &Device) -> Batch {
         mask: t3(mask, a),
         uwb_pos: Tensor::random([b, t, 3], Distribution::Normal(0.0, 1.0), device),
         target: Tensor::random([b, s.window, 3], Distribution::Normal(0.0, 0.1), device),
+        geometry: None,
     }
 }
 

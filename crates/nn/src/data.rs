@@ -20,6 +20,53 @@ use serde::{Deserialize, Serialize};
 
 use crate::NnError;
 
+/// What identifies an anchor to the anchor encoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AnchorInput {
+    /// The paper's learned per-anchor embedding (and per-anchor range normalization and AoI
+    /// decay): the model knows each anchor by its id and works on that layout only.
+    #[default]
+    Embedding,
+    /// Geometry instead of identity: the anchor's distance and direction from the held
+    /// UWB-only fix and the range's residual against that fix, normalized over all anchors,
+    /// with one AoI decay for all; the model applies to any anchor layout.
+    Geometry,
+}
+
+impl AnchorInput {
+    /// Its name on the command line and in model folders.
+    pub fn name(self) -> &'static str {
+        match self {
+            AnchorInput::Embedding => "embedding",
+            AnchorInput::Geometry => "geometry",
+        }
+    }
+}
+
+impl std::fmt::Display for AnchorInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for AnchorInput {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "embedding" => Ok(AnchorInput::Embedding),
+            "geometry" => Ok(AnchorInput::Geometry),
+            other => Err(format!(
+                "unknown anchor input `{other}` (embedding or geometry)"
+            )),
+        }
+    }
+}
+
+/// Per-anchor geometry inputs of [`AnchorInput::Geometry`]: distance over its scale, the unit
+/// direction from the fix to the anchor (3), and 1 where a fix is held.
+pub const GEOMETRY_FEATURES: usize = 5;
+
 /// Normalization and scales fitted on the training part, saved with the model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Normalization {
@@ -53,6 +100,37 @@ pub struct Normalization {
     /// it existed).
     #[serde(default)]
     pub context_steps: usize,
+    /// What identifies an anchor to the model (`embedding` in folders written before it
+    /// existed).
+    #[serde(default)]
+    pub anchor_input: AnchorInput,
+    /// Geometry input: standard deviation of the ranges' residuals against the held fix
+    /// over all anchors of the training parts, m.
+    #[serde(default = "one_metre")]
+    pub residual_std_m: f64,
+    /// Geometry input: mean distance from the held fix to the anchors on the training
+    /// parts, m.
+    #[serde(default = "one_metre")]
+    pub distance_scale_m: f64,
+}
+
+/// Serde default of the geometry scales in folders written before them.
+fn one_metre() -> f64 {
+    1.0
+}
+
+/// The range of `anchor` at the step it was measured against the distance from the held fix
+/// of that step to the anchor (`range_at` gives a step's range), m.
+fn geometry_residual(
+    part: &Part,
+    step: usize,
+    anchor: usize,
+    range_at: &dyn Fn(usize) -> f64,
+) -> Option<f64> {
+    let k = last_range_step(part.grid, step, anchor)?;
+    let fix = part.uwb_fix_m.get(k).copied().flatten()?;
+    let r = range_at(k) - (part.grid.anchor_pos_m[anchor] - fix).norm();
+    r.is_finite().then_some(r)
 }
 
 /// Serde default of fields added after model folders existed: one step.
@@ -109,6 +187,10 @@ fn range_rate_with(
 
 /// Normalized rates are clipped to this many standard deviations (NLOS jumps).
 const RATE_CLIP: f64 = 5.0;
+
+/// Normalized residuals of the geometry input are clipped to this many standard deviations
+/// (NLOS, and a fix that is far off).
+const RESIDUAL_CLIP: f64 = 5.0;
 
 /// Grid steps of one recording: its grid, its held UWB-only fixes and the steps used.
 #[derive(Debug, Clone)]
@@ -227,14 +309,51 @@ impl Normalization {
             range_rate_std_m: rate_std,
             range_rate_baseline_steps: rate_baseline_steps.max(1),
             context_steps: 0,
+            anchor_input: AnchorInput::Embedding,
+            residual_std_m: 1.0,
+            distance_scale_m: 1.0,
         })
+    }
+
+    /// Fits the geometry input's scales on the training `parts` and switches to it.
+    pub fn with_geometry(self, parts: &[Part]) -> Self {
+        let (mut sq, mut n, mut dist, mut nd) = (0.0, 0.0, 0.0, 0.0);
+        for p in parts {
+            for k in p.steps.clone() {
+                let fix = p.uwb_fix_m.get(k).copied().flatten();
+                for a in 0..p.grid.anchor_ids.len() {
+                    if let Some(f) = fix {
+                        dist += (p.grid.anchor_pos_m[a] - f).norm();
+                        nd += 1.0;
+                    }
+                    if p.grid.mask[k][a] {
+                        let at = |j: usize| p.grid.held_range_m[j][a];
+                        if let Some(r) = geometry_residual(p, k, a, &at) {
+                            sq += r * r;
+                            n += 1.0;
+                        }
+                    }
+                }
+            }
+        }
+        Self {
+            anchor_input: AnchorInput::Geometry,
+            residual_std_m: if n > 1.0 {
+                (sq / (n - 1.0)).sqrt().max(1e-3)
+            } else {
+                1.0
+            },
+            distance_scale_m: if nd > 0.0 { (dist / nd).max(1e-3) } else { 1.0 },
+            ..self
+        }
     }
 
     /// Checks that a grid has the same anchors and step as the model was trained with.
     pub fn check(&self, grid: &TimeGrid) -> Result<(), NnError> {
-        if grid.anchor_ids != self.anchor_ids {
+        if self.anchor_input == AnchorInput::Embedding && grid.anchor_ids != self.anchor_ids {
             return Err(NnError::Input(format!(
-                "the model was trained with anchors {:?}, the recording has {:?}",
+                "the model was trained with anchors {:?}, the recording has {:?} (a model \
+                 trained with --anchor-input geometry applies to any layout)",
                 self.anchor_ids, grid.anchor_ids
             )));
         }
@@ -275,6 +394,10 @@ pub struct Batch {
     pub avail: Tensor<3>,
     /// Held UWB-only fix, standardized per axis (0 before the first fix): `[B, C + T, 3]`.
     pub uwb_pos: Tensor<3>,
+    /// Geometry input ([`GEOMETRY_FEATURES`] per anchor, zeros where no fix is held):
+    /// `[B, C + T, A, 5]`; with it `range` holds the residual against the fix over its
+    /// standard deviation. `None` for the embedding input.
+    pub geometry: Option<Tensor<4>>,
     /// Target increments of the window steps, m: `[B, T, 3]` (zeros where unknown at
     /// inference).
     pub target: Tensor<3>,
@@ -336,7 +459,23 @@ pub fn make_batch_with(
     device: &Device,
     overrides: &[Option<RangeOverrides>],
 ) -> Batch {
-    let na = norm.anchor_ids.len();
+    let geometry = norm.anchor_input == AnchorInput::Geometry;
+    // the embedding input needs the model's anchors (checked); geometry takes any, windows
+    // with fewer anchors padded with never-ranged ones
+    let na = if geometry {
+        starts
+            .iter()
+            .map(|(p, _)| p.grid.anchor_ids.len())
+            .max()
+            .unwrap_or(0)
+    } else {
+        norm.anchor_ids.len()
+    };
+    let mut geom = Vec::with_capacity(if geometry {
+        starts.len() * (context + t) * na * GEOMETRY_FEATURES
+    } else {
+        0
+    });
     let baseline = norm.range_rate_baseline_steps;
     let b = starts.len();
     let context = batch_context(context, starts);
@@ -367,16 +506,52 @@ pub fn make_batch_with(
                 ),
                 None => uwb.extend([0.0f32; 3]),
             }
+            let fix = part.uwb_fix_m.get(s).copied().flatten();
             for j in 0..na {
+                if j >= grid.anchor_ids.len() {
+                    // padding (geometry input, fewer anchors than the batch): never ranged
+                    range.push(0.0);
+                    rate.push(0.0);
+                    aoi.push(norm.aoi_cap_steps as f32);
+                    mask.push(0.0);
+                    avail.push(0.0);
+                    geom.extend([0.0f32; GEOMETRY_FEATURES]);
+                    continue;
+                }
                 let range_at = |k: usize| match over.and_then(|o| o.get(&(k, j))) {
                     Some(&r) => r,
                     None => grid.held_range_m[k][j],
                 };
                 let held = grid.held_available(s, j);
-                range.push(match last_range_step(grid, s, j) {
-                    Some(k) => ((range_at(k) - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32,
-                    None => 0.0,
-                });
+                if geometry {
+                    range.push(match geometry_residual(part, s, j, &range_at) {
+                        Some(r) => {
+                            (r / norm.residual_std_m).clamp(-RESIDUAL_CLIP, RESIDUAL_CLIP) as f32
+                        }
+                        None => 0.0,
+                    });
+                    match fix {
+                        Some(f) => {
+                            let d = grid.anchor_pos_m[j] - f;
+                            let n = d.norm().max(1e-6);
+                            geom.extend([
+                                (n / norm.distance_scale_m) as f32,
+                                (d.x / n) as f32,
+                                (d.y / n) as f32,
+                                (d.z / n) as f32,
+                                1.0,
+                            ]);
+                        }
+                        None => geom.extend([0.0f32; GEOMETRY_FEATURES]),
+                    }
+                } else {
+                    range.push(match last_range_step(grid, s, j) {
+                        Some(k) => {
+                            ((range_at(k) - norm.range_mean_m[j]) / norm.range_std_m[j]) as f32
+                        }
+                        None => 0.0,
+                    });
+                }
                 rate.push(match range_rate_with(grid, s, j, baseline, &range_at) {
                     Some(r) if norm.range_rate_std_m > 0.0 => {
                         (r / norm.range_rate_std_m).clamp(-RATE_CLIP, RATE_CLIP) as f32
@@ -415,5 +590,11 @@ pub fn make_batch_with(
         avail: t3(avail, na, steps),
         uwb_pos: t3(uwb, 3, steps),
         target: t3(target, 3, t),
+        geometry: geometry.then(|| {
+            Tensor::<4>::from_data(
+                TensorData::new(geom, [b, steps, na, GEOMETRY_FEATURES]),
+                device,
+            )
+        }),
     }
 }

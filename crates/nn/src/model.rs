@@ -9,7 +9,7 @@ use burn::tensor::activation::{relu, sigmoid, softplus, tanh};
 use burn::tensor::Distribution;
 use serde::{Deserialize, Serialize};
 
-use crate::data::window_steps;
+use crate::data::{window_steps, AnchorInput, GEOMETRY_FEATURES};
 use crate::fused_lstm::lstm_recurrence_on_any_backend;
 use crate::fused_pooling::relu_weighted_sum;
 use crate::matmul::{linear, matmul_2d};
@@ -49,6 +49,10 @@ pub struct ModelConfig {
     pub step_scale_m: [f64; 3],
     /// q_prior (from the training data).
     pub q_prior: f64,
+    /// What identifies an anchor to the anchor encoder (default the paper's embedding;
+    /// `embedding` in folders written before the option existed).
+    #[serde(default)]
+    pub anchor_input: AnchorInput,
 }
 
 impl ModelConfig {
@@ -65,6 +69,7 @@ impl ModelConfig {
             alpha_min: 0.8,
             step_scale_m,
             q_prior,
+            anchor_input: AnchorInput::Embedding,
         }
     }
 
@@ -72,16 +77,26 @@ impl ModelConfig {
     pub fn init(&self, device: &Device) -> AoiFusionNet {
         let h = self.hidden;
         let mlp = |i: usize, o: usize| Mlp::new(i, h, o, device);
+        let geometry = self.anchor_input == AnchorInput::Geometry;
+        // the geometry input has no per-anchor parameters: one (unused) embedding row and one
+        // decay constant for every anchor
+        let per_anchor = if geometry { 1 } else { self.anchors };
+        let identity = if geometry {
+            GEOMETRY_FEATURES
+        } else {
+            self.embed
+        };
         AoiFusionNet {
             imu_encoder: mlp(3, h),
-            anchor_encoder: mlp(2 + usize::from(self.use_range_rate) + self.embed, h),
+            anchor_encoder: mlp(2 + usize::from(self.use_range_rate) + identity, h),
             embedding: Param::from_tensor(Tensor::random(
-                [self.anchors, self.embed],
+                [per_anchor, self.embed],
                 Distribution::Normal(0.0, 0.5),
                 device,
             )),
             // lambda = softplus(raw) + 1 step; raw = 3 gives lambda of about 4 steps at start
-            lambda_raw: Param::from_tensor(Tensor::ones([self.anchors], device) * 3.0),
+            lambda_raw: Param::from_tensor(Tensor::ones([per_anchor], device) * 3.0),
+            geometry,
             lstm: FusedLstm::new(2 * h + 2, h, device),
             gate: Mlp::new(2 * h + 1, h / 2, 1, device),
             head: mlp(2 * h, 3),
@@ -206,6 +221,8 @@ pub struct AoiFusionNet {
     anchor_encoder: Mlp,
     embedding: Param<Tensor<2>>,
     lambda_raw: Param<Tensor<1>>,
+    /// The anchor encoder reads geometry ([`AnchorInput::Geometry`]) instead of the embedding.
+    geometry: bool,
     lstm: FusedLstm,
     gate: Mlp,
     head: Mlp,
@@ -247,7 +264,7 @@ impl AoiFusionNet {
         mask: Tensor<3>,
         avail: Tensor<3>,
     ) -> Output {
-        self.forward_after_context(0, imu, range, rate, aoi, mask, avail)
+        self.forward_after_context(0, imu, range, rate, aoi, mask, avail, None)
     }
 
     /// [`AoiFusionNet::forward`] over `[B, C + T, ...]` inputs whose first `context` (C)
@@ -262,26 +279,32 @@ impl AoiFusionNet {
         aoi: Tensor<3>,
         mask: Tensor<3>,
         avail: Tensor<3>,
+        geometry: Option<Tensor<4>>,
     ) -> Output {
         let [b, t, a] = range.dims();
         let device = range.device();
         let h_imu = self.imu_encoder.forward(imu); // [B, T, H]
                                                    // exp(-tau / lambda_a): [B, T, A]
         let decay = if self.use_aoi_decay {
-            (aoi.neg() / self.lambda().reshape([1, 1, a])).exp()
+            let lambda = self.lambda();
+            let l = lambda.dims()[0];
+            (aoi.neg() / lambda.reshape([1, 1, l])).exp()
         } else {
             Tensor::ones([b, t, a], &device)
         };
-        let emb = self
-            .embedding
-            .val()
-            .reshape([1, 1, a, self.embed_dim()])
-            .expand([b, t, a, self.embed_dim()]);
+        let identity = if self.geometry {
+            geometry.expect("a geometry-input model gets the geometry input")
+        } else {
+            self.embedding
+                .val()
+                .reshape([1, 1, a, self.embed_dim()])
+                .expand([b, t, a, self.embed_dim()])
+        };
         let mut parts = vec![range.unsqueeze_dim::<4>(3)];
         if self.use_range_rate {
             parts.push(rate.unsqueeze_dim::<4>(3));
         }
-        parts.extend([decay.clone().unsqueeze_dim::<4>(3), emb]);
+        parts.extend([decay.clone().unsqueeze_dim::<4>(3), identity]);
         let x = Tensor::cat(parts, 3); // [B, T, A, 2 (+1) + E]
                                        // aggregation weight m~: [B, T, A]
         let weight = if self.literal_weighting {

@@ -18,8 +18,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint::Checkpointing;
 use crate::data::{
-    make_batch, make_batch_with, window_starts, Batch, Normalization, Part, RangeOverrides,
-    RANGE_RATE_BASELINE_STEPS,
+    make_batch, make_batch_with, window_starts, AnchorInput, Batch, Normalization, Part,
+    RangeOverrides, RANGE_RATE_BASELINE_STEPS,
 };
 use crate::model::{AoiFusionNet, ModelConfig};
 use crate::residual::augment::WindowAugment;
@@ -151,6 +151,10 @@ pub trait NetConfig: Clone + Serialize + serde::de::DeserializeOwned {
     fn fitted(self, norm: &Normalization) -> Self;
     /// Builds the network on `device`.
     fn build(&self, device: &Device) -> Self::Net;
+    /// What identifies an anchor to the network (its normalization follows it).
+    fn anchor_input(&self) -> AnchorInput {
+        AnchorInput::Embedding
+    }
 }
 
 impl WindowNet for AoiFusionNet {
@@ -163,6 +167,7 @@ impl WindowNet for AoiFusionNet {
             b.aoi.clone(),
             b.mask.clone(),
             b.avail.clone(),
+            b.geometry.clone(),
         );
         (out.dp, Some(out.alpha))
     }
@@ -181,6 +186,9 @@ impl NetConfig for ModelConfig {
     }
     fn build(&self, device: &Device) -> AoiFusionNet {
         self.init(device)
+    }
+    fn anchor_input(&self) -> AnchorInput {
+        self.anchor_input
     }
 }
 
@@ -414,6 +422,10 @@ pub fn train_with_checkpoints<C: NetConfig>(
     let norm = Normalization {
         context_steps: cfg.context_steps,
         ..Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?
+    };
+    let norm = match model_config.anchor_input() {
+        AnchorInput::Embedding => norm,
+        AnchorInput::Geometry => norm.with_geometry(&data.train),
     };
     // (part index, window start)
     let train_starts: Vec<(usize, usize)> = data

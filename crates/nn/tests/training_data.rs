@@ -212,3 +212,81 @@ fn a_training_resumed_from_its_checkpoint_ends_with_the_same_model() {
         outputs(&whole_run.model, &whole_run.normalization)
     );
 }
+
+fn prepared_from(s: &aoifusion_sim::Scenario, seed: u64) -> (Prepared, GridReference) {
+    let rec = aoifusion_sim::simulate(s, seed).unwrap();
+    let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
+    let reference = GridReference::from_recording(&rec, &prep.grid);
+    (prep, reference)
+}
+
+#[test]
+fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
+    use aoifusion_nn::data::AnchorInput;
+    use aoifusion_nn::model::ModelConfig;
+    let base = aoifusion_sim::Scenario::builtin("drone-lab-dense").unwrap();
+    let seen = prepared_from(&base, 1);
+    // the unseen layout: one anchor fewer, the others moved by up to 1 m
+    let mut moved = base.clone();
+    moved.anchors.pop();
+    for (i, a) in moved.anchors.iter_mut().enumerate() {
+        a.pos_m[i % 3] += if i % 2 == 0 { 0.8 } else { -1.0 };
+    }
+    let unseen = prepared_from(&moved, 2);
+    assert_ne!(seen.0.grid.anchor_ids, unseen.0.grid.anchor_ids);
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 20,
+        batch: 16,
+        max_epochs: 2,
+        context_steps: 10,
+        ..TrainConfig::default()
+    };
+    let data = TrainingData {
+        train: vec![whole(&seen)],
+        weights: Vec::new(),
+        val: whole(&seen),
+        extra_val: Vec::new(),
+        augment: None,
+    };
+    let model = |anchor_input| ModelConfig {
+        hidden: 16,
+        anchor_input,
+        ..ModelConfig::new(seen.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+    };
+    let predict = |t: &aoifusion_nn::training::Trained<ModelConfig>| {
+        let g = &unseen.0;
+        aoifusion_nn::inference::predict(
+            &t.model,
+            &t.normalization,
+            &g.grid,
+            &g.uwb.estimate.pos_m,
+            Default::default(),
+            0..g.grid.len(),
+            40,
+            "x",
+        )
+    };
+    let geometry = train(&data, model(AnchorInput::Geometry), &cfg, false).unwrap();
+    assert_eq!(geometry.normalization.anchor_input, AnchorInput::Geometry);
+    assert!(geometry.normalization.residual_std_m > 0.0);
+    let p = predict(&geometry).expect("a geometry model takes any layout");
+    let pos: Vec<_> = p.estimate.pos_m.iter().flatten().collect();
+    assert_eq!(pos.len(), unseen.0.grid.len());
+    // bounded: each step's increment is at most the step scale per axis (s tanh(f / s))
+    let s = geometry.normalization.step_scale_m;
+    for w in pos.windows(2) {
+        let d = w[1] - w[0];
+        assert!(
+            (0..3).all(|i| d[i].is_finite() && d[i].abs() <= s[i] + 1e-6),
+            "{d:?}"
+        );
+    }
+    // the paper's embedding ties the model to its layout: refused, with the reason
+    let embedding = train(&data, model(AnchorInput::Embedding), &cfg, false).unwrap();
+    let e = predict(&embedding).unwrap_err().to_string();
+    assert!(
+        e.contains("trained with anchors") && e.contains("geometry"),
+        "{e}"
+    );
+}

@@ -238,6 +238,9 @@ pub struct AoiFusionNetSettings {
     pub context_steps: usize,
     /// The held range-rate input (off: the paper's per-anchor inputs exactly).
     pub range_rate: bool,
+    /// What identifies an anchor: `embedding` (the paper's, one layout) or `geometry`
+    /// (distance, direction and residual against the held fix: any layout).
+    pub anchor_input: aoifusion_nn::data::AnchorInput,
 }
 
 impl Default for AoiFusionNetSettings {
@@ -245,6 +248,7 @@ impl Default for AoiFusionNetSettings {
         Self {
             context_steps: aoifusion_nn::training::DEFAULT_CONTEXT_STEPS,
             range_rate: true,
+            anchor_input: aoifusion_nn::data::AnchorInput::Embedding,
         }
     }
 }

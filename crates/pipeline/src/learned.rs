@@ -28,6 +28,7 @@ use rand::{Rng, SeedableRng};
 pub fn aoi_config(anchors: usize, cfg: &RunConfig) -> ModelConfig {
     ModelConfig {
         use_range_rate: cfg.aoi_fusionnet.range_rate,
+        anchor_input: cfg.aoi_fusionnet.anchor_input,
         ..ModelConfig::new(anchors, [1.0; 3], 0.0)
     }
 }

@@ -10,7 +10,7 @@ use aoifusion_eval::pipeline::{prepare, run_methods, PipelineConfig, Prepared};
 use aoifusion_eval::tables;
 use aoifusion_nn::bilstm::BiLstmConfig;
 use aoifusion_nn::checkpoint::Checkpointing;
-use aoifusion_nn::data::Part;
+use aoifusion_nn::data::{AnchorInput, Part};
 use aoifusion_nn::inference::Prediction;
 use aoifusion_nn::model::ModelConfig;
 use aoifusion_nn::residual::augment::WindowAugment;
@@ -366,7 +366,8 @@ fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) 
 
 /// Trains `net` on the training recordings of the dataset file `path` (whole, each by its
 /// weight), selects on its validation recordings, and saves the model in `out` with its
-/// provenance. All recordings need a reference, the same anchors and an IMU; they are put
+/// provenance. All recordings need a reference and an IMU, the training ones the same
+/// anchors (the validation ones too, unless the anchor input is geometry); they are put
 /// on the first training recording's grid rate.
 fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     let (cfg, out) = (&req.config, req.out.as_path());
@@ -403,10 +404,15 @@ fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     let first = &loaded[0].2.prep.grid;
     for (role, i, l, rec) in &loaded {
         let g = &l.prep.grid;
-        if g.anchor_ids != first.anchor_ids {
+        // the geometry input validates on any layout; training parts share one (their
+        // normalization is fitted per anchor)
+        let geometry = cfg.aoi_fusionnet.anchor_input == AnchorInput::Geometry
+            && req.net != MethodId::LcBiLstm;
+        if g.anchor_ids != first.anchor_ids && (*role == Role::Train || !geometry) {
             bail!(
                 "{}: [[{role}]] entry {} ({}) has anchors {:?}, the first training recording {:?}: \
-                 a model with per-anchor embeddings learns one layout",
+                 a model with per-anchor embeddings learns one layout, and training recordings \
+                 share one (validation recordings may differ with --anchor-input geometry)",
                 path.display(), i + 1, rec.name, g.anchor_ids, first.anchor_ids
             );
         }
