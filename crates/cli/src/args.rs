@@ -215,7 +215,8 @@ pub enum Command {
         /// Model folder written by `aoifusion train`.
         #[arg(long)]
         model: PathBuf,
-        /// Recording folder (same anchors and grid rate as the training recording).
+        /// Recording folder (the grid rate of the training recording, and its anchors unless
+        /// the model was trained with `--anchor-input geometry`).
         #[arg(long)]
         recording: PathBuf,
         /// Output folder.
@@ -588,6 +589,10 @@ pub struct SettingsArgs {
     /// Learned methods: relative cruise-speed spread of the extra rides (0.1: +-10 %).
     #[arg(long)]
     pub ride_speed_spread: Option<f64>,
+    /// Learned methods: move each extra ride's anchors by up to this much per axis, m (0:
+    /// the scenario's layout), for models that meet other layouts (`--anchor-input geometry`).
+    #[arg(long, value_name = "M")]
+    pub ride_anchor_jitter: Option<f64>,
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long)]
     pub bilstm_preset: Option<BiLstmPreset>,
@@ -645,6 +650,10 @@ fn settings_defaults() -> Vec<(&'static str, String)> {
         (
             "ride_speed_spread",
             c.learning.ride_speed_spread.to_string(),
+        ),
+        (
+            "ride_anchor_jitter",
+            c.learning.ride_anchor_jitter_m.to_string(),
         ),
         ("bilstm_preset", c.lc_bilstm.preset.to_string()),
         ("alpha_gan", c.augment.alpha_gan.to_string()),
@@ -717,6 +726,7 @@ impl SettingsArgs {
         set(&mut l.stride, self.stride);
         set(&mut l.batch, self.batch);
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
+        set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
         if self.train_rides.is_some() {
             l.train_rides = self.train_rides;
         }

@@ -215,6 +215,10 @@ pub struct LearningSettings {
     pub val_rides: Option<usize>,
     /// Relative cruise-speed spread of the extra rides (0.1: +-10 %).
     pub ride_speed_spread: f64,
+    /// Each extra ride's anchors moved by up to this much per axis, uniformly, m (0: the
+    /// scenario's layout; more teaches a geometry-input model other layouts).
+    #[serde(default)]
+    pub ride_anchor_jitter_m: f64,
 }
 
 impl Default for LearningSettings {
@@ -226,6 +230,7 @@ impl Default for LearningSettings {
             train_rides: None,
             val_rides: None,
             ride_speed_spread: 0.1,
+            ride_anchor_jitter_m: 0.0,
         }
     }
 }
@@ -379,6 +384,9 @@ impl RunConfig {
         let l = &self.learning;
         if l.epochs == 0 || l.stride == 0 || l.batch == 0 {
             bail!("learning.epochs, learning.stride and learning.batch (--epochs, --stride, --batch) must be at least 1");
+        }
+        if !(l.ride_anchor_jitter_m.is_finite() && l.ride_anchor_jitter_m >= 0.0) {
+            bail!("learning.ride_anchor_jitter_m (--ride-anchor-jitter) must be a number >= 0");
         }
         if !(0.0..0.5).contains(&l.ride_speed_spread) {
             bail!("learning.ride_speed_spread (--ride-speed-spread) must be in [0, 0.5)");

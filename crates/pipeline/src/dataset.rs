@@ -278,7 +278,20 @@ pub fn content_sha256(source: &Source, scenario: Option<&Scenario>, seed: u64) -
         }
         (_, None) => bail!("a simulated recording without its scenario"),
     }
-    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    Ok(hex(h))
+}
+
+fn hex(h: Sha256) -> String {
+    h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// SHA-256 of `parts` one after the other, hex.
+pub fn sha256_hex(parts: &[&[u8]]) -> String {
+    let mut h = Sha256::new();
+    for p in parts {
+        h.update(p);
+    }
+    hex(h)
 }
 
 #[cfg(test)]

@@ -174,6 +174,8 @@ pub struct ExtraRides {
     pub count: usize,
     /// Half-width of the relative cruise-speed spread (0.1: +-10 %).
     pub speed_spread: f64,
+    /// Half-width of the uniform displacement of each anchor per axis, m (0: none).
+    pub anchor_jitter_m: f64,
 }
 
 /// Seed of extra ride `i` for an evaluation with `seed` (never a small seed a user evaluates).
@@ -197,6 +199,14 @@ pub fn simulate_rides(
             let factor = 1.0 + rides.speed_spread * (2.0 * rng.random::<f64>() - 1.0);
             let mut ride = scenario.clone();
             let (extra_start, extra_end) = (10.0 * rng.random::<f64>(), 10.0 * rng.random::<f64>());
+            if rides.anchor_jitter_m > 0.0 {
+                // drawn after the ride's other draws, which stay as they were without it
+                for a in ride.anchors.iter_mut() {
+                    for v in a.pos_m.iter_mut() {
+                        *v += rides.anchor_jitter_m * (2.0 * rng.random::<f64>() - 1.0);
+                    }
+                }
+            }
             // the ride's speed: the cable car's cruise, the drone's speed on its circles
             let speed = if let Some(path) = ride.path.as_mut() {
                 path.cruise_speed_mps *= factor;
@@ -419,4 +429,41 @@ pub fn write_gates(path: &Path, prep: &Prepared, pred: &Prediction) -> Result<()
         })
     });
     write_rows(path, rows).with_context(|| format!("cannot write {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use aoifusion_core::Vec3;
+
+    #[test]
+    fn jittered_rides_move_every_anchor_within_the_bound_and_no_jitter_keeps_the_layout() {
+        let scenario = Scenario::builtin("drone-lab-dense").unwrap();
+        let cfg = PipelineConfig::default();
+        let rides = |anchor_jitter_m| ExtraRides {
+            count: 2,
+            speed_spread: 0.1,
+            anchor_jitter_m,
+        };
+        let layout = |r: &[(Labeled, f64)]| -> Vec<Vec<Vec3>> {
+            r.iter()
+                .map(|(l, _)| l.prep.grid.anchor_pos_m.clone())
+                .collect()
+        };
+        let plain = layout(&simulate_rides(&scenario, 0, &rides(0.0), &cfg).unwrap());
+        let given: Vec<Vec3> = scenario
+            .anchors
+            .iter()
+            .map(|a| Vec3::from(a.pos_m))
+            .collect();
+        assert!(plain.iter().all(|l| *l == given));
+        let moved = layout(&simulate_rides(&scenario, 0, &rides(0.5), &cfg).unwrap());
+        for l in &moved {
+            for (a, b) in l.iter().zip(&given) {
+                let d = a - b;
+                assert!(d.norm() > 0.0 && d.iter().all(|v| v.abs() <= 0.5), "{d:?}");
+            }
+        }
+        assert_ne!(moved[0], moved[1], "each ride its own layout");
+    }
 }

@@ -57,6 +57,7 @@ pub fn extra_rides(
     let rides = ExtraRides {
         count,
         speed_spread: cfg.learning.ride_speed_spread,
+        anchor_jitter_m: cfg.learning.ride_anchor_jitter_m,
     };
     let val_rides = validating_rides(cfg, count);
     if val_rides >= count {

@@ -19,7 +19,7 @@ use aoifusion_nn::training::{EpochLog, NetConfig, TrainConfig, TrainingData};
 use aoifusion_preprocess::GridReference;
 
 use crate::config::RunConfig;
-use crate::dataset::{content_sha256, Dataset, Provenance, Role};
+use crate::dataset::{content_sha256, sha256_hex, Dataset, Provenance, Role};
 use crate::learned::{
     aoi_config, augment_settings, bilstm_settings, build_augmenter, ride_seed, training_data,
     write_gates, Labeled,
@@ -221,12 +221,12 @@ fn checkpointing(req: &TrainRequest, records: &[Provenance]) -> Checkpointing {
 /// What identifies the data of a training: the recordings' roles, weights and contents
 /// (not their names: a resumed job reads them by absolute path), hashed.
 fn data_id(records: &[Provenance]) -> String {
-    use sha2::{Digest, Sha256};
-    let mut h = Sha256::new();
-    for r in records {
-        h.update(format!("{} {} {} {};", r.role, r.weight, r.steps, r.sha256));
-    }
-    let hex: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    let lines: Vec<String> = records
+        .iter()
+        .map(|r| format!("{} {} {} {};", r.role, r.weight, r.steps, r.sha256))
+        .collect();
+    let parts: Vec<&[u8]> = lines.iter().map(|l| l.as_bytes()).collect();
+    let hex = sha256_hex(&parts);
     format!("{} recordings, content {}", records.len(), &hex[..16])
 }
 
@@ -261,7 +261,15 @@ fn train_single(req: &TrainRequest, source: &Source) -> Result<TrainSummary> {
     for (i, ride) in extra.iter().enumerate() {
         // a ride is the scenario varied by its own seed (see `simulate_rides`)
         let s = ride_seed(seed, i);
-        let sha = content_sha256(source, scenario.as_ref(), s)?;
+        // the ride also follows the rides' settings (speed spread, anchor jitter)
+        let settings = format!(
+            "{} {}",
+            cfg.learning.ride_speed_spread, cfg.learning.ride_anchor_jitter_m
+        );
+        let sha = sha256_hex(&[
+            content_sha256(source, scenario.as_ref(), s)?.as_bytes(),
+            settings.as_bytes(),
+        ]);
         let (role, steps) = match ride.prep.split.train.len() {
             0 => (Role::Validate, ride.prep.split.val.len()),
             n => (Role::Train, n),

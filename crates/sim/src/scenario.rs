@@ -10,9 +10,13 @@ pub const NORDKETTE_TOML: &str = include_str!("../scenarios/nordkette.toml");
 pub const DRONE_LAB_TOML: &str = include_str!("../scenarios/drone-lab.toml");
 /// The indoor drone with dense ranging (every anchor at 10 Hz).
 pub const DRONE_LAB_DENSE_TOML: &str = include_str!("../scenarios/drone-lab-dense.toml");
+/// The default route with every anchor moved (generalization protocol).
+pub const NORDKETTE_MOVED_TOML: &str = include_str!("../scenarios/nordkette-moved.toml");
+/// A second cable-car route (generalization protocol).
+pub const CABLECAR_B_TOML: &str = include_str!("../scenarios/cablecar-b.toml");
 
 /// The built-in scenarios: (name, one-line summary, TOML text).
-pub const BUILTIN: [(&str, &str, &str); 3] = [
+pub const BUILTIN: [(&str, &str, &str); 5] = [
     (
         "nordkette",
         "the AvaRange cable-car experiment (default)",
@@ -27,6 +31,16 @@ pub const BUILTIN: [(&str, &str, &str); 3] = [
         "drone-lab-dense",
         "the same flight with every anchor ranged at 10 Hz",
         DRONE_LAB_DENSE_TOML,
+    ),
+    (
+        "nordkette-moved",
+        "the default route with every anchor moved by 15-25 m (an unseen layout)",
+        NORDKETTE_MOVED_TOML,
+    ),
+    (
+        "cablecar-b",
+        "a second cable-car route: shorter, half the slope, slower, five anchors",
+        CABLECAR_B_TOML,
     ),
 ];
 
@@ -50,7 +64,9 @@ pub enum ScenarioError {
         message: String,
     },
     /// No built-in scenario of that name.
-    #[error("unknown scenario `{0}` (built-in: nordkette, drone-lab, drone-lab-dense)")]
+    #[error(
+        "unknown scenario `{0}` (built-in: nordkette, drone-lab, drone-lab-dense, nordkette-moved, cablecar-b)"
+    )]
     Unknown(String),
 }
 
