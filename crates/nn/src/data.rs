@@ -112,6 +112,10 @@ pub struct Normalization {
     /// parts, m.
     #[serde(default = "one_metre")]
     pub distance_scale_m: f64,
+    /// Anchor positions of the (first) training recording, m, in `anchor_ids`' order (empty in
+    /// folders written before it existed): an embedding model knows its anchors there.
+    #[serde(default)]
+    pub anchor_pos_m: Vec<[f64; 3]>,
 }
 
 /// Serde default of the geometry scales in folders written before them.
@@ -312,7 +316,29 @@ impl Normalization {
             anchor_input: AnchorInput::Embedding,
             residual_std_m: 1.0,
             distance_scale_m: 1.0,
+            anchor_pos_m: grid.anchor_pos_m.iter().map(|p| [p.x, p.y, p.z]).collect(),
         })
+    }
+
+    /// The anchors of `grid` (same ids) that lie more than `tolerance_m` from where an
+    /// embedding model learned them, with the distance, m: such a model takes the recording
+    /// but was never trained on that layout. Empty for the geometry input and for folders
+    /// without the positions.
+    pub fn moved_anchors(&self, grid: &TimeGrid, tolerance_m: f64) -> Vec<(u32, f64)> {
+        if self.anchor_input != AnchorInput::Embedding
+            || self.anchor_pos_m.len() != self.anchor_ids.len()
+        {
+            return Vec::new();
+        }
+        self.anchor_ids
+            .iter()
+            .zip(&self.anchor_pos_m)
+            .filter_map(|(id, p)| {
+                let j = grid.anchor_ids.iter().position(|g| g == id)?;
+                let d = (grid.anchor_pos_m[j] - aoifusion_core::Vec3::from(*p)).norm();
+                (d > tolerance_m).then_some((*id, d))
+            })
+            .collect()
     }
 
     /// Fits the geometry input's scales on the training `parts` and switches to it.

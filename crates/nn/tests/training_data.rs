@@ -289,4 +289,18 @@ fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
         e.contains("trained with anchors") && e.contains("geometry"),
         "{e}"
     );
+    // same ids, moved: taken, and the moved anchors are named with their distance
+    let mut shifted = base.clone();
+    shifted.anchors[2].pos_m[0] += 2.0;
+    let same_ids = prepared_from(&shifted, 3);
+    let norm = &embedding.normalization;
+    let moved = norm.moved_anchors(&same_ids.0.grid, 0.5);
+    assert_eq!(moved.len(), 1);
+    assert_eq!(moved[0].0, shifted.anchors[2].id);
+    assert!((moved[0].1 - 2.0).abs() < 1e-9);
+    assert!(norm.moved_anchors(&seen.0.grid, 0.5).is_empty());
+    assert!(geometry
+        .normalization
+        .moved_anchors(&same_ids.0.grid, 0.5)
+        .is_empty());
 }

@@ -571,6 +571,16 @@ fn predict_with<C: NetConfig>(
     let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
     pcfg.grid.rate_hz = 1.0 / norm.dt_s;
     let prep = prepare(rec, pcfg)?;
+    let moved = norm.moved_anchors(&prep.grid, MOVED_ANCHOR_TOLERANCE_M);
+    if let Some(&(id, d)) = moved.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+        eprintln!(
+            "warning: {} of the recording's anchors are more than {MOVED_ANCHOR_TOLERANCE_M} m \
+             from where the model learned them (anchor {id}: {d:.1} m); a model with per-anchor \
+             embeddings has not seen this layout (docs/results/generalization.md); \
+             --anchor-input geometry trains one for any layout",
+            moved.len()
+        );
+    }
     let reference = GridReference::from_recording(rec, &prep.grid);
     let start = prediction_start(rec, &prep, &reference, pcfg)?;
     let pred = aoifusion_nn::inference::predict(
@@ -585,6 +595,10 @@ fn predict_with<C: NetConfig>(
     )?;
     Ok((pred, prep, reference, start))
 }
+
+/// How far an anchor may lie from where an embedding model learned it before `predict`
+/// warns, m.
+const MOVED_ANCHOR_TOLERANCE_M: f64 = 0.5;
 
 /// What `predict` wrote.
 #[derive(Debug, Clone, PartialEq)]
