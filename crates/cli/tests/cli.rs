@@ -5,7 +5,7 @@ mod binary;
 use std::path::Path;
 use std::process::Command;
 
-use binary::{aoifusion, text};
+use binary::{aoifusion, predict, text};
 
 #[test]
 fn run_writes_every_documented_output() {
@@ -504,17 +504,7 @@ fn aoi_fusionnet_trains_predicts_and_reports() {
     let pred = dir.path().join("pred");
     let model = out.join("model_aoi-fusionnet");
     let recording = out.join("recording");
-    let o = aoifusion(&[
-        "predict",
-        "--model",
-        model.to_str().unwrap(),
-        "--recording",
-        recording.to_str().unwrap(),
-        "--out",
-        pred.to_str().unwrap(),
-        "--window",
-        "40",
-    ]);
+    let o = predict(&model, &recording, &pred);
     assert!(o.status.success(), "{}", text(&o));
     let gates = std::fs::read_to_string(pred.join("gates_aoi-fusionnet.csv")).unwrap();
     assert!(gates.starts_with("step,t,w_imu,w_uwb,anchors_ranged") && gates.lines().count() > 100);
@@ -762,17 +752,7 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let pred = dir.path().join("pred");
-    let o = aoifusion(&[
-        "predict",
-        "--model",
-        model.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--window",
-        "40",
-        "--out",
-        pred.to_str().unwrap(),
-    ]);
+    let o = predict(&model, &rec, &pred);
     assert!(o.status.success(), "{}", text(&o));
     let p: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(pred.join("predict.json")).unwrap()).unwrap();
@@ -943,17 +923,7 @@ fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
     }
     assert_ne!(recs[0]["sha256"], recs[1]["sha256"]);
     // the model applies to another recording of the layout
-    let o = aoifusion(&[
-        "predict",
-        "--model",
-        model.to_str().unwrap(),
-        "--recording",
-        rec.to_str().unwrap(),
-        "--window",
-        "40",
-        "--out",
-        dir.path().join("pred").to_str().unwrap(),
-    ]);
+    let o = predict(&model, &rec, &dir.path().join("pred"));
     assert!(o.status.success(), "{}", text(&o));
     // a broken entry: file, line and entry named, nothing trained
     std::fs::write(
@@ -1045,17 +1015,7 @@ fn a_stopped_training_resumes_to_the_same_model() {
     assert!(o.status.success(), "{}", text(&o));
     let predicted = |m: &Path| {
         let out = m.with_extension("pred");
-        let o = aoifusion(&[
-            "predict",
-            "--model",
-            m.to_str().unwrap(),
-            "--recording",
-            rec.to_str().unwrap(),
-            "--window",
-            "40",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let o = predict(m, &rec, &out);
         assert!(o.status.success(), "{}", text(&o));
         std::fs::read_to_string(out.join("trajectory_aoi-fusionnet.csv")).unwrap()
     };

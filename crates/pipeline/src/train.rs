@@ -232,7 +232,7 @@ fn data_id(records: &[Provenance]) -> String {
 
 /// Trains on one source's training part (and extra rides).
 fn train_single(req: &TrainRequest, source: &Source) -> Result<TrainSummary> {
-    let (cfg, seed, out) = (&req.config, req.seed, req.out.as_path());
+    let (cfg, seed) = (&req.config, req.seed);
     let LearningSetup {
         rec,
         name,
@@ -282,23 +282,16 @@ fn train_single(req: &TrainRequest, source: &Source) -> Result<TrainSummary> {
         ));
     }
     let data = training_data(&main, &extra);
-    let ckpt = checkpointing(req, &records);
-    let Some((epochs, best_epoch, wall_s, best_val_endpoint_m)) =
-        fit_and_save(req, data, rec.anchors.len(), &ckpt)?
-    else {
-        return Ok(TrainSummary::stopped(req.net));
-    };
-    write_provenance(out, None, &records)?;
-    Ok(TrainSummary {
-        net: req.net,
-        epochs,
-        best_epoch,
-        wall_s,
-        best_val_endpoint_m,
-        source_name: name,
-        extra_rides: extra.len(),
-        finished: true,
-    })
+    let extra_rides = extra.len();
+    fit_and_record(
+        req,
+        data,
+        rec.anchors.len(),
+        &records,
+        None,
+        name,
+        extra_rides,
+    )
 }
 
 /// Trains `net` on `data` (with the residual augmentation its settings ask for) and saves it
@@ -378,7 +371,7 @@ fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) 
 /// anchors (the validation ones too, unless the anchor input is geometry); they are put
 /// on the first training recording's grid rate.
 fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
-    let (cfg, out) = (&req.config, req.out.as_path());
+    let cfg = &req.config;
     let dataset = Dataset::from_path(path)?;
     let mut loaded: Vec<(Role, usize, Labeled, Provenance)> = Vec::new();
     let mut grid_hz = cfg.grid.rate_hz;
@@ -452,21 +445,36 @@ fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     };
     let anchors = first.anchor_ids.len();
     let records: Vec<Provenance> = loaded.iter().map(|x| x.3.clone()).collect();
-    let ckpt = checkpointing(req, &records);
+    let name = path.display().to_string();
+    fit_and_record(req, data, anchors, &records, Some(path), name, 0)
+}
+
+/// Trains and saves the model of `req` on `data` (checkpointed), then writes the provenance
+/// of `records` (and the `dataset` file) beside it: the summary of `train`.
+fn fit_and_record(
+    req: &TrainRequest,
+    data: TrainingData,
+    anchors: usize,
+    records: &[Provenance],
+    dataset: Option<&Path>,
+    source_name: String,
+    extra_rides: usize,
+) -> Result<TrainSummary> {
+    let ckpt = checkpointing(req, records);
     let Some((epochs, best_epoch, wall_s, best_val_endpoint_m)) =
         fit_and_save(req, data, anchors, &ckpt)?
     else {
         return Ok(TrainSummary::stopped(req.net));
     };
-    write_provenance(out, Some(path), &records)?;
+    write_provenance(&req.out, dataset, records)?;
     Ok(TrainSummary {
         net: req.net,
         epochs,
         best_epoch,
         wall_s,
         best_val_endpoint_m,
-        source_name: path.display().to_string(),
-        extra_rides: 0,
+        source_name,
+        extra_rides,
         finished: true,
     })
 }

@@ -19,3 +19,20 @@ pub fn text(o: &Output) -> String {
         String::from_utf8_lossy(&o.stderr)
     )
 }
+
+/// `aoifusion predict --model MODEL --recording REC --out OUT` with the tests' 40-step
+/// window.
+#[allow(dead_code)] // not every test file predicts
+pub fn predict(model: &std::path::Path, rec: &std::path::Path, out: &std::path::Path) -> Output {
+    aoifusion(&[
+        "predict",
+        "--model",
+        model.to_str().unwrap(),
+        "--recording",
+        rec.to_str().unwrap(),
+        "--window",
+        "40",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
