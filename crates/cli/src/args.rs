@@ -135,6 +135,10 @@ pub enum Command {
         /// Do not write the HTML report at the end.
         #[arg(long)]
         no_report: bool,
+        /// A model folder from `aoifusion train` to evaluate on the test segment beside the
+        /// methods, without training (a row `<method>@<folder>`; repeatable).
+        #[arg(long = "model", value_name = "MODEL")]
+        models: Vec<PathBuf>,
     },
     /// Many recordings: each through `run` into its own folder, in parallel, and one summary
     /// (per recording and method, the mean per method) as summary.md/.csv/.json with an

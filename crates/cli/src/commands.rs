@@ -204,6 +204,7 @@ fn estimate(command: Command) -> Result<()> {
             settings,
             out,
             no_report,
+            models,
         } => {
             let selection = MethodSelection::parse(&methods).map_err(anyhow::Error::msg)?;
             let outcome = aoifusion_pipeline::run(&RunRequest {
@@ -215,6 +216,7 @@ fn estimate(command: Command) -> Result<()> {
                 report: !no_report,
                 command: command_line(),
                 quiet: false,
+                models,
             })?;
             report_outcome(&outcome, &out)?;
         }

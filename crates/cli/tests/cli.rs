@@ -925,6 +925,33 @@ fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
     // the model applies to another recording of the layout
     let o = predict(&model, &rec, &dir.path().join("pred"));
     assert!(o.status.success(), "{}", text(&o));
+    // and is evaluated beside the classical methods without training
+    let run = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--methods",
+        "uwb-only",
+        "--model",
+        model.to_str().unwrap(),
+        "--window",
+        "40",
+        "--no-report",
+        "--out",
+        run.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("metrics.json")).unwrap()).unwrap();
+    let methods: Vec<&str> = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap())
+        .collect();
+    assert!(methods.contains(&"aoi-fusionnet@model"), "{methods:?}");
+    assert!(!run.join("model_aoi-fusionnet").exists(), "nothing trained");
     // a broken entry: file, line and entry named, nothing trained
     std::fs::write(
         &dataset,

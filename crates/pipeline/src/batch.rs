@@ -145,6 +145,7 @@ fn run_one(req: &BatchRequest, dir: &Path, name: &str) -> BatchEntry {
         report: req.report,
         command: req.command.clone(),
         quiet: true,
+        models: Vec::new(),
     });
     let rows = match outcome {
         Err(e) => Err(format!("{e:#}")),

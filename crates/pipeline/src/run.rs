@@ -42,6 +42,9 @@ pub struct RunRequest {
     pub command: String,
     /// No stage lines on the console (a batch shows its own progress).
     pub quiet: bool,
+    /// Trained model folders (`aoifusion train`) evaluated on the test segment beside the
+    /// methods, without training, each as `<method>@<folder name>`.
+    pub models: Vec<PathBuf>,
 }
 
 /// What a run produced.
@@ -219,6 +222,15 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
                 true,
             )?);
         }
+    }
+    for m in &req.models {
+        eprintln!("      applying the trained model {}", m.display());
+        let start_m = main
+            .reference
+            .at(prep.split.test.start)
+            .unwrap_or_else(aoifusion_core::Vec3::zeros);
+        let window = cfg.evaluation.window_steps;
+        estimates.push(crate::train::apply_saved(m, prep, start_m, window)?);
     }
     let evaluated = match &reference {
         Some(reference) => {
@@ -483,5 +495,6 @@ pub fn reproduce(
         report: true,
         command: command.to_string(),
         quiet: false,
+        models: Vec::new(),
     })
 }

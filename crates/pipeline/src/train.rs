@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use aoifusion_core::Recording;
 use aoifusion_core::Vec3;
+use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::{prepare, run_methods, PipelineConfig, Prepared};
 use aoifusion_eval::tables;
 use aoifusion_nn::bilstm::BiLstmConfig;
@@ -579,16 +580,7 @@ fn predict_with<C: NetConfig>(
     let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
     pcfg.grid.rate_hz = 1.0 / norm.dt_s;
     let prep = prepare(rec, pcfg)?;
-    let moved = norm.moved_anchors(&prep.grid, MOVED_ANCHOR_TOLERANCE_M);
-    if let Some(&(id, d)) = moved.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
-        eprintln!(
-            "warning: {} of the recording's anchors are more than {MOVED_ANCHOR_TOLERANCE_M} m \
-             from where the model learned them (anchor {id}: {d:.1} m); a model with per-anchor \
-             embeddings has not seen this layout (docs/results/generalization.md); \
-             --anchor-input geometry trains one for any layout",
-            moved.len()
-        );
-    }
+    warn_of_moved_anchors(&norm, &prep.grid);
     let reference = GridReference::from_recording(rec, &prep.grid);
     let start = prediction_start(rec, &prep, &reference, pcfg)?;
     let pred = aoifusion_nn::inference::predict(
@@ -602,6 +594,85 @@ fn predict_with<C: NetConfig>(
         method,
     )?;
     Ok((pred, prep, reference, start))
+}
+
+/// Warns (stderr) when a model with per-anchor embeddings meets anchors of its ids away from
+/// where it learned them.
+fn warn_of_moved_anchors(
+    norm: &aoifusion_nn::data::Normalization,
+    grid: &aoifusion_preprocess::TimeGrid,
+) {
+    let moved = norm.moved_anchors(grid, MOVED_ANCHOR_TOLERANCE_M);
+    if let Some(&(id, d)) = moved.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+        eprintln!(
+            "warning: {} of the recording's anchors are more than {MOVED_ANCHOR_TOLERANCE_M} m \
+             from where the model learned them (anchor {id}: {d:.1} m); a model with per-anchor \
+             embeddings has not seen this layout (docs/results/generalization.md); \
+             --anchor-input geometry trains one for any layout",
+            moved.len()
+        );
+    }
+}
+
+/// The test-segment prediction of the model saved in `model` on the prepared recording
+/// `prep` (chained from `start_m` at the segment's first step, as the evaluation protocols
+/// do), named `<method>@<model folder name>`: a trained model evaluated beside the run's
+/// methods without training. The run's grid must be the model's.
+pub fn apply_saved(
+    model: &Path,
+    prep: &Prepared,
+    start_m: Vec3,
+    window: usize,
+) -> Result<Estimate> {
+    let method = aoifusion_nn::training::saved_method(model)?;
+    let folder = model
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "model".into());
+    let name = format!("{method}@{folder}");
+    let run = |pred: Result<Prediction, aoifusion_nn::NnError>| {
+        pred.map(|p| p.estimate)
+            .with_context(|| format!("applying {}", model.display()))
+    };
+    fn go<C: NetConfig>(
+        model: &Path,
+        prep: &Prepared,
+        start_m: Vec3,
+        window: usize,
+        name: &str,
+    ) -> Result<Result<Prediction, aoifusion_nn::NnError>> {
+        let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
+        if (norm.dt_s - prep.grid.dt_s).abs() > 1e-9 {
+            bail!(
+                "{}: the model works on a {} Hz grid, this run's is {} Hz (give --grid-hz {})",
+                model.display(),
+                1.0 / norm.dt_s,
+                1.0 / prep.grid.dt_s,
+                1.0 / norm.dt_s
+            );
+        }
+        warn_of_moved_anchors(&norm, &prep.grid);
+        let segment = prep.split.test.clone();
+        Ok(aoifusion_nn::inference::predict(
+            &net,
+            &norm,
+            &prep.grid,
+            &prep.uwb.estimate.pos_m,
+            start_m,
+            segment,
+            window,
+            name,
+        ))
+    }
+    let pred = match method.parse::<MethodId>() {
+        Ok(MethodId::LcBiLstm) => go::<BiLstmConfig>(model, prep, start_m, window, &name)?,
+        Ok(m) if m.is_learned() => go::<ModelConfig>(model, prep, start_m, window, &name)?,
+        _ => bail!(
+            "{}: unknown method `{method}`",
+            model.join("config.json").display()
+        ),
+    };
+    run(pred)
 }
 
 /// How far an anchor may lie from where an embedding model learned it before `predict`

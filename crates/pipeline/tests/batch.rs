@@ -63,6 +63,7 @@ fn a_batch_summarizes_the_good_recordings_and_reports_the_broken_one() {
             report: false,
             command: "single".into(),
             quiet: true,
+            models: Vec::new(),
         })
         .unwrap();
         // summary.csv holds the single run's metrics.csv lines, digit for digit

@@ -26,6 +26,7 @@ fn aoi_fusionnet_runs_end_to_end_from_the_library() {
         report: false,
         command: "library test".into(),
         quiet: false,
+        models: Vec::new(),
     })
     .unwrap();
     assert!(outcome.evaluated);
