@@ -306,6 +306,39 @@ pub enum Command {
         #[arg(long)]
         json: Option<PathBuf>,
     },
+    /// The generalization protocol: AoI-FusionNet trained once per anchor input on one
+    /// scenario, then evaluated with the classical methods on rides of other scenarios (seen
+    /// or unseen route and anchor layout), both protocols; generalize.md/.json
+    /// (docs/results/generalization.md).
+    Generalize {
+        /// The scenario the models train on (built-in name or a scenario file).
+        #[arg(long, default_value = "nordkette")]
+        train: String,
+        /// Seed of the training ride and of the training.
+        #[arg(long, default_value_t = 0)]
+        train_seed: u64,
+        /// Comma-separated test scenarios (built-in names or scenario files).
+        #[arg(
+            long,
+            default_value = "nordkette,nordkette-moved,cablecar-b",
+            value_delimiter = ','
+        )]
+        tests: Vec<String>,
+        /// Test seeds as `A..B` (B excluded) or a comma-separated list.
+        #[arg(long, default_value = "5..10")]
+        seeds: String,
+        /// Comma-separated classical methods evaluated on the same test segments.
+        #[arg(long, default_value = "uwb-only,tc-rts", value_delimiter = ',')]
+        methods: Vec<MethodId>,
+        /// Comma-separated anchor inputs, one model each.
+        #[arg(long, default_value = "embedding,geometry", value_delimiter = ',')]
+        anchor_inputs: Vec<aoifusion_nn::data::AnchorInput>,
+        #[command(flatten)]
+        settings: SettingsArgs,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 /// A trajectory format of `export`.

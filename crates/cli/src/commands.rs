@@ -194,7 +194,7 @@ pub fn dispatch(cli: Cli) -> Result<()> {
 }
 
 /// The commands that estimate: run, reproduce, bench, train, predict, the ablations, the
-/// residual models and the sweep.
+/// residual models, the sweep and the generalization protocol.
 fn estimate(command: Command) -> Result<()> {
     match command {
         Command::Run {
@@ -452,6 +452,38 @@ fn estimate(command: Command) -> Result<()> {
                 std::fs::write(&path, serde_json::to_string_pretty(&rows)? + "\n")
                     .with_context(|| format!("cannot write {}", path.display()))?;
             }
+        }
+        Command::Generalize {
+            train,
+            train_seed,
+            tests,
+            seeds,
+            methods,
+            anchor_inputs,
+            settings,
+            out,
+        } => {
+            let source = |s: &str| {
+                if s.ends_with(".toml") {
+                    aoifusion_pipeline::Source::ScenarioFile(s.into())
+                } else {
+                    aoifusion_pipeline::Source::Builtin(s.into())
+                }
+            };
+            aoifusion_pipeline::sweep::classical_only(&methods, "generalize")?;
+            let req = aoifusion_pipeline::generalize::GeneralizeRequest {
+                train: source(&train),
+                train_seed,
+                tests: tests.iter().map(|t| source(t)).collect(),
+                seeds: aoifusion_pipeline::sweep::parse_seeds(&seeds)?,
+                methods,
+                anchor_inputs,
+                config: settings.resolve()?,
+                out: out.clone(),
+            };
+            std::fs::create_dir_all(&out)
+                .with_context(|| format!("cannot create {}", out.display()))?;
+            emit!("{}", aoifusion_pipeline::generalize::generalize(&req)?);
         }
         other => anyhow::bail!("`{other:?}` is not a command that estimates"),
     }

@@ -1051,3 +1051,53 @@ fn a_stopped_training_resumes_to_the_same_model() {
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("this training finished"), "{}", text(&o));
 }
+
+#[test]
+fn generalize_trains_once_per_anchor_input_and_tables_every_test_scenario() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("gen");
+    let o = aoifusion(&[
+        "generalize",
+        "--train",
+        "drone-lab-dense",
+        "--tests",
+        "drone-lab-dense,cablecar-b",
+        "--seeds",
+        "5,6",
+        "--epochs",
+        "1",
+        "--window",
+        "40",
+        "--train-rides",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(md.contains("`drone-lab-dense` (seen route, seen layout), protocol `absolute`"));
+    assert!(md.contains("`cablecar-b` (unseen route, unseen layout), protocol `window-relative`"));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("generalize.json")).unwrap())
+            .unwrap();
+    let rows = rows.as_array().unwrap();
+    // 2 scenarios x 2 protocols x (2 classical + 2 models)
+    assert_eq!(rows.len(), 16);
+    let find = |scenario: &str, method: &str| {
+        rows.iter()
+            .find(|r| r["scenario"] == scenario && r["method"] == method)
+            .unwrap()
+    };
+    let refused = find("cablecar-b", "aoi-fusionnet@model_embedding");
+    assert!(refused["refused"].as_str().unwrap().contains("refuses"));
+    let geometry = find("cablecar-b", "aoi-fusionnet@model_geometry");
+    assert_eq!(geometry["rmse_m"].as_array().unwrap().len(), 2);
+    let tc = find("drone-lab-dense", "tc-rts");
+    assert!(
+        tc["mean_rmse_m"].as_f64().unwrap()
+            < find("drone-lab-dense", "uwb-only")["mean_rmse_m"]
+                .as_f64()
+                .unwrap()
+    );
+    assert!(out.join("cablecar-b_seed6/metrics.json").exists());
+}

@@ -11,6 +11,7 @@ pub mod config;
 pub mod dataset;
 pub mod estimator;
 pub mod export;
+pub mod generalize;
 pub mod import;
 pub mod learned;
 pub mod memory;

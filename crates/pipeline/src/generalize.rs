@@ -1,0 +1,236 @@
+//! `generalize`: trains AoI-FusionNet once per anchor input on one scenario and evaluates
+//! every model, beside the classical methods, on rides of other scenarios (seen or unseen
+//! route, seen or unseen anchor layout), in both protocols: the generalization protocol's
+//! table (docs/results/generalization.md).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use aoifusion_nn::data::{AnchorInput, Normalization};
+use aoifusion_sim::Scenario;
+use serde::Serialize;
+
+use crate::config::RunConfig;
+use crate::method::{MethodId, MethodSelection};
+use crate::run::{run, RunRequest};
+use crate::source::{load_scenario, Source};
+use crate::train::{train, TrainFrom, TrainRequest};
+
+/// What `generalize` does.
+#[derive(Debug, Clone)]
+pub struct GeneralizeRequest {
+    /// The scenario the models train on (its ride of `train_seed` and the extra rides).
+    pub train: Source,
+    /// Seed of the training ride and of the training.
+    pub train_seed: u64,
+    /// The scenarios tested on, each on every seed of `seeds`.
+    pub tests: Vec<Source>,
+    /// Seeds of the test rides (none should be `train_seed`).
+    pub seeds: Vec<u64>,
+    /// The classical methods evaluated on the same test segments.
+    pub methods: Vec<MethodId>,
+    /// One model per anchor input.
+    pub anchor_inputs: Vec<AnchorInput>,
+    /// Every setting (the anchor input is set per model).
+    pub config: RunConfig,
+    /// Output folder: `model_<input>/`, one run folder per test ride, generalize.md/.json.
+    pub out: PathBuf,
+}
+
+/// One row of the table: a method on one test scenario in one protocol.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct GeneralizeRow {
+    /// The test scenario.
+    pub scenario: String,
+    /// `seen` or `unseen`, against the training scenario.
+    pub route: &'static str,
+    /// `seen` or `unseen`.
+    pub layout: &'static str,
+    /// The method (`aoi-fusionnet@model_<input>` for the trained models).
+    pub method: String,
+    /// `absolute` or `window-relative`.
+    pub protocol: String,
+    /// RMSE per test seed, m (in `seeds` order).
+    pub rmse_m: Vec<f64>,
+    /// Mean RMSE over the seeds, m.
+    pub mean_rmse_m: f64,
+    /// Mean P95 over the seeds, m.
+    pub mean_p95_m: f64,
+    /// Why the method has no numbers here (a model that refuses the layout).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refused: Option<String>,
+}
+
+fn seen(same: bool) -> &'static str {
+    if same {
+        "seen"
+    } else {
+        "unseen"
+    }
+}
+
+/// Why the model with normalization `norm` cannot run on `scenario`'s anchors, if it cannot.
+fn refusal(norm: &Normalization, scenario: &Scenario) -> Option<String> {
+    let ids: Vec<u32> = scenario.anchors.iter().map(|a| a.id).collect();
+    (norm.anchor_input == AnchorInput::Embedding && ids != norm.anchor_ids).then(|| {
+        format!(
+            "refuses: trained with anchors {:?}, the scenario has {ids:?}",
+            norm.anchor_ids
+        )
+    })
+}
+
+fn read_normalization(model: &Path) -> Result<Normalization> {
+    let path = model.join("normalization.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
+}
+
+/// Trains the models, runs every test ride and writes `generalize.md` and `generalize.json`;
+/// returns the Markdown.
+pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
+    req.config.validate()?;
+    let train_scenario = load_scenario(&req.train)?;
+    let mut models = Vec::new();
+    for &input in &req.anchor_inputs {
+        let dir = req.out.join(format!("model_{input}"));
+        eprintln!(
+            "training aoi-fusionnet ({input} anchor input) on `{}`",
+            train_scenario.name
+        );
+        let mut config = req.config.clone();
+        config.aoi_fusionnet.anchor_input = input;
+        train(&TrainRequest {
+            net: MethodId::AoiFusionNet,
+            from: TrainFrom::Source(req.train.clone()),
+            seed: req.train_seed,
+            config,
+            out: dir.clone(),
+            resume: false,
+            stop_after_epochs: None,
+        })?;
+        models.push((dir.clone(), read_normalization(&dir)?));
+    }
+    // the test rides on the models' grid (every model trained on the same one)
+    let mut test_config = req.config.clone();
+    if let Some((_, norm)) = models.first() {
+        test_config.grid.rate_hz = Some(1.0 / norm.dt_s);
+    }
+    let mut rows = Vec::new();
+    for test in &req.tests {
+        let scenario = load_scenario(test)?;
+        let route =
+            seen(scenario.path == train_scenario.path && scenario.drone == train_scenario.drone);
+        let layout = seen(scenario.anchors == train_scenario.anchors);
+        let usable: Vec<&(PathBuf, Normalization)> = models
+            .iter()
+            .filter(|(_, n)| refusal(n, &scenario).is_none())
+            .collect();
+        let mut per_seed = Vec::new();
+        for &seed in &req.seeds {
+            let out = req.out.join(format!("{}_seed{seed}", scenario.name));
+            eprintln!("testing on `{}` seed {seed}", scenario.name);
+            run(&RunRequest {
+                source: test.clone(),
+                seed,
+                methods: MethodSelection::List(req.methods.clone()),
+                config: test_config.clone(),
+                out: out.clone(),
+                report: false,
+                command: "aoifusion generalize".into(),
+                quiet: true,
+                models: usable.iter().map(|(d, _)| d.clone()).collect(),
+            })
+            .with_context(|| format!("testing on `{}` seed {seed}", scenario.name))?;
+            let text = std::fs::read_to_string(out.join("metrics.json"))?;
+            let metrics: Vec<serde_json::Value> = serde_json::from_str(&text)?;
+            per_seed.push(metrics);
+        }
+        let mut names: Vec<String> = req.methods.iter().map(|m| m.name().to_string()).collect();
+        names.extend(models.iter().map(|(d, _)| model_row(d)));
+        for protocol in ["absolute", "window-relative"] {
+            for (i, name) in names.iter().enumerate() {
+                let refused = (i >= req.methods.len())
+                    .then(|| refusal(&models[i - req.methods.len()].1, &scenario))
+                    .flatten();
+                let pick = |key: &str| -> Vec<f64> {
+                    per_seed
+                        .iter()
+                        .filter_map(|m| {
+                            m.iter()
+                                .find(|r| r["method"] == *name && r["protocol"] == protocol)
+                                .and_then(|r| r[key].as_f64())
+                        })
+                        .collect()
+                };
+                let (rmse, p95) = (pick("rmse_m"), pick("p95_m"));
+                let mean = |v: &[f64]| {
+                    if v.is_empty() {
+                        f64::NAN
+                    } else {
+                        v.iter().sum::<f64>() / v.len() as f64
+                    }
+                };
+                rows.push(GeneralizeRow {
+                    scenario: scenario.name.clone(),
+                    route,
+                    layout,
+                    method: name.clone(),
+                    protocol: protocol.into(),
+                    mean_rmse_m: mean(&rmse),
+                    mean_p95_m: mean(&p95),
+                    rmse_m: rmse,
+                    refused,
+                });
+            }
+        }
+    }
+    let md = table(&train_scenario.name, req, &rows);
+    std::fs::write(req.out.join("generalize.md"), &md)?;
+    std::fs::write(
+        req.out.join("generalize.json"),
+        serde_json::to_string_pretty(&rows)? + "\n",
+    )?;
+    Ok(md)
+}
+
+/// The row name of a trained model in the runs' tables (see [`crate::train::apply_saved`]).
+fn model_row(dir: &Path) -> String {
+    let folder = dir.file_name().map(|n| n.to_string_lossy().into_owned());
+    format!("aoi-fusionnet@{}", folder.unwrap_or_default())
+}
+
+/// The Markdown table: one block per test scenario and protocol.
+fn table(train: &str, req: &GeneralizeRequest, rows: &[GeneralizeRow]) -> String {
+    let seeds: Vec<String> = req.seeds.iter().map(|s| s.to_string()).collect();
+    let mut md = format!(
+        "### Generalization: trained on `{train}` (seed {}), tested on seeds {} (test segment; m)\n\n",
+        req.train_seed,
+        seeds.join(", ")
+    );
+    let mut last = (String::new(), String::new());
+    for r in rows {
+        if (r.scenario.clone(), r.protocol.clone()) != last {
+            md += &format!(
+                "\n#### `{}` ({} route, {} layout), protocol `{}`\n\n| method | RMSE per seed | mean RMSE | mean P95 |\n|---|---|---|---|\n",
+                r.scenario, r.route, r.layout, r.protocol
+            );
+            last = (r.scenario.clone(), r.protocol.clone());
+        }
+        match &r.refused {
+            Some(why) => md += &format!("| {} | {why} | - | - |\n", r.method),
+            None => {
+                let per: Vec<String> = r.rmse_m.iter().map(|v| format!("{v:.3}")).collect();
+                md += &format!(
+                    "| {} | {} | {:.3} | {:.3} |\n",
+                    r.method,
+                    per.join(" / "),
+                    r.mean_rmse_m,
+                    r.mean_p95_m
+                );
+            }
+        }
+    }
+    md
+}
