@@ -1,5 +1,7 @@
-//! `train` (a network on a recording or scenario, saved as a model folder) and `predict` (a
-//! saved model applied to a recording).
+//! `train` (a network on a recording, a scenario or a [`crate::dataset`], saved as a model
+//! folder with its provenance, checkpointed after every epoch and resumable), `predict` (a
+//! saved model applied to a recording) and [`apply_saved`] (a saved model on a run's test
+//! segment).
 
 use std::path::{Path, PathBuf};
 
