@@ -9,6 +9,16 @@ use aoifusion_preprocess::GridReference;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+/// burn's backend seeds and draws initial weights from one process-wide generator, so the
+/// trainings of this file's tests (run on parallel threads) take turns: otherwise one test's
+/// initialization draws between another's seed and its model.
+static TRAINING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Holds [`TRAINING`] (a test that failed while holding it does not poison the others).
+fn one_training_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    TRAINING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn starts() -> Vec<(usize, usize)> {
     (0..10)
         .map(|k| (0, k))
@@ -83,6 +93,7 @@ fn whole<'a>(p: &'a (Prepared, GridReference)) -> Part<'a> {
 
 #[test]
 fn normalization_comes_from_the_training_recordings_only() {
+    let _serial = one_training_at_a_time();
     let a = prepared("drone-lab-dense", 1);
     let b = prepared("drone-lab-dense", 2);
     let mut v = prepared("drone-lab-dense", 3);
@@ -135,6 +146,7 @@ fn normalization_comes_from_the_training_recordings_only() {
 
 #[test]
 fn a_training_resumed_from_its_checkpoint_ends_with_the_same_model() {
+    let _serial = one_training_at_a_time();
     use aoifusion_nn::checkpoint::Checkpointing;
     use aoifusion_nn::model::ModelConfig;
     use aoifusion_nn::training::train_with_checkpoints;
@@ -222,6 +234,7 @@ fn prepared_from(s: &aoifusion_sim::Scenario, seed: u64) -> (Prepared, GridRefer
 
 #[test]
 fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
+    let _serial = one_training_at_a_time();
     use aoifusion_nn::data::AnchorInput;
     use aoifusion_nn::model::ModelConfig;
     let base = aoifusion_sim::Scenario::builtin("drone-lab-dense").unwrap();
