@@ -123,9 +123,13 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
         let route =
             seen(scenario.path == train_scenario.path && scenario.drone == train_scenario.drone);
         let layout = seen(scenario.anchors == train_scenario.anchors);
-        let usable: Vec<&(PathBuf, Normalization)> = models
+        let refusals: Vec<Option<String>> =
+            models.iter().map(|(_, n)| refusal(n, &scenario)).collect();
+        let usable: Vec<PathBuf> = models
             .iter()
-            .filter(|(_, n)| refusal(n, &scenario).is_none())
+            .zip(&refusals)
+            .filter(|(_, why)| why.is_none())
+            .map(|((d, _), _)| d.clone())
             .collect();
         let mut per_seed = Vec::new();
         for &seed in &req.seeds {
@@ -140,7 +144,7 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
                 report: false,
                 command: "aoifusion generalize".into(),
                 quiet: true,
-                models: usable.iter().map(|(d, _)| d.clone()).collect(),
+                models: usable.clone(),
             })
             .with_context(|| format!("testing on `{}` seed {seed}", scenario.name))?;
             let text = std::fs::read_to_string(out.join("metrics.json"))?;
@@ -151,9 +155,9 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
         names.extend(models.iter().map(|(d, _)| model_row(d)));
         for protocol in ["absolute", "window-relative"] {
             for (i, name) in names.iter().enumerate() {
-                let refused = (i >= req.methods.len())
-                    .then(|| refusal(&models[i - req.methods.len()].1, &scenario))
-                    .flatten();
+                let refused = i
+                    .checked_sub(req.methods.len())
+                    .and_then(|k| refusals[k].clone());
                 let pick = |key: &str| -> Vec<f64> {
                     per_seed
                         .iter()

@@ -626,55 +626,48 @@ pub fn apply_saved(
     start_m: Vec3,
     window: usize,
 ) -> Result<Estimate> {
-    let method = aoifusion_nn::training::saved_method(model)?;
+    let (method, learned) = saved_learned_method(model)?;
     let folder = model
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "model".into());
     let name = format!("{method}@{folder}");
-    let run = |pred: Result<Prediction, aoifusion_nn::NnError>| {
-        pred.map(|p| p.estimate)
-            .with_context(|| format!("applying {}", model.display()))
-    };
+    // the test segment, refused (by the normalization's check) on another grid step
     fn go<C: NetConfig>(
         model: &Path,
         prep: &Prepared,
         start_m: Vec3,
         window: usize,
         name: &str,
-    ) -> Result<Result<Prediction, aoifusion_nn::NnError>> {
+    ) -> Result<Prediction, aoifusion_nn::NnError> {
         let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
-        if (norm.dt_s - prep.grid.dt_s).abs() > 1e-9 {
-            bail!(
-                "{}: the model works on a {} Hz grid, this run's is {} Hz (give --grid-hz {})",
-                model.display(),
-                1.0 / norm.dt_s,
-                1.0 / prep.grid.dt_s,
-                1.0 / norm.dt_s
-            );
-        }
         warn_of_moved_anchors(&norm, &prep.grid);
+        let (grid, fixes) = (&prep.grid, &prep.uwb.estimate.pos_m);
         let segment = prep.split.test.clone();
-        Ok(aoifusion_nn::inference::predict(
-            &net,
-            &norm,
-            &prep.grid,
-            &prep.uwb.estimate.pos_m,
-            start_m,
-            segment,
-            window,
-            name,
-        ))
+        aoifusion_nn::inference::predict(&net, &norm, grid, fixes, start_m, segment, window, name)
     }
-    let pred = match method.parse::<MethodId>() {
-        Ok(MethodId::LcBiLstm) => go::<BiLstmConfig>(model, prep, start_m, window, &name)?,
-        Ok(m) if m.is_learned() => go::<ModelConfig>(model, prep, start_m, window, &name)?,
-        _ => bail!(
-            "{}: unknown method `{method}`",
-            model.join("config.json").display()
-        ),
+    let pred = match learned {
+        MethodId::LcBiLstm => go::<BiLstmConfig>(model, prep, start_m, window, &name),
+        _ => go::<ModelConfig>(model, prep, start_m, window, &name),
     };
-    run(pred)
+    pred.map(|p| p.estimate)
+        .with_context(|| format!("applying {}", model.display()))
+}
+
+/// The method saved in a model folder, as written and as a learned method.
+fn saved_learned_method(model: &Path) -> Result<(String, MethodId)> {
+    let method = aoifusion_nn::training::saved_method(model)?;
+    let learned: MethodId = method
+        .parse()
+        .ok()
+        .filter(|m: &MethodId| m.is_learned())
+        .with_context(|| {
+            format!(
+                "{}: unknown method `{method}`",
+                model.join("config.json").display()
+            )
+        })?;
+    Ok((method, learned))
 }
 
 /// How far an anchor may lie from where an embedding model learned it before `predict`
@@ -702,17 +695,7 @@ pub fn predict(
     cfg: &RunConfig,
 ) -> Result<PredictOutcome> {
     cfg.validate()?;
-    let method = aoifusion_nn::training::saved_method(model)?;
-    let learned: MethodId = method
-        .parse()
-        .ok()
-        .filter(|m: &MethodId| m.is_learned())
-        .with_context(|| {
-            format!(
-                "{}: unknown method `{method}`",
-                model.join("config.json").display()
-            )
-        })?;
+    let (method, learned) = saved_learned_method(model)?;
     let rec = crate::source::load_recording(recording)?;
     let mut pcfg = cfg.pipeline(Some(&rec));
     let window = cfg.evaluation.window_steps;
