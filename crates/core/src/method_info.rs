@@ -39,6 +39,9 @@ pub struct MethodInfo {
     /// Its residual augmentation (AoI-FusionNet-DGAN).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub augment: Option<AugmentReport>,
+    /// How an IMU-driven filter used a network's displacements (`tc-eskf+net`, `tc-rts+net`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learned_motion: Option<LearnedMotionReport>,
 }
 
 impl MethodInfo {
@@ -101,6 +104,36 @@ pub struct QAccelChoice {
     /// When chosen: every candidate (m^2/s^3) with its robust negative log-likelihood.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub candidates: Vec<(f64, f64)>,
+}
+
+/// How a filter used the displacements a network predicted (as velocity measurements at
+/// their intervals' midpoints), and how well their stated uncertainty fits.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LearnedMotionReport {
+    /// Displacements predicted (one per interval of `interval_s`).
+    pub measurements: usize,
+    /// Used by the filter (in the last pass, for the smoother).
+    pub used: usize,
+    /// Rejected by its chi-square gate (the innovation disagreed with the filter).
+    pub rejected_gate: usize,
+    /// Mean normalized innovation squared of the used ones (3 when consistent).
+    pub mean_nis: f64,
+    /// Length of a displacement's interval, s.
+    pub interval_s: f64,
+    /// Factor on the network's predicted variances, fitted on validation data so that their
+    /// mean NEES there is 3.
+    pub variance_scale: f64,
+    /// Mean NEES of the validation displacements before that scaling (3 when the network's
+    /// own variances are calibrated).
+    pub validation_nees_raw: f64,
+    /// Mean NEES of the displacements against the reference on the test segment, with the
+    /// scaled variances (3 when consistent; `None` without a reference).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test_nees: Option<f64>,
+    /// Test displacements whose NEES is within the chi-square (3 dof) 95 % bound, share.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub test_within_95: Option<f64>,
 }
 
 /// A learned method's training.

@@ -13,6 +13,7 @@
 //! [`crate::measurement`]. The error is injected into the nominal state after each update
 //! (the reset Jacobian is taken as identity, as usual for small errors).
 
+use aoifusion_core::method_info::LearnedMotionReport;
 use aoifusion_core::rotation::log_so3;
 use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
@@ -371,6 +372,8 @@ struct Forward {
     start: Option<StartReport>,
     /// How the rangefinder's readings were used.
     heights: RangeCounts,
+    /// How the velocity measurements were used.
+    velocity: VelocityCounts,
     /// The start this pass ran from.
     start_kept: Option<Start>,
     /// The smoothed trajectory's [`misfit`], once smoothed.
@@ -387,6 +390,7 @@ impl Forward {
             reinitializations: 0,
             start: None,
             heights: RangeCounts::default(),
+            velocity: VelocityCounts::default(),
             start_kept: start,
             misfit: None,
         }
@@ -508,6 +512,94 @@ pub struct EskfInputs<'a> {
     pub fixes: &'a [Option<Fix>],
     /// True when the recording declares its initial heading (no heading hypotheses).
     pub heading_known: bool,
+    /// Velocity measurements (a learned motion model's displacements), in time order; empty
+    /// for `tc-eskf` / `tc-rts`.
+    pub velocity: &'a [VelocityMeasurement],
+}
+
+/// A measurement of the velocity at `t_s`, local frame: a displacement over an interval
+/// taken as the mean velocity over it, at the interval's midpoint (exact for constant
+/// acceleration; the filter needs no copy of the state at the interval's start).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityMeasurement {
+    /// Time, s (the interval's midpoint).
+    pub t_s: f64,
+    /// Velocity, m/s.
+    pub v_mps: Vec3,
+    /// Variance per axis, (m/s)^2.
+    pub var_m2ps2: Vec3,
+}
+
+impl VelocityMeasurement {
+    /// The displacement `d_m` from `t0_s` to `t1_s` with variance `var_m2` per axis as a
+    /// velocity measurement; `None` for an empty interval.
+    pub fn from_displacement(t0_s: f64, t1_s: f64, d_m: Vec3, var_m2: Vec3) -> Option<Self> {
+        let dt = t1_s - t0_s;
+        (dt > 0.0).then(|| Self {
+            t_s: 0.5 * (t0_s + t1_s),
+            v_mps: d_m / dt,
+            var_m2ps2: var_m2 / (dt * dt),
+        })
+    }
+
+    /// The measurement predicted from state `x` and its Jacobian over the `n` error states.
+    pub fn prediction(x: &NavState, n: usize) -> (Vec3, DMatrix<f64>) {
+        let mut h = DMatrix::zeros(3, n);
+        h.view_mut((0, V), (3, 3)).fill_with_identity();
+        (x.v, h)
+    }
+}
+
+/// Chi-square bound (3 degrees of freedom, 99.9 %) above which a velocity measurement's
+/// innovation is rejected: a network out of its depth must not pull the filter away.
+pub const VELOCITY_GATE_NIS: f64 = 16.27;
+
+/// How a pass used its velocity measurements.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct VelocityCounts {
+    used: usize,
+    rejected: usize,
+    nis_sum: f64,
+}
+
+/// Applies velocity measurement `m` to `x` and `p` unless its normalized innovation squared
+/// exceeds [`VELOCITY_GATE_NIS`]; true when used.
+fn velocity_update(
+    m: &VelocityMeasurement,
+    x: &mut NavState,
+    p: &mut DMatrix<f64>,
+    counts: &mut VelocityCounts,
+) -> bool {
+    let n = p.nrows();
+    let (predicted, h) = VelocityMeasurement::prediction(x, n);
+    let nu = m.v_mps - predicted;
+    let s = (&h * &*p * h.transpose()) + Mat3::from_diagonal(&m.var_m2ps2);
+    let Some(chol) = nalgebra::Cholesky::new(s) else {
+        counts.rejected += 1;
+        return false;
+    };
+    let nis = nu.dot(&chol.solve(&nu));
+    if !nis.is_finite() || nis > VELOCITY_GATE_NIS {
+        counts.rejected += 1;
+        return false;
+    }
+    // the axes' noises are independent: three scalar updates are the joint one
+    for axis in 0..3 {
+        let mut dx = DVector::zeros(n);
+        let row = h.row(axis).transpose();
+        let (pred, _) = VelocityMeasurement::prediction(x, n);
+        scalar_update(
+            &mut dx,
+            p,
+            &row,
+            m.v_mps[axis] - pred[axis],
+            m.var_m2ps2[axis],
+        );
+        *x = x.boxplus(&dx);
+    }
+    counts.used += 1;
+    counts.nis_sum += nis;
+    true
 }
 
 /// Initial velocity at IMU sample `i`: the gravity-compensated (and, where the pipeline
@@ -651,6 +743,7 @@ fn forward(
     };
     let mut ri = rec.uwb.partition_point(|r| r.t_s <= rec.imu[i].t_s);
     let mut hi = rec.height.partition_point(|h| h.t_s <= rec.imu[i].t_s);
+    let mut vi = inp.velocity.partition_point(|m| m.t_s <= rec.imu[i].t_s);
     let mut k = k0;
     push(&mut fw, &x, &p, rec.imu[i].t_s, &mut since, None);
     fw.grid_node[k0] = Some(0);
@@ -669,7 +762,8 @@ fn forward(
         // the rangefinder's readings only count where they are used
         let height_read =
             cfg.rangefinder.is_some() && hi < rec.height.len() && rec.height[hi].t_s <= t;
-        if !(at_grid || ranged || height_read) {
+        let velocity_due = vi < inp.velocity.len() && inp.velocity[vi].t_s <= t;
+        if !(at_grid || ranged || height_read || velocity_due) {
             continue;
         }
         // the smoother's prediction from the last node: updates happen at nodes only, so
@@ -773,6 +867,11 @@ fn forward(
                     updated = true;
                 }
             }
+        }
+        while vi < inp.velocity.len() && inp.velocity[vi].t_s <= t {
+            let m = inp.velocity[vi];
+            vi += 1;
+            updated |= velocity_update(&m, &mut x, &mut p, &mut fw.velocity);
         }
         if at_grid && from_rest && t <= inp.calibration.rest_end_s {
             if let Some(sigma) = cfg.rest_velocity_sigma_mps {
@@ -1058,7 +1157,7 @@ fn grid_positions<'a>(fw: &'a Forward, states: &'a Smoothed) -> impl Iterator<It
 
 fn output(
     method: String,
-    rec: Sensors<'_>,
+    inp: &EskfInputs,
     cfg: &EskfConfig,
     fw: &Forward,
     states: &[(NavState, DMatrix<f64>)],
@@ -1074,6 +1173,7 @@ fn output(
         .iter()
         .map(|n| n.map(|i| states[i].1.fixed_view::<3, 3>(P, P).into_owned()))
         .collect();
+    let rec = inp.rec;
     let biases = bias_from.map_or(Vec::new(), |(x, p)| {
         let mut full = DVector::zeros(CORE_DIM + x.br.len());
         full.rows_mut(CORE_DIM, x.br.len()).copy_from(&x.br);
@@ -1087,6 +1187,13 @@ fn output(
             reinitializations: Some(fw.reinitializations),
             start: fw.start.clone(),
             rangefinder: cfg.rangefinder.map(|_| fw.heights.range_use()),
+            learned_motion: (!inp.velocity.is_empty()).then(|| LearnedMotionReport {
+                measurements: inp.velocity.len(),
+                used: fw.velocity.used,
+                rejected_gate: fw.velocity.rejected,
+                mean_nis: fw.velocity.nis_sum / fw.velocity.used.max(1) as f64,
+                ..LearnedMotionReport::default()
+            }),
             ..MethodInfo::default()
         });
     let mut out = tight_output(method, pos, cov, biases, &fw.counts, extra);
@@ -1108,7 +1215,7 @@ pub fn tc_eskf(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, Estima
     let (fw, states) = best_run(inp, cfg, false)?;
     Ok(output(
         format!("tc-eskf{}", suffix(cfg)),
-        inp.rec,
+        inp,
         cfg,
         &fw,
         &states,
@@ -1121,7 +1228,7 @@ pub fn tc_rts(inp: &EskfInputs, cfg: &EskfConfig) -> Result<TightOutput, Estimat
     let (fw, states) = best_run(inp, cfg, true)?;
     Ok(output(
         format!("tc-rts{}", suffix(cfg)),
-        inp.rec,
+        inp,
         cfg,
         &fw,
         &states,
@@ -1142,6 +1249,69 @@ mod tests {
             bg: Vec3::new(0.001, 0.002, -0.003),
             br: DVector::zeros(0),
         }
+    }
+
+    #[test]
+    fn the_displacement_measurement_jacobian_matches_a_numerical_derivative() {
+        let x = state();
+        let n = CORE_DIM + 2;
+        let x = NavState {
+            br: DVector::from_vec(vec![0.1, -0.2]),
+            ..x
+        };
+        let (base, h) = VelocityMeasurement::prediction(&x, n);
+        let eps = 1e-6;
+        for j in 0..n {
+            let mut d = DVector::zeros(n);
+            d[j] = eps;
+            let (plus, _) = VelocityMeasurement::prediction(&x.boxplus(&d), n);
+            let col = (plus - base) / eps;
+            for i in 0..3 {
+                assert!((col[i] - h[(i, j)]).abs() < 1e-6, "H[{i},{j}]");
+            }
+        }
+    }
+
+    #[test]
+    fn a_displacement_on_constant_acceleration_is_the_midpoint_velocity() {
+        let (p0, v0, a) = (
+            Vec3::new(1.0, -2.0, 0.5),
+            Vec3::new(3.0, 0.5, -1.0),
+            Vec3::new(0.4, -0.3, 0.2),
+        );
+        let pos = |t: f64| p0 + v0 * t + a * (0.5 * t * t);
+        let (t0, t1) = (2.0, 3.5);
+        let var = Vec3::new(0.01, 0.04, 0.09);
+        let m = VelocityMeasurement::from_displacement(t0, t1, pos(t1) - pos(t0), var).unwrap();
+        assert!((m.t_s - 2.75).abs() < 1e-12);
+        assert!((m.v_mps - (v0 + a * 2.75)).norm() < 1e-12);
+        assert!((m.var_m2ps2 - var / 2.25).norm() < 1e-12);
+        assert!(VelocityMeasurement::from_displacement(t1, t1, Vec3::zeros(), var).is_none());
+    }
+
+    #[test]
+    fn a_velocity_update_moves_the_velocity_towards_the_measurement_and_gates_outliers() {
+        let mut x = state();
+        let mut p = DMatrix::identity(CORE_DIM, CORE_DIM) * 0.25;
+        let mut counts = VelocityCounts::default();
+        let m = VelocityMeasurement {
+            t_s: 0.0,
+            v_mps: x.v + Vec3::new(0.5, 0.0, 0.0),
+            var_m2ps2: Vec3::repeat(0.25),
+        };
+        assert!(velocity_update(&m, &mut x, &mut p, &mut counts));
+        // equal prior and measurement variances: half-way, variance halved
+        assert!((x.v - (state().v + Vec3::new(0.25, 0.0, 0.0))).norm() < 1e-12);
+        assert!((p[(V, V)] - 0.125).abs() < 1e-12);
+        assert!((counts.nis_sum - 0.5).abs() < 1e-12);
+        let far = VelocityMeasurement {
+            v_mps: x.v + Vec3::new(5.0, 0.0, 0.0),
+            ..m
+        };
+        let before = x.clone();
+        assert!(!velocity_update(&far, &mut x, &mut p, &mut counts));
+        assert_eq!(x, before);
+        assert_eq!((counts.used, counts.rejected), (1, 1));
     }
 
     #[test]

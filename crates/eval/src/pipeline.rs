@@ -5,12 +5,13 @@ use std::fmt;
 use std::str::FromStr;
 
 use aoifusion_core::{Sensors, Vec3};
-use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs};
+use aoifusion_estimate::eskf::{tc_eskf, tc_rts, EskfConfig, EskfInputs, VelocityMeasurement};
 use aoifusion_estimate::imu_start::layout_start_fixes;
 use aoifusion_estimate::lc_akf::{lc_akf, LcAkfConfig};
 use aoifusion_estimate::multilateration::{Fix, MultilaterationConfig};
 use aoifusion_estimate::range_filter::{
-    range_ekf_resolved, range_rts_resolved, resolve_q_accel, RangeFilterConfig, ResolvedRangeFilter,
+    range_ekf_resolved, range_rts_resolved, resolve_q_accel, RangeFilterConfig,
+    ResolvedRangeFilter, TightOutput,
 };
 use aoifusion_estimate::robust::{uwb_robust, RobustConfig};
 use aoifusion_estimate::uwb_only::{uwb_only, UwbOnly};
@@ -362,30 +363,51 @@ pub fn run_methods<'a>(
                 Ok(range_rts_resolved(rec, &prep.grid, range_fixes(), &range().1).estimate)
             }
             Method::TcEskf | Method::TcRts => {
-                let calibration = prep.imu.as_ref().map(|i| i.calibration).ok_or(
-                    EstimateError::MissingInput {
-                        method: m.name(),
-                        what: "an IMU",
-                    },
-                )?;
-                let inputs = EskfInputs {
-                    rec,
-                    grid: &prep.grid,
-                    nav: &prep.nav,
-                    calibration: &calibration,
-                    fixes: &robust().fixes,
-                    heading_known: prep.imu.as_ref().is_some_and(|i| i.yaw0_declared),
-                };
-                let eskf = with_noise_in_motion(&cfg.eskf, prep.imu.as_ref());
-                let out = if *m == Method::TcEskf {
-                    tc_eskf(&inputs, &eskf)?
-                } else {
-                    tc_rts(&inputs, &eskf)?
-                };
-                Ok(out.estimate)
+                imu_filter(rec, prep, *m, &robust().fixes, &[], cfg).map(|o| o.estimate)
             }
         })
         .collect()
+}
+
+/// Runs `tc-eskf` or `tc-rts` (`method`) on the prepared recording, starting from the
+/// robust `fixes`, with the `velocity` measurements of a learned motion model (none for the
+/// plain methods).
+pub fn imu_filter(
+    rec: Sensors<'_>,
+    prep: &Prepared,
+    method: Method,
+    fixes: &[Option<Fix>],
+    velocity: &[VelocityMeasurement],
+    cfg: &PipelineConfig,
+) -> Result<TightOutput, PipelineError> {
+    if let Some(why) = &prep.imu_unusable {
+        return Err(PipelineError::ImuUnusable {
+            method: method.name(),
+            why: why.clone(),
+        });
+    }
+    let calibration =
+        prep.imu
+            .as_ref()
+            .map(|i| i.calibration)
+            .ok_or(EstimateError::MissingInput {
+                method: method.name(),
+                what: "an IMU",
+            })?;
+    let inputs = EskfInputs {
+        rec,
+        grid: &prep.grid,
+        nav: &prep.nav,
+        calibration: &calibration,
+        fixes,
+        heading_known: prep.imu.as_ref().is_some_and(|i| i.yaw0_declared),
+        velocity,
+    };
+    let eskf = with_noise_in_motion(&cfg.eskf, prep.imu.as_ref());
+    Ok(match method {
+        Method::TcEskf => tc_eskf(&inputs, &eskf)?,
+        _ => tc_rts(&inputs, &eskf)?,
+    })
 }
 
 /// Where the range-only filters start and their process noise: at the first robust fix, or
