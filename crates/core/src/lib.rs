@@ -24,7 +24,7 @@ pub use trajectory::Trajectory;
 /// Every method's name, in table order: the one method order (the typed registry
 /// `aoifusion_pipeline::MethodId` names its methods from it; the report colours by it).
 /// Options append suffixes (`+z`, `+bias`) to a name.
-pub const METHOD_NAMES: [&str; 10] = [
+pub const METHOD_NAMES: [&str; 12] = [
     "uwb-only",
     "uwb-robust",
     "lc-akf",
@@ -35,6 +35,8 @@ pub const METHOD_NAMES: [&str; 10] = [
     "lc-bilstm",
     "aoi-fusionnet",
     "aoi-fusionnet-dgan",
+    "tc-eskf+net",
+    "tc-rts+net",
 ];
 
 /// A 3-vector of f64 (position in m, velocity in m/s, ... as the name of the field says).

@@ -482,3 +482,62 @@ fn a_lost_track_starts_again_from_a_fix() {
     // without starting again the same run ends 43 m off (docs/estimators.md)
     assert!(row.rmse_m < 1.5, "{}", row.rmse_m);
 }
+
+/// A perfect network: the reference's displacement over every 10 grid steps with Gaussian
+/// noise of its stated sigma. Its NEES against the reference is chi-square, the filter's
+/// innovations of it are consistent (mean NIS near 3, none gated out wrongly) and it makes
+/// `tc-rts` better than without it.
+#[test]
+fn a_perfect_learned_motion_model_is_consistent_and_helps_the_smoother() {
+    use aoifusion_estimate::eskf::VelocityMeasurement;
+    use aoifusion_estimate::robust::uwb_robust;
+    use aoifusion_eval::pipeline::imu_filter;
+    let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let cfg = PipelineConfig::default();
+    let rec = aoifusion_sim::simulate(&s, 1).unwrap();
+    let prep = prepare(&rec, &cfg).unwrap();
+    let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
+    let truth = &reference.on_grid;
+    let sigma_m = 0.05;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let noise = Normal::new(0.0, sigma_m).unwrap();
+    let (mut velocity, mut nees) = (Vec::new(), Vec::new());
+    for k in (0..prep.grid.len() - 10).step_by(10) {
+        let (Some(a), Some(b)) = (truth.at(k), truth.at(k + 10)) else {
+            continue;
+        };
+        let e = Vec3::from_fn(|_, _| noise.sample(&mut rng));
+        nees.push(e.norm_squared() / (sigma_m * sigma_m));
+        let var = Vec3::repeat(sigma_m * sigma_m);
+        velocity.extend(VelocityMeasurement::from_displacement(
+            prep.grid.t_s[k],
+            prep.grid.t_s[k + 10],
+            b - a + e,
+            var,
+        ));
+    }
+    // the measurements' NEES: mean of n chi-square(3) draws within its 99 % interval
+    let n = nees.len() as f64;
+    let mean = nees.iter().sum::<f64>() / n;
+    let half_width = 2.58 * (6.0 / n).sqrt();
+    assert!((mean - 3.0).abs() < half_width, "NEES {mean} over {n}");
+    let fixes = uwb_robust(&prep.grid, &cfg.robust).fixes;
+    let rmse = |e: &aoifusion_estimate::Estimate| {
+        evaluate(e, truth, prep.split.test.clone(), Protocol::Absolute)
+            .0
+            .rmse_m
+    };
+    let plain = imu_filter(rec.sensors(), &prep, Method::TcRts, &fixes, &[], &cfg).unwrap();
+    let with = imu_filter(rec.sensors(), &prep, Method::TcRts, &fixes, &velocity, &cfg).unwrap();
+    let report = with.estimate.info.learned_motion.clone().expect("reported");
+    assert_eq!(report.measurements, velocity.len());
+    // the IMU filter's process noise is inflated (config docs), so its innovations are at
+    // most as large as a consistent filter's: mean NIS at most about 3, none gated out
+    assert!(report.mean_nis > 0.5 && report.mean_nis < 3.5, "{report:?}");
+    assert!(report.rejected_gate * 100 <= report.used, "{report:?}");
+    let (a, b) = (rmse(&plain.estimate), rmse(&with.estimate));
+    assert!(
+        b < 0.95 * a,
+        "tc-rts {a} m, with the perfect displacements {b} m"
+    );
+}

@@ -116,6 +116,10 @@ pub struct Normalization {
     /// folders written before it existed): an embedding model knows its anchors there.
     #[serde(default)]
     pub anchor_pos_m: Vec<[f64; 3]>,
+    /// How well a variance head's displacement variances fit the validation windows, and the
+    /// factor that calibrates them (none without a variance head).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub displacement: Option<crate::training::DisplacementCalibration>,
 }
 
 /// Serde default of the geometry scales in folders written before them.
@@ -317,6 +321,7 @@ impl Normalization {
             residual_std_m: 1.0,
             distance_scale_m: 1.0,
             anchor_pos_m: grid.anchor_pos_m.iter().map(|p| [p.x, p.y, p.z]).collect(),
+            displacement: None,
         })
     }
 

@@ -53,6 +53,12 @@ pub struct ModelConfig {
     /// `embedding` in folders written before the option existed).
     #[serde(default)]
     pub anchor_input: AnchorInput,
+    /// A second head predicts the variance of each increment's error (trained with a Gaussian
+    /// negative log-likelihood on displacements over blocks of steps, see
+    /// [`crate::training::displacement_nll`]): what `tc-rts+net` weighs the network by
+    /// (default false; false in folders written before it existed).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub displacement_variance: bool,
 }
 
 impl ModelConfig {
@@ -70,6 +76,7 @@ impl ModelConfig {
             step_scale_m,
             q_prior,
             anchor_input: AnchorInput::Embedding,
+            displacement_variance: false,
         }
     }
 
@@ -100,6 +107,8 @@ impl ModelConfig {
             lstm: FusedLstm::new(2 * h + 2, h, device),
             gate: Mlp::new(2 * h + 1, h / 2, 1, device),
             head: mlp(2 * h, 3),
+            // built last, so that the other layers draw the same initial weights without it
+            variance_head: self.displacement_variance.then(|| mlp(2 * h, 3)),
             anchors: self.anchors,
             hidden: h,
             use_gate: self.use_gate,
@@ -226,6 +235,9 @@ pub struct AoiFusionNet {
     lstm: FusedLstm,
     gate: Mlp,
     head: Mlp,
+    /// Log-variance of each increment's error relative to the step scale squared (see
+    /// [`ModelConfig::displacement_variance`]).
+    variance_head: Option<Mlp>,
     anchors: usize,
     hidden: usize,
     use_gate: bool,
@@ -244,6 +256,9 @@ pub struct Output {
     pub dp: Tensor<3>,
     /// IMU gate weight alpha_t: `[B, T, 1]` (w_UWB = 1 - alpha).
     pub alpha: Tensor<3>,
+    /// Variance of each increment's error, m^2: `[B, T, 3]` (a model with the variance
+    /// head only).
+    pub var: Option<Tensor<3>>,
 }
 
 impl AoiFusionNet {
@@ -334,7 +349,14 @@ impl AoiFusionNet {
             Tensor::ones([b, t, 1], &device) * 0.5
         };
         let h_att = h_imu * alpha.clone() + h_uwb * (alpha.clone().neg() + 1.0);
-        let f = self.head.forward(Tensor::cat(vec![h_rnn, h_att], 2)); // [B, T, 3]
+        let features = Tensor::cat(vec![h_rnn, h_att], 2); // [B, T, 2H]
+                                                           // the variance head reads the features without training them: the increments are
+                                                           // learned as without it
+        let log_var = self
+            .variance_head
+            .as_ref()
+            .map(|head| head.forward(features.clone().detach()));
+        let f = self.head.forward(features); // [B, T, 3]
         let s = Tensor::<1>::from_floats(
             [
                 self.step_scale[0] as f32,
@@ -344,9 +366,11 @@ impl AoiFusionNet {
             &device,
         )
         .reshape([1, 1, 3]);
+        // var = s^2 exp(v), v clamped to keep exp finite
+        let var = log_var.map(|v| v.clamp(-30.0, 10.0).exp() * s.clone() * s.clone());
         // dp = s tanh(f / s)
         let dp = tanh(f / s.clone()) * s;
-        Output { dp, alpha }
+        Output { dp, alpha, var }
     }
 
     fn embed_dim(&self) -> usize {

@@ -139,6 +139,110 @@ pub trait WindowNet: Module {
     /// Predicted increments of the window steps `[B, T, 3]`, m, and the IMU gate weight
     /// `[B, T, 1]` if it has one (none for the batch's context steps).
     fn increments(&self, batch: &Batch) -> (Tensor<3>, Option<Tensor<3>>);
+    /// The increments, the gate weight and, for a network with a variance head, the variance
+    /// of each increment's error `[B, T, 3]`, m^2.
+    fn outputs(&self, batch: &Batch) -> WindowOutputs {
+        let (dp, alpha) = self.increments(batch);
+        WindowOutputs {
+            dp,
+            alpha,
+            var: None,
+        }
+    }
+}
+
+/// What a [`WindowNet`] predicts for a batch of windows.
+#[derive(Debug, Clone)]
+pub struct WindowOutputs {
+    /// Increments, m: `[B, T, 3]`.
+    pub dp: Tensor<3>,
+    /// IMU gate weight `[B, T, 1]`, if the network has a gate.
+    pub alpha: Option<Tensor<3>>,
+    /// Variance of each increment's error, m^2: `[B, T, 3]`, if it has a variance head.
+    pub var: Option<Tensor<3>>,
+}
+
+/// Steps of the blocks whose displacements the variance head is trained and calibrated on
+/// (and that `tc-rts+net` measures): one second on a 10 Hz grid.
+pub const DISPLACEMENT_BLOCK_STEPS: usize = 10;
+
+/// The Gaussian negative log-likelihood of the displacements over consecutive blocks of
+/// `block` steps (a trailing partial block left out), each block's variance the sum of its
+/// steps' variances: mean over blocks and axes of 0.5 (e^2 / V + ln V), with
+/// e = sum(dp) - sum(target) over the block. `dp` `[B, T, 3]`, `var` `[B, T, 3]` (m^2).
+pub fn displacement_nll(
+    dp: Tensor<3>,
+    var: Tensor<3>,
+    target: Tensor<3>,
+    block: usize,
+) -> Tensor<1> {
+    let (e, v) = block_errors(dp, var, target, block);
+    ((e.clone() * e / v.clone()) + v.log()).mean() * 0.5
+}
+
+/// Block displacement errors and variances `[B, T / block, 3]` (see [`displacement_nll`]).
+fn block_errors(
+    dp: Tensor<3>,
+    var: Tensor<3>,
+    target: Tensor<3>,
+    block: usize,
+) -> (Tensor<3>, Tensor<3>) {
+    let [b, t, _] = dp.dims();
+    let nb = t / block;
+    let sum = |x: Tensor<3>| {
+        x.narrow(1, 0, nb * block)
+            .reshape([b, nb, block, 3])
+            .sum_dim(2)
+            .reshape([b, nb, 3])
+    };
+    (sum(dp - target), sum(var) + 1e-12)
+}
+
+/// How the variance head's displacement variances fit the validation windows: the mean
+/// NEES (sum over axes of e^2 / V) of their blocks, before and after the variances are
+/// multiplied by `variance_scale` (= raw NEES / 3, so that it is 3 after).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct DisplacementCalibration {
+    /// Steps per block.
+    pub block_steps: usize,
+    /// Factor on the predicted variances.
+    pub variance_scale: f64,
+    /// Mean NEES on the validation blocks with the network's own variances.
+    pub validation_nees_raw: f64,
+    /// Validation blocks it was fitted on.
+    pub validation_blocks: usize,
+}
+
+/// [`DisplacementCalibration`] of `model` on the validation windows `starts`; `None` for a
+/// network without a variance head.
+fn calibrate_displacements<N: WindowNet>(
+    model: &N,
+    norm: &Normalization,
+    starts: &[(&Part, usize)],
+    cfg: &TrainConfig,
+    device: &Device,
+) -> Option<DisplacementCalibration> {
+    let (mut nees, mut blocks) = (0.0, 0usize);
+    for chunk in starts.chunks(cfg.batch) {
+        let batch = make_batch(chunk, norm, cfg.window, device);
+        let target = batch.target.clone();
+        let out = model.outputs(&batch);
+        let (e, v) = block_errors(out.dp, out.var?, target, DISPLACEMENT_BLOCK_STEPS);
+        let [b, nb, _] = e.dims();
+        nees += (e.clone() * e / v).sum().into_scalar::<f32>() as f64;
+        blocks += b * nb;
+    }
+    let raw = nees / blocks.max(1) as f64;
+    Some(DisplacementCalibration {
+        block_steps: DISPLACEMENT_BLOCK_STEPS,
+        variance_scale: if raw.is_finite() && raw > 0.0 {
+            raw / 3.0
+        } else {
+            1.0
+        },
+        validation_nees_raw: raw,
+        validation_blocks: blocks,
+    })
 }
 
 /// The configuration of a [`WindowNet`]: what is saved with it and builds it.
@@ -170,6 +274,23 @@ impl WindowNet for AoiFusionNet {
             b.geometry.clone(),
         );
         (out.dp, Some(out.alpha))
+    }
+    fn outputs(&self, b: &Batch) -> WindowOutputs {
+        let out = self.forward_after_context(
+            b.context,
+            b.imu.clone(),
+            b.range.clone(),
+            b.rate.clone(),
+            b.aoi.clone(),
+            b.mask.clone(),
+            b.avail.clone(),
+            b.geometry.clone(),
+        );
+        WindowOutputs {
+            dp: out.dp,
+            alpha: Some(out.alpha),
+            var: out.var,
+        }
     }
 }
 
@@ -552,8 +673,14 @@ pub fn train_with_checkpoints<C: NetConfig>(
                 c => context_rng.random_range(0..=c),
             };
             let batch = make_batch_with(&windows, &norm, cfg.window, context, &device, &overrides);
-            let (dp, target) = forward_batch(&model, batch);
-            let loss = loss(dp, target, cfg);
+            let target = batch.target.clone();
+            let out = model.outputs(&batch);
+            let mut loss = loss(out.dp.clone(), target.clone(), cfg);
+            if let Some(var) = out.var {
+                // the increments enter detached: the head learns their uncertainty only
+                loss =
+                    loss + displacement_nll(out.dp.detach(), var, target, DISPLACEMENT_BLOCK_STEPS);
+            }
             sum += loss.clone().into_scalar::<f32>() as f64 * chunk.len() as f64;
             n += chunk.len() as f64;
             let grads = GradientsParams::from_grads(loss.backward(), &model);
@@ -618,6 +745,10 @@ pub fn train_with_checkpoints<C: NetConfig>(
     }
     bar.finish_and_clear();
     let (_, model, best_epoch) = best.expect("at least one epoch");
+    let norm = Normalization {
+        displacement: calibrate_displacements(&model, &norm, &val_starts, cfg, &inner),
+        ..norm
+    };
     Ok(Trained {
         model,
         model_config: mcfg,

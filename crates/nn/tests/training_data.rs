@@ -317,3 +317,95 @@ fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
         .moved_anchors(&same_ids.0.grid, 0.5)
         .is_empty());
 }
+
+#[test]
+fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_validation() {
+    let _serial = one_training_at_a_time();
+    use aoifusion_nn::inference::{predict, predict_displacements};
+    use aoifusion_nn::model::ModelConfig;
+    use aoifusion_nn::training::DISPLACEMENT_BLOCK_STEPS;
+    let a = prepared("drone-lab-dense", 1);
+    let v = prepared("drone-lab-dense", 2);
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 20,
+        batch: 16,
+        max_epochs: 2,
+        context_steps: 10,
+        ..TrainConfig::default()
+    };
+    let data = TrainingData {
+        train: vec![whole(&a)],
+        weights: Vec::new(),
+        val: whole(&v),
+        extra_val: Vec::new(),
+        augment: None,
+    };
+    let model = |displacement_variance| ModelConfig {
+        hidden: 16,
+        displacement_variance,
+        ..ModelConfig::new(a.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+    };
+    let plain = train(&data, model(false), &cfg, false).unwrap();
+    let with = train(&data, model(true), &cfg, false).unwrap();
+    assert!(plain.normalization.displacement.is_none());
+    let cal = with.normalization.displacement.expect("calibrated");
+    assert_eq!(cal.block_steps, DISPLACEMENT_BLOCK_STEPS);
+    assert!(cal.validation_blocks > 0);
+    assert!((cal.variance_scale - cal.validation_nees_raw / 3.0).abs() < 1e-12);
+    let g = &v.0;
+    let run = |t: &aoifusion_nn::training::Trained<ModelConfig>| {
+        predict(
+            &t.model,
+            &t.normalization,
+            &g.grid,
+            &g.uwb.estimate.pos_m,
+            Default::default(),
+            0..g.grid.len(),
+            40,
+            "x",
+        )
+        .unwrap()
+        .estimate
+        .pos_m
+    };
+    // the head reads the features detached: the increments are trained as without it
+    let (p0, p1) = (run(&plain), run(&with));
+    for (x, y) in p0.iter().zip(&p1) {
+        match (x, y) {
+            (Some(x), Some(y)) => assert!((x - y).norm() < 1e-4, "{x} vs {y}"),
+            _ => assert_eq!(x.is_some(), y.is_some()),
+        }
+    }
+    // the blocks' displacements are the chained positions' differences
+    let blocks = predict_displacements(
+        &with.model,
+        &with.normalization,
+        &g.grid,
+        &g.uwb.estimate.pos_m,
+        0..g.grid.len(),
+        40,
+    )
+    .unwrap();
+    assert_eq!(
+        blocks.len(),
+        (g.grid.len() - 1) / 40 * 4 + (g.grid.len() - 1) % 40 / 10
+    );
+    for b in &blocks {
+        assert_eq!(b.to_step - b.from_step, DISPLACEMENT_BLOCK_STEPS);
+        let d = p1[b.to_step].unwrap() - p1[b.from_step].unwrap();
+        assert!((d - b.d_m).norm() < 1e-4);
+        assert!(b.var_m2.iter().all(|v| v.is_finite() && *v > 0.0));
+    }
+    // a model without the head cannot give variances
+    let e = predict_displacements(
+        &plain.model,
+        &plain.normalization,
+        &g.grid,
+        &g.uwb.estimate.pos_m,
+        0..g.grid.len(),
+        40,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("no variance head"), "{e}");
+}

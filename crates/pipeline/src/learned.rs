@@ -386,26 +386,31 @@ impl<C: NetConfig> FittedNetwork<C> {
             )?;
         }
         let mut est = pred.estimate;
-        est.info.training = Some(TrainingReport {
-            extra_training_rides: extra
-                .iter()
-                .filter(|l| !l.prep.split.train.is_empty())
-                .count(),
-            extra_ride_validation_steps: extra.iter().map(|l| l.prep.split.val.len()).sum(),
-            best_epoch: trained.best_epoch,
-            epochs_run: trained.log.last().map(|l| l.epoch).unwrap_or(0),
-            training_wall_s: trained.log.last().map_or(0.0, |l| l.elapsed_s),
-            best_val_endpoint_m: trained
-                .log
-                .iter()
-                .map(|l| l.val_endpoint_m)
-                .fold(f64::INFINITY, f64::min),
-            step_scale_m: trained.normalization.step_scale_m,
-            q_prior: trained.normalization.q_prior,
-            model: serde_json::to_string(&trained.model_config).unwrap_or_default(),
-        });
+        est.info.training = Some(training_report(trained, extra));
         est.info.augment = self.augment.clone();
         Ok(est)
+    }
+}
+
+/// What `trained` reports about its training on the run's data with the `extra` rides.
+pub fn training_report<C: NetConfig>(trained: &Trained<C>, extra: &[Labeled]) -> TrainingReport {
+    TrainingReport {
+        extra_training_rides: extra
+            .iter()
+            .filter(|l| !l.prep.split.train.is_empty())
+            .count(),
+        extra_ride_validation_steps: extra.iter().map(|l| l.prep.split.val.len()).sum(),
+        best_epoch: trained.best_epoch,
+        epochs_run: trained.log.last().map(|l| l.epoch).unwrap_or(0),
+        training_wall_s: trained.log.last().map_or(0.0, |l| l.elapsed_s),
+        best_val_endpoint_m: trained
+            .log
+            .iter()
+            .map(|l| l.val_endpoint_m)
+            .fold(f64::INFINITY, f64::min),
+        step_scale_m: trained.normalization.step_scale_m,
+        q_prior: trained.normalization.q_prior,
+        model: serde_json::to_string(&trained.model_config).unwrap_or_default(),
     }
 }
 

@@ -1,6 +1,6 @@
 //! A run as a library: where the recording comes from ([`source`]), the typed settings
 //! ([`config`]), the method registry ([`method`]), the learned methods' setup and training
-//! ([`setup`], [`learned`], [`dataset`], [`train`]), the main job ([`run`]), and the other
+//! ([`setup`], [`learned`], [`learned_motion`], [`dataset`], [`train`]), the main job ([`run`]), and the other
 //! jobs of the `aoifusion` program ([`ablation`], [`generalize`], [`residual_models`],
 //! [`residuals`], [`sweep`], [`bench`], [`import`]). The binary parses arguments, calls these and prints.
 
@@ -14,6 +14,7 @@ pub mod export;
 pub mod generalize;
 pub mod import;
 pub mod learned;
+pub mod learned_motion;
 pub mod memory;
 pub mod method;
 pub mod residual_models;

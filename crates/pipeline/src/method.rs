@@ -32,6 +32,11 @@ pub enum MethodId {
     AoiFusionNet,
     /// AoI-FusionNet trained with residual augmentation.
     AoiFusionNetDgan,
+    /// `tc-eskf` with a learned motion model: AoI-FusionNet's displacements, with their
+    /// uncertainty from its variance head, as measurements beside the IMU and ranges.
+    TcEskfNet,
+    /// Its RTS smoother (`tc-rts` with the learned motion model).
+    TcRtsNet,
 }
 
 /// What a method needs from a recording before it can run.
@@ -62,11 +67,13 @@ pub enum SettingsSection {
     LcBiLstm,
     /// `[learning]`, `[aoi_fusionnet]` and `[augment]`.
     AoiFusionNetDgan,
+    /// `[learning]`, `[aoi_fusionnet]` and `[range_filter]`.
+    LearnedMotion,
 }
 
 impl MethodId {
     /// All methods, in table order.
-    pub const ALL: [MethodId; 10] = [
+    pub const ALL: [MethodId; 12] = [
         MethodId::UwbOnly,
         MethodId::UwbRobust,
         MethodId::LcAkf,
@@ -77,6 +84,8 @@ impl MethodId {
         MethodId::LcBiLstm,
         MethodId::AoiFusionNet,
         MethodId::AoiFusionNetDgan,
+        MethodId::TcEskfNet,
+        MethodId::TcRtsNet,
     ];
 
     /// The default list of `reproduce`: every method but the two learned ones that add
@@ -141,6 +150,7 @@ impl MethodId {
             MethodId::LcBiLstm => SettingsSection::LcBiLstm,
             MethodId::AoiFusionNet => SettingsSection::AoiFusionNet,
             MethodId::AoiFusionNetDgan => SettingsSection::AoiFusionNetDgan,
+            MethodId::TcEskfNet | MethodId::TcRtsNet => SettingsSection::LearnedMotion,
         }
     }
 
@@ -152,7 +162,7 @@ impl MethodId {
         let suffix = match self {
             MethodId::UwbRobust => method_suffix(height, BiasMode::None),
             MethodId::RangeEkf | MethodId::RangeRts => method_suffix(height, cfg.range_filter.bias),
-            MethodId::TcEskf | MethodId::TcRts => {
+            MethodId::TcEskf | MethodId::TcRts | MethodId::TcEskfNet | MethodId::TcRtsNet => {
                 let rf = if cfg.imu_filter.rangefinder {
                     "+rf"
                 } else {
@@ -163,6 +173,15 @@ impl MethodId {
             _ => String::new(),
         };
         format!("{}{suffix}", self.name())
+    }
+
+    /// The IMU filter a learned motion model runs in (`tc-eskf+net`, `tc-rts+net`).
+    pub fn motion_filter(self) -> Option<Method> {
+        match self {
+            MethodId::TcEskfNet => Some(Method::TcEskf),
+            MethodId::TcRtsNet => Some(Method::TcRts),
+            _ => None,
+        }
     }
 
     /// The names of every method, comma-separated (for messages).
@@ -262,7 +281,9 @@ mod tests {
                 "tc-rts",
                 "lc-bilstm",
                 "aoi-fusionnet",
-                "aoi-fusionnet-dgan"
+                "aoi-fusionnet-dgan",
+                "tc-eskf+net",
+                "tc-rts+net"
             ]
         );
         assert!(MethodId::ALL.iter().all(|m| m.needs().ranges));

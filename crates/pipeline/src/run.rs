@@ -19,6 +19,7 @@ use serde::Serialize;
 use crate::config::RunConfig;
 use crate::estimator::{Classical, Estimator, FitData, Predictor};
 use crate::learned::{aoi_config, augment_settings, run_learned, Labeled};
+use crate::learned_motion::run_learned_motion;
 use crate::method::{MethodId, MethodSelection};
 use crate::setup::{extra_rides, train_config};
 use crate::source::Source;
@@ -210,17 +211,32 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
                 with(extra.len() - validating),
                 with(validating)
             );
-            estimates.push(run_learned(
-                l,
-                &main,
-                &extra,
-                &tcfg,
-                aoi,
-                preset,
-                augment.as_ref(),
-                out,
-                true,
-            )?);
+            estimates.push(if l.motion_filter().is_some() {
+                run_learned_motion(
+                    l,
+                    rec.sensors(),
+                    &main,
+                    &extra,
+                    &pcfg,
+                    &tcfg,
+                    aoi,
+                    &l.output_name(cfg),
+                    out,
+                    true,
+                )?
+            } else {
+                run_learned(
+                    l,
+                    &main,
+                    &extra,
+                    &tcfg,
+                    aoi,
+                    preset,
+                    augment.as_ref(),
+                    out,
+                    true,
+                )?
+            });
         }
     }
     for m in &req.models {

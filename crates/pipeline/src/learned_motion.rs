@@ -1,0 +1,171 @@
+//! The learned motion model inside the IMU filters (`tc-eskf+net`, `tc-rts+net`): an
+//! AoI-FusionNet with a variance head is trained as the learned methods are, predicts the
+//! displacement over every block of [`aoifusion_nn::training::DISPLACEMENT_BLOCK_STEPS`] grid steps of the recording
+//! with its variance (calibrated on the validation windows), and the filter fuses each as a
+//! velocity measurement at its block's midpoint beside the IMU and the ranges, behind a
+//! chi-square gate.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use aoifusion_core::method_info::LearnedMotionReport;
+use aoifusion_core::{Sensors, Vec3};
+use aoifusion_estimate::eskf::VelocityMeasurement;
+use aoifusion_estimate::robust::uwb_robust;
+use aoifusion_estimate::Estimate;
+use aoifusion_eval::pipeline::{imu_filter, PipelineConfig};
+use aoifusion_nn::inference::{predict_displacements, BlockDisplacement};
+use aoifusion_nn::model::ModelConfig;
+use aoifusion_nn::training::TrainConfig;
+use aoifusion_preprocess::{GridReference, TimeGrid};
+
+use crate::estimator::{Estimator, FitData};
+use crate::learned::{training_report, Labeled, Network};
+use crate::method::MethodId;
+
+/// Chi-square bound of 3 degrees of freedom at 95 %.
+const CHI2_3DOF_95: f64 = 7.815;
+
+/// Runs learned-motion method `m` on the run's recording `rec` (prepared in `main`): trains
+/// its network (`aoi` with the variance head, model folder `model_<name>` in `out`) on the
+/// training part and the `extra` rides, predicts the displacements over the whole recording
+/// and runs the filter with them. `output_name` is the method's name with its option
+/// suffixes.
+#[allow(clippy::too_many_arguments)]
+pub fn run_learned_motion(
+    m: MethodId,
+    rec: Sensors<'_>,
+    main: &Labeled,
+    extra: &[Labeled],
+    pcfg: &PipelineConfig,
+    tcfg: &TrainConfig,
+    aoi: ModelConfig,
+    output_name: &str,
+    out: &Path,
+    progress: bool,
+) -> Result<Estimate> {
+    let filter = m
+        .motion_filter()
+        .with_context(|| format!("`{m}` is not a learned-motion method"))?;
+    let network = Network {
+        name: m.name().to_string(),
+        net: ModelConfig {
+            displacement_variance: true,
+            ..aoi
+        },
+        train: *tcfg,
+        augment: None,
+        out: out.to_path_buf(),
+        progress,
+    };
+    let fitted = network.fit(&FitData { main, extra })?;
+    let trained = &fitted.trained;
+    let prep = &main.prep;
+    let blocks = predict_displacements(
+        &trained.model,
+        &trained.normalization,
+        &prep.grid,
+        &prep.uwb.estimate.pos_m,
+        0..prep.grid.len(),
+        tcfg.window,
+    )
+    .with_context(|| format!("predicting the displacements of {m}"))?;
+    let velocity = velocity_measurements(&prep.grid, &blocks);
+    let fixes = uwb_robust(&prep.grid, &pcfg.robust).fixes;
+    let mut est = imu_filter(rec, prep, filter, &fixes, &velocity, pcfg)?.estimate;
+    est.method = output_name.to_string();
+    let cal = trained
+        .normalization
+        .displacement
+        .context("the trained network has no displacement calibration")?;
+    let test = displacement_nees(&blocks, &main.reference, prep.split.test.clone());
+    let report = est.info.learned_motion.get_or_insert_with(Default::default);
+    *report = LearnedMotionReport {
+        interval_s: cal.block_steps as f64 * prep.grid.dt_s,
+        variance_scale: cal.variance_scale,
+        validation_nees_raw: cal.validation_nees_raw,
+        test_nees: test.map(|t| t.0),
+        test_within_95: test.map(|t| t.1),
+        ..report.clone()
+    };
+    est.info.training = Some(training_report(trained, extra));
+    Ok(est)
+}
+
+/// The blocks' displacements as velocity measurements at their midpoints, in time order.
+pub fn velocity_measurements(
+    grid: &TimeGrid,
+    blocks: &[BlockDisplacement],
+) -> Vec<VelocityMeasurement> {
+    let mut v: Vec<VelocityMeasurement> = blocks
+        .iter()
+        .filter_map(|b| {
+            VelocityMeasurement::from_displacement(
+                grid.t_s[b.from_step],
+                grid.t_s[b.to_step],
+                b.d_m,
+                b.var_m2,
+            )
+        })
+        .collect();
+    v.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
+    v
+}
+
+/// The mean NEES (sum over axes of e^2 / var) of the blocks inside `steps` whose ends have a
+/// reference, against the reference's displacement, and the share within the chi-square 95 %
+/// bound; `None` when no block has a reference.
+pub fn displacement_nees(
+    blocks: &[BlockDisplacement],
+    reference: &GridReference,
+    steps: std::ops::Range<usize>,
+) -> Option<(f64, f64)> {
+    let nees: Vec<f64> = blocks
+        .iter()
+        .filter(|b| steps.contains(&b.from_step) && steps.contains(&b.to_step))
+        .filter_map(|b| {
+            let truth: Vec3 = reference.at(b.to_step)? - reference.at(b.from_step)?;
+            let e = b.d_m - truth;
+            Some((0..3).map(|i| e[i] * e[i] / b.var_m2[i]).sum())
+        })
+        .collect();
+    if nees.is_empty() {
+        return None;
+    }
+    let n = nees.len() as f64;
+    let within = nees.iter().filter(|&&x| x <= CHI2_3DOF_95).count() as f64;
+    Some((nees.iter().sum::<f64>() / n, within / n))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn nees_of_hand_made_blocks() {
+        let reference = GridReference {
+            pos_m: (0..5)
+                .map(|k| Some(Vec3::new(k as f64, 0.0, 0.0)))
+                .collect(),
+        };
+        let block = |from_step, to_step, d_m| BlockDisplacement {
+            from_step,
+            to_step,
+            d_m,
+            var_m2: Vec3::new(0.01, 0.04, 1.0),
+        };
+        let blocks = [
+            // exact: NEES 0
+            block(0, 2, Vec3::new(2.0, 0.0, 0.0)),
+            // 0.1 / 0.1 in x and 0.4 / 0.2 in y: 1 + 4 = 5
+            block(2, 4, Vec3::new(2.1, 0.4, 0.0)),
+        ];
+        let (mean, within) = displacement_nees(&blocks, &reference, 0..5).unwrap();
+        assert!((mean - 2.5).abs() < 1e-9);
+        assert_eq!(within, 1.0);
+        // only blocks inside the steps count
+        let (mean, _) = displacement_nees(&blocks, &reference, 2..5).unwrap();
+        assert!((mean - 5.0).abs() < 1e-9);
+        assert!(displacement_nees(&blocks, &reference, 3..5).is_none());
+    }
+}
