@@ -648,6 +648,11 @@ pub struct SettingsArgs {
     /// range's residual against it: any layout; docs/aoi-fusionnet.md).
     #[arg(long, value_name = "INPUT")]
     pub anchor_input: Option<aoifusion_nn::data::AnchorInput>,
+    /// aoi-fusionnet: also train a variance head (the uncertainty of its displacements, for
+    /// `tc-rts+net`; the increments are trained as without it). `run --model` on such a
+    /// model adds a `tc-rts+net@<folder>` row. Always on for tc-eskf+net and tc-rts+net.
+    #[arg(long)]
+    pub variance_head: bool,
     /// Residual augmentation of AoI-FusionNet's training windows: the generator, `diffusion`,
     /// `wgan-gp`, `crms-gan`, or `none` [default: diffusion for aoi-fusionnet-dgan, none
     /// otherwise].
@@ -773,6 +778,7 @@ impl SettingsArgs {
         set(&mut c.aoi_fusionnet.context_steps, self.context_steps);
         set(&mut c.aoi_fusionnet.anchor_input, self.anchor_input);
         c.aoi_fusionnet.range_rate &= !self.no_range_rate;
+        c.aoi_fusionnet.variance_head |= self.variance_head;
         set(&mut c.lc_bilstm.preset, self.bilstm_preset);
         set(&mut c.augment.generator, self.augment);
         set(&mut c.augment.alpha_gan, self.alpha_gan);

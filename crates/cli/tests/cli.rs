@@ -1081,8 +1081,8 @@ fn generalize_trains_once_per_anchor_input_and_tables_every_test_scenario() {
         serde_json::from_str(&std::fs::read_to_string(out.join("generalize.json")).unwrap())
             .unwrap();
     let rows = rows.as_array().unwrap();
-    // 2 scenarios x 2 protocols x (2 classical + 2 models)
-    assert_eq!(rows.len(), 16);
+    // 2 scenarios x 2 protocols x (2 classical + 2 models, alone and in tc-rts)
+    assert_eq!(rows.len(), 24);
     let find = |scenario: &str, method: &str| {
         rows.iter()
             .find(|r| r["scenario"] == scenario && r["method"] == method)
@@ -1090,8 +1090,11 @@ fn generalize_trains_once_per_anchor_input_and_tables_every_test_scenario() {
     };
     let refused = find("cablecar-b", "aoi-fusionnet@model_embedding");
     assert!(refused["refused"].as_str().unwrap().contains("refuses"));
+    assert!(find("cablecar-b", "tc-rts+net@model_embedding")["refused"].is_string());
     let geometry = find("cablecar-b", "aoi-fusionnet@model_geometry");
     assert_eq!(geometry["rmse_m"].as_array().unwrap().len(), 2);
+    let fused = find("cablecar-b", "tc-rts+net@model_geometry");
+    assert_eq!(fused["rmse_m"].as_array().unwrap().len(), 2);
     let tc = find("drone-lab-dense", "tc-rts");
     assert!(
         tc["mean_rmse_m"].as_f64().unwrap()
@@ -1100,4 +1103,77 @@ fn generalize_trains_once_per_anchor_input_and_tables_every_test_scenario() {
                 .unwrap()
     );
     assert!(out.join("cablecar-b_seed6/metrics.json").exists());
+}
+
+#[test]
+fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--scenario",
+        "drone-lab-dense",
+        "--seed",
+        "1",
+        "--methods",
+        "tc-rts,tc-rts+net",
+        "--epochs",
+        "2",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--train-rides",
+        "1",
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let rmse = |m: &str| {
+        rows.as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["method"] == m && r["protocol"] == "absolute")
+            .and_then(|r| r["rmse_m"].as_f64())
+            .unwrap_or_else(|| panic!("{m} in {rows}"))
+    };
+    assert!(rmse("tc-rts+net").is_finite() && rmse("tc-rts").is_finite());
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let lm = &run["method_info"]["tc-rts+net"]["learned_motion"];
+    let (n, used, rejected) = (
+        lm["measurements"].as_u64().unwrap(),
+        lm["used"].as_u64().unwrap(),
+        lm["rejected_gate"].as_u64().unwrap(),
+    );
+    assert!(n > 10 && used > 0 && used + rejected <= n, "{lm}");
+    assert!(lm["test_nees"].as_f64().unwrap() > 0.0, "{lm}");
+    assert!(lm["variance_scale"].as_f64().unwrap() > 0.0, "{lm}");
+    let config = std::fs::read_to_string(out.join("model_tc-rts+net/config.json")).unwrap();
+    assert!(config.contains("\"displacement_variance\": true"), "{config}");
+    // the saved model applied to another ride gives both rows
+    let again = dir.path().join("again");
+    let o = aoifusion(&[
+        "run",
+        "--scenario",
+        "drone-lab-dense",
+        "--seed",
+        "2",
+        "--methods",
+        "uwb-only",
+        "--model",
+        out.join("model_tc-rts+net").to_str().unwrap(),
+        "--window",
+        "40",
+        "--no-report",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let metrics = std::fs::read_to_string(again.join("metrics.json")).unwrap();
+    assert!(metrics.contains("\"aoi-fusionnet@model_tc-rts+net\""), "{metrics}");
+    assert!(metrics.contains("\"tc-rts+net@model_tc-rts+net\""), "{metrics}");
 }

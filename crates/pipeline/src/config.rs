@@ -246,6 +246,11 @@ pub struct AoiFusionNetSettings {
     /// What identifies an anchor: `embedding` (the paper's, one layout) or `geometry`
     /// (distance, direction and residual against the held fix: any layout).
     pub anchor_input: aoifusion_nn::data::AnchorInput,
+    /// A variance head beside the increments (trained on block displacements with a Gaussian
+    /// negative log-likelihood, the increments unchanged): a model that `tc-rts+net` can use
+    /// (`run --model` adds its `tc-rts+net@<folder>` row). Always on for `tc-eskf+net` and
+    /// `tc-rts+net`.
+    pub variance_head: bool,
 }
 
 impl Default for AoiFusionNetSettings {
@@ -254,6 +259,7 @@ impl Default for AoiFusionNetSettings {
             context_steps: aoifusion_nn::training::DEFAULT_CONTEXT_STEPS,
             range_rate: true,
             anchor_input: aoifusion_nn::data::AnchorInput::Embedding,
+            variance_head: false,
         }
     }
 }

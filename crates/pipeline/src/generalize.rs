@@ -1,5 +1,5 @@
-//! `generalize`: trains AoI-FusionNet once per anchor input on one scenario and evaluates
-//! every model, beside the classical methods, on rides of other scenarios (seen or unseen
+//! `generalize`: trains AoI-FusionNet (with its variance head) once per anchor input on one
+//! scenario and evaluates every model, alone and as `tc-rts+net`, beside the classical methods, on rides of other scenarios (seen or unseen
 //! route, seen or unseen anchor layout), in both protocols: the generalization protocol's
 //! table (docs/results/generalization.md).
 
@@ -101,6 +101,8 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
         );
         let mut config = req.config.clone();
         config.aoi_fusionnet.anchor_input = input;
+        // the same increments, and the uncertainty tc-rts+net weighs them by
+        config.aoi_fusionnet.variance_head = true;
         train(&TrainRequest {
             net: MethodId::AoiFusionNet,
             from: TrainFrom::Source(req.train.clone()),
@@ -152,12 +154,18 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
             per_seed.push(metrics);
         }
         let mut names: Vec<String> = req.methods.iter().map(|m| m.name().to_string()).collect();
-        names.extend(models.iter().map(|(d, _)| model_row(d)));
+        // per model: the network alone, and its displacements in tc-rts
+        names.extend(models.iter().flat_map(|(d, _)| {
+            [
+                model_row(MethodId::AoiFusionNet, d),
+                model_row(MethodId::TcRtsNet, d),
+            ]
+        }));
         for protocol in ["absolute", "window-relative"] {
             for (i, name) in names.iter().enumerate() {
                 let refused = i
                     .checked_sub(req.methods.len())
-                    .and_then(|k| refusals[k].clone());
+                    .and_then(|k| refusals[k / 2].clone());
                 let pick = |key: &str| -> Vec<f64> {
                     per_seed
                         .iter()
@@ -199,10 +207,11 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
     Ok(md)
 }
 
-/// The row name of a trained model in the runs' tables (see [`crate::train::apply_saved`]).
-fn model_row(dir: &Path) -> String {
+/// The row name of method `m` of a trained model in the runs' tables (see
+/// [`crate::train::apply_saved`]).
+fn model_row(m: MethodId, dir: &Path) -> String {
     let folder = dir.file_name().map(|n| n.to_string_lossy().into_owned());
-    format!("aoi-fusionnet@{}", folder.unwrap_or_default())
+    format!("{m}@{}", folder.unwrap_or_default())
 }
 
 /// The Markdown table: one block per test scenario and protocol.

@@ -29,6 +29,7 @@ pub fn aoi_config(anchors: usize, cfg: &RunConfig) -> ModelConfig {
     ModelConfig {
         use_range_rate: cfg.aoi_fusionnet.range_rate,
         anchor_input: cfg.aoi_fusionnet.anchor_input,
+        displacement_variance: cfg.aoi_fusionnet.variance_head,
         ..ModelConfig::new(anchors, [1.0; 3], 0.0)
     }
 }

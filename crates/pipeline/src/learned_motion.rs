@@ -13,10 +13,11 @@ use aoifusion_core::{Sensors, Vec3};
 use aoifusion_estimate::eskf::VelocityMeasurement;
 use aoifusion_estimate::robust::uwb_robust;
 use aoifusion_estimate::Estimate;
-use aoifusion_eval::pipeline::{imu_filter, PipelineConfig};
+use aoifusion_eval::pipeline::{imu_filter, Method, PipelineConfig};
+use aoifusion_nn::data::Normalization;
 use aoifusion_nn::inference::{predict_displacements, BlockDisplacement};
 use aoifusion_nn::model::ModelConfig;
-use aoifusion_nn::training::TrainConfig;
+use aoifusion_nn::training::{TrainConfig, WindowNet};
 use aoifusion_preprocess::{GridReference, TimeGrid};
 
 use crate::estimator::{Estimator, FitData};
@@ -60,24 +61,49 @@ pub fn run_learned_motion(
     };
     let fitted = network.fit(&FitData { main, extra })?;
     let trained = &fitted.trained;
-    let prep = &main.prep;
-    let blocks = predict_displacements(
+    let mut est = fuse_displacements(
+        filter,
+        rec,
+        main,
+        pcfg,
         &trained.model,
         &trained.normalization,
+        tcfg.window,
+    )
+    .with_context(|| format!("running {m}"))?;
+    est.method = output_name.to_string();
+    est.info.training = Some(training_report(trained, extra));
+    Ok(est)
+}
+
+/// Runs `filter` (`tc-eskf` or `tc-rts`) on the prepared recording with the displacements
+/// of `net` (a network with a variance head, `norm` its normalization and calibration) over
+/// the whole recording, windows of `window` steps; reports their use and, with a reference,
+/// their NEES on the test segment.
+pub fn fuse_displacements<N: WindowNet>(
+    filter: Method,
+    rec: Sensors<'_>,
+    main: &Labeled,
+    pcfg: &PipelineConfig,
+    net: &N,
+    norm: &Normalization,
+    window: usize,
+) -> Result<Estimate> {
+    let prep = &main.prep;
+    let cal = norm
+        .displacement
+        .context("the model has no variance head (train it with --variance-head)")?;
+    let blocks = predict_displacements(
+        net,
+        norm,
         &prep.grid,
         &prep.uwb.estimate.pos_m,
         0..prep.grid.len(),
-        tcfg.window,
-    )
-    .with_context(|| format!("predicting the displacements of {m}"))?;
+        window,
+    )?;
     let velocity = velocity_measurements(&prep.grid, &blocks);
     let fixes = uwb_robust(&prep.grid, &pcfg.robust).fixes;
     let mut est = imu_filter(rec, prep, filter, &fixes, &velocity, pcfg)?.estimate;
-    est.method = output_name.to_string();
-    let cal = trained
-        .normalization
-        .displacement
-        .context("the trained network has no displacement calibration")?;
     let test = displacement_nees(&blocks, &main.reference, prep.split.test.clone());
     let report = est.info.learned_motion.get_or_insert_with(Default::default);
     *report = LearnedMotionReport {
@@ -88,7 +114,6 @@ pub fn run_learned_motion(
         test_within_95: test.map(|t| t.1),
         ..report.clone()
     };
-    est.info.training = Some(training_report(trained, extra));
     Ok(est)
 }
 

@@ -241,12 +241,14 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     }
     for m in &req.models {
         eprintln!("      applying the trained model {}", m.display());
-        let start_m = main
-            .reference
-            .at(prep.split.test.start)
-            .unwrap_or_else(aoifusion_core::Vec3::zeros);
         let window = cfg.evaluation.window_steps;
-        estimates.push(crate::train::apply_saved(m, prep, start_m, window)?);
+        estimates.extend(crate::train::apply_saved(
+            m,
+            rec.sensors(),
+            &main,
+            &pcfg,
+            window,
+        )?);
     }
     let evaluated = match &reference {
         Some(reference) => {

@@ -164,6 +164,17 @@ pub fn train(req: &TrainRequest) -> Result<TrainSummary> {
             req.net
         );
     }
+    if req.net.motion_filter().is_some() {
+        // the model of a learned-motion method is AoI-FusionNet with its variance head
+        let mut r = req.clone();
+        r.net = MethodId::AoiFusionNet;
+        r.config.aoi_fusionnet.variance_head = true;
+        eprintln!(
+            "note: `{}` uses an aoi-fusionnet model with the variance head: training that",
+            req.net
+        );
+        return train(&r);
+    }
     req.config.validate()?;
     let summary = match &req.from {
         TrainFrom::Source(source) => train_single(req, source)?,
@@ -616,22 +627,31 @@ fn warn_of_moved_anchors(
     }
 }
 
-/// The test-segment prediction of the model saved in `model` on the prepared recording
-/// `prep` (chained from `start_m` at the segment's first step, as the evaluation protocols
-/// do), named `<method>@<model folder name>`: a trained model evaluated beside the run's
-/// methods without training. The run's grid must be the model's.
+/// The test-segment prediction of the model saved in `model` on the run's recording `rec`,
+/// prepared in `main` (chained from the reference at the segment's first step, as the
+/// evaluation protocols do), named `<method>@<model folder name>`: a trained model evaluated
+/// beside the run's methods without training. A model with a variance head also gives
+/// `tc-rts+net@<folder>` (its displacements in `tc-rts`) where the IMU can be used. The
+/// run's grid must be the model's.
 pub fn apply_saved(
     model: &Path,
-    prep: &Prepared,
-    start_m: Vec3,
+    rec: aoifusion_core::Sensors<'_>,
+    main: &Labeled,
+    pcfg: &PipelineConfig,
     window: usize,
-) -> Result<Estimate> {
+) -> Result<Vec<Estimate>> {
+    let prep = &main.prep;
+    let start_m = main
+        .reference
+        .at(prep.split.test.start)
+        .unwrap_or_else(Vec3::zeros);
     let (method, learned) = saved_learned_method(model)?;
     let folder = model
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "model".into());
     let name = format!("{method}@{folder}");
+    let context = || format!("applying {}", model.display());
     // the test segment, refused (by the normalization's check) on another grid step
     fn go<C: NetConfig>(
         model: &Path,
@@ -639,19 +659,41 @@ pub fn apply_saved(
         start_m: Vec3,
         window: usize,
         name: &str,
-    ) -> Result<Prediction, aoifusion_nn::NnError> {
+    ) -> Result<(Prediction, C::Net, aoifusion_nn::data::Normalization), aoifusion_nn::NnError>
+    {
         let (net, norm, _) = aoifusion_nn::training::load::<C>(model)?;
         warn_of_moved_anchors(&norm, &prep.grid);
         let (grid, fixes) = (&prep.grid, &prep.uwb.estimate.pos_m);
         let segment = prep.split.test.clone();
-        aoifusion_nn::inference::predict(&net, &norm, grid, fixes, start_m, segment, window, name)
+        let p = aoifusion_nn::inference::predict(
+            &net, &norm, grid, fixes, start_m, segment, window, name,
+        )?;
+        Ok((p, net, norm))
     }
-    let pred = match learned {
-        MethodId::LcBiLstm => go::<BiLstmConfig>(model, prep, start_m, window, &name),
-        _ => go::<ModelConfig>(model, prep, start_m, window, &name),
-    };
-    pred.map(|p| p.estimate)
-        .with_context(|| format!("applying {}", model.display()))
+    if learned == MethodId::LcBiLstm {
+        let (p, _, _) =
+            go::<BiLstmConfig>(model, prep, start_m, window, &name).with_context(context)?;
+        return Ok(vec![p.estimate]);
+    }
+    let (p, net, norm) =
+        go::<ModelConfig>(model, prep, start_m, window, &name).with_context(context)?;
+    let mut out = vec![p.estimate];
+    if norm.displacement.is_some() && prep.imu_unusable.is_none() && prep.imu.is_some() {
+        let filter = MethodId::TcRtsNet;
+        let mut est = crate::learned_motion::fuse_displacements(
+            filter.motion_filter().expect("a learned-motion method"),
+            rec,
+            main,
+            pcfg,
+            &net,
+            &norm,
+            window,
+        )
+        .with_context(context)?;
+        est.method = format!("{filter}@{folder}");
+        out.push(est);
+    }
+    Ok(out)
 }
 
 /// The method saved in a model folder, as written and as a learned method.
