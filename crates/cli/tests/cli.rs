@@ -1153,7 +1153,10 @@ fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
     assert!(lm["test_nees"].as_f64().unwrap() > 0.0, "{lm}");
     assert!(lm["variance_scale"].as_f64().unwrap() > 0.0, "{lm}");
     let config = std::fs::read_to_string(out.join("model_tc-rts+net/config.json")).unwrap();
-    assert!(config.contains("\"displacement_variance\": true"), "{config}");
+    assert!(
+        config.contains("\"displacement_variance\": true"),
+        "{config}"
+    );
     // the saved model applied to another ride gives both rows
     let again = dir.path().join("again");
     let o = aoifusion(&[
@@ -1174,6 +1177,12 @@ fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let metrics = std::fs::read_to_string(again.join("metrics.json")).unwrap();
-    assert!(metrics.contains("\"aoi-fusionnet@model_tc-rts+net\""), "{metrics}");
-    assert!(metrics.contains("\"tc-rts+net@model_tc-rts+net\""), "{metrics}");
+    assert!(
+        metrics.contains("\"aoi-fusionnet@model_tc-rts+net\""),
+        "{metrics}"
+    );
+    assert!(
+        metrics.contains("\"tc-rts+net@model_tc-rts+net\""),
+        "{metrics}"
+    );
 }

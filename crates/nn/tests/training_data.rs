@@ -373,7 +373,7 @@ fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_valid
     let (p0, p1) = (run(&plain), run(&with));
     for (x, y) in p0.iter().zip(&p1) {
         match (x, y) {
-            (Some(x), Some(y)) => assert!((x - y).norm() < 1e-4, "{x} vs {y}"),
+            (Some(x), Some(y)) => assert_eq!(x, y),
             _ => assert_eq!(x.is_some(), y.is_some()),
         }
     }

@@ -20,36 +20,25 @@ use aoifusion_nn::model::ModelConfig;
 use aoifusion_nn::training::{TrainConfig, WindowNet};
 use aoifusion_preprocess::{GridReference, TimeGrid};
 
-use crate::estimator::{Estimator, FitData};
-use crate::learned::{training_report, Labeled, Network};
+use crate::estimator::FitData;
+use crate::learned::{training_report, FittedNetwork, Labeled, Network};
 use crate::method::MethodId;
 
 /// Chi-square bound of 3 degrees of freedom at 95 %.
 const CHI2_3DOF_95: f64 = 7.815;
 
-/// Runs learned-motion method `m` on the run's recording `rec` (prepared in `main`): trains
-/// its network (`aoi` with the variance head, model folder `model_<name>` in `out`) on the
-/// training part and the `extra` rides, predicts the displacements over the whole recording
-/// and runs the filter with them. `output_name` is the method's name with its option
-/// suffixes.
-#[allow(clippy::too_many_arguments)]
-pub fn run_learned_motion(
-    m: MethodId,
-    rec: Sensors<'_>,
-    main: &Labeled,
-    extra: &[Labeled],
-    pcfg: &PipelineConfig,
-    tcfg: &TrainConfig,
+/// The network of the learned-motion methods: AoI-FusionNet (`aoi`) with the variance head,
+/// named `name` (model folder `model_<name>` in `out`). Its increments are trained exactly as
+/// without the head, so a run that also asks for `aoi-fusionnet` trains it once for all.
+pub fn motion_network(
+    name: &str,
     aoi: ModelConfig,
-    output_name: &str,
+    tcfg: &TrainConfig,
     out: &Path,
     progress: bool,
-) -> Result<Estimate> {
-    let filter = m
-        .motion_filter()
-        .with_context(|| format!("`{m}` is not a learned-motion method"))?;
-    let network = Network {
-        name: m.name().to_string(),
+) -> Network<ModelConfig> {
+    Network {
+        name: name.to_string(),
         net: ModelConfig {
             displacement_variance: true,
             ..aoi
@@ -58,21 +47,36 @@ pub fn run_learned_motion(
         augment: None,
         out: out.to_path_buf(),
         progress,
-    };
-    let fitted = network.fit(&FitData { main, extra })?;
+    }
+}
+
+/// Learned-motion method `m` on the run's recording `rec` (prepared in `data.main`) with the
+/// `fitted` [`motion_network`]: its displacements over the whole recording in the method's
+/// filter, named `output_name` (the method's name with its option suffixes).
+pub fn motion_estimate(
+    m: MethodId,
+    rec: Sensors<'_>,
+    data: &FitData,
+    pcfg: &PipelineConfig,
+    fitted: &FittedNetwork<ModelConfig>,
+    output_name: &str,
+) -> Result<Estimate> {
+    let filter = m
+        .motion_filter()
+        .with_context(|| format!("`{m}` is not a learned-motion method"))?;
     let trained = &fitted.trained;
     let mut est = fuse_displacements(
         filter,
         rec,
-        main,
+        data.main,
         pcfg,
         &trained.model,
         &trained.normalization,
-        tcfg.window,
+        fitted.params.train.window,
     )
     .with_context(|| format!("running {m}"))?;
     est.method = output_name.to_string();
-    est.info.training = Some(training_report(trained, extra));
+    est.info.training = Some(training_report(trained, data.extra));
     Ok(est)
 }
 

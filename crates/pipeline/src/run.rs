@@ -18,11 +18,13 @@ use serde::Serialize;
 
 use crate::config::RunConfig;
 use crate::estimator::{Classical, Estimator, FitData, Predictor};
+use crate::learned::FittedNetwork;
 use crate::learned::{aoi_config, augment_settings, run_learned, Labeled};
-use crate::learned_motion::run_learned_motion;
+use crate::learned_motion::{motion_estimate, motion_network};
 use crate::method::{MethodId, MethodSelection};
 use crate::setup::{extra_rides, train_config};
 use crate::source::Source;
+use aoifusion_nn::model::ModelConfig;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -193,6 +195,17 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             cfg,
             seed,
         );
+        let with_motion = learned.iter().any(|m| m.motion_filter().is_some());
+        // the learned-motion methods' network, trained once (also aoi-fusionnet's, whose
+        // increments it trains exactly as without its variance head)
+        let shares = |m: MethodId| {
+            m.motion_filter().is_some() || (m == MethodId::AoiFusionNet && with_motion)
+        };
+        let mut motion: Option<FittedNetwork<ModelConfig>> = None;
+        let data = FitData {
+            main: &main,
+            extra: &extra,
+        };
         for &l in &learned {
             let validating = extra
                 .iter()
@@ -205,27 +218,21 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
                     String::new()
                 }
             };
-            eprintln!(
-                "      training {} on the training part{} (validation: the next 15 %{})",
-                l.name(),
-                with(extra.len() - validating),
-                with(validating)
-            );
-            estimates.push(if l.motion_filter().is_some() {
-                run_learned_motion(
-                    l,
-                    rec.sensors(),
-                    &main,
-                    &extra,
-                    &pcfg,
-                    &tcfg,
-                    aoi,
-                    &l.output_name(cfg),
-                    out,
-                    true,
-                )?
-            } else {
-                run_learned(
+            if !shares(l) || motion.is_none() {
+                let shared = if shares(l) {
+                    " with the variance head, shared by the learned-motion methods"
+                } else {
+                    ""
+                };
+                eprintln!(
+                    "      training {}{shared} on the training part{} (validation: the next 15 %{})",
+                    l.name(),
+                    with(extra.len() - validating),
+                    with(validating)
+                );
+            }
+            if !shares(l) {
+                estimates.push(run_learned(
                     l,
                     &main,
                     &extra,
@@ -235,8 +242,29 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
                     augment.as_ref(),
                     out,
                     true,
-                )?
+                )?);
+                continue;
+            }
+            let fitted = match motion.take() {
+                Some(f) => f,
+                None => {
+                    // named as aoi-fusionnet's model where it is that too
+                    let name = if learned.contains(&MethodId::AoiFusionNet) {
+                        MethodId::AoiFusionNet.name()
+                    } else {
+                        l.name()
+                    };
+                    motion_network(name, aoi, &tcfg, out, true)
+                        .fit(&data)
+                        .with_context(|| format!("training {name}"))?
+                }
+            };
+            estimates.push(if l == MethodId::AoiFusionNet {
+                fitted.predict(&data)?.remove(0)
+            } else {
+                motion_estimate(l, rec.sensors(), &data, &pcfg, &fitted, &l.output_name(cfg))?
             });
+            motion = Some(fitted);
         }
     }
     for m in &req.models {
