@@ -220,7 +220,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             };
             if !shares(l) || motion.is_none() {
                 let shared = if shares(l) {
-                    " with the variance head, shared by the learned-motion methods"
+                    " (with the variance head; one network for the learned-motion methods)"
                 } else {
                     ""
                 };
