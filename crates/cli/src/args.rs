@@ -123,8 +123,8 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts,
-        /// tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan), or `all`: every
-        /// method the recording can run.
+        /// tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan, tc-eskf+net,
+        /// tc-rts+net), or `all`: every method the recording can run.
         #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -139,6 +139,13 @@ pub enum Command {
         /// methods, without training (a row `<method>@<folder>`; repeatable).
         #[arg(long = "model", value_name = "MODEL")]
         models: Vec<PathBuf>,
+        /// A dataset TOML instead of one recording: the learned methods train once on its
+        /// `[[train]]` entries (selected on `[[validate]]`), then every `[[test]]` entry runs
+        /// with the other methods and the trained models (`tc-rts+net` as the model's
+        /// `tc-rts+net@` row), each in `test<i>/`, and dataset_metrics.md/.json tables all
+        /// (docs/datasets.md).
+        #[arg(long, value_name = "DATASET", conflicts_with_all = ["scenario", "scenario_file", "recording", "models"])]
+        dataset: Option<PathBuf>,
     },
     /// Many recordings: each through `run` into its own folder, in parallel, and one summary
     /// (per recording and method, the mean per method) as summary.md/.csv/.json with an

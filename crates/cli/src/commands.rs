@@ -205,8 +205,28 @@ fn estimate(command: Command) -> Result<()> {
             out,
             no_report,
             models,
+            dataset,
         } => {
             let selection = MethodSelection::parse(&methods).map_err(anyhow::Error::msg)?;
+            if let Some(dataset) = dataset {
+                let MethodSelection::List(methods) = selection else {
+                    anyhow::bail!("--dataset needs a list of methods, not `all`");
+                };
+                let md = aoifusion_pipeline::run_dataset::run_dataset(
+                    &aoifusion_pipeline::run_dataset::DatasetRunRequest {
+                        dataset,
+                        seed,
+                        methods,
+                        config: settings.resolve()?,
+                        out: out.clone(),
+                        report: !no_report,
+                        command: command_line(),
+                    },
+                )?;
+                println!("{md}");
+                eprintln!("outputs in {}", out.display());
+                return Ok(());
+            }
             let outcome = aoifusion_pipeline::run(&RunRequest {
                 source: source.source(),
                 seed,

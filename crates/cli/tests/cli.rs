@@ -1186,3 +1186,73 @@ fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
         "{metrics}"
     );
 }
+
+#[test]
+fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("d.toml");
+    std::fs::write(
+        &dataset,
+        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[validate]]\nscenario = \"drone-lab-dense\"\nseed = 2\n\n[[test]]\nscenario = \"drone-lab-dense\"\nseed = 3\n\n[[test]]\nscenario = \"drone-lab-dense\"\nseed = 4\n",
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    let o = aoifusion(&[
+        "run",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--methods",
+        "uwb-only,tc-rts,tc-rts+net",
+        "--epochs",
+        "1",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("dataset_metrics.json")).unwrap())
+            .unwrap();
+    let rows = rows.as_array().unwrap();
+    for test in [1, 2] {
+        for m in [
+            "uwb-only",
+            "tc-rts",
+            "aoi-fusionnet@model_aoi-fusionnet",
+            "tc-rts+net@model_aoi-fusionnet",
+        ] {
+            assert!(
+                rows.iter().any(|r| r["test"] == test
+                    && r["method"] == m
+                    && r["protocol"] == "absolute"
+                    && r["rmse_m"].is_number()),
+                "{m} on test {test}: {rows:?}"
+            );
+        }
+    }
+    assert!(out.join("model_aoi-fusionnet/provenance.json").exists());
+    assert!(out.join("test2/metrics.json").exists());
+    let md = std::fs::read_to_string(out.join("dataset_metrics.md")).unwrap();
+    assert!(md.contains("| test1 | test2 |"), "{md}");
+    // a dataset without test entries is refused before anything trains
+    std::fs::write(
+        &dataset,
+        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[validate]]\nscenario = \"drone-lab-dense\"\nseed = 2\n",
+    )
+    .unwrap();
+    let o = aoifusion(&[
+        "run",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--methods",
+        "tc-rts+net",
+        "--out",
+        dir.path().join("none").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(text(&o).contains("no [[test]] entry"), "{}", text(&o));
+}

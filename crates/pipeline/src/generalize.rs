@@ -80,7 +80,7 @@ fn refusal(norm: &Normalization, scenario: &Scenario) -> Option<String> {
     })
 }
 
-fn read_normalization(model: &Path) -> Result<Normalization> {
+pub(crate) fn read_normalization(model: &Path) -> Result<Normalization> {
     let path = model.join("normalization.json");
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("cannot read {}", path.display()))?;

@@ -20,6 +20,7 @@ pub mod method;
 pub mod residual_models;
 pub mod residuals;
 pub mod run;
+pub mod run_dataset;
 pub mod setup;
 pub mod source;
 pub mod sweep;
