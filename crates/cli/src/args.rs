@@ -637,6 +637,10 @@ pub struct SettingsArgs {
     /// the scenario's layout), for models that meet other layouts (`--anchor-input geometry`).
     #[arg(long, value_name = "M")]
     pub ride_anchor_jitter: Option<f64>,
+    /// Learned methods: vary each extra ride's sensors (IMU rate and noise, range noise,
+    /// bias, NLOS and dropouts, tag lever arms) for models applied to real data.
+    #[arg(long)]
+    pub ride_randomize: bool,
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long)]
     pub bilstm_preset: Option<BiLstmPreset>,
@@ -776,6 +780,7 @@ impl SettingsArgs {
         set(&mut l.batch, self.batch);
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
         set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
+        l.ride_randomize |= self.ride_randomize;
         if self.train_rides.is_some() {
             l.train_rides = self.train_rides;
         }

@@ -219,6 +219,11 @@ pub struct LearningSettings {
     /// scenario's layout; more teaches a geometry-input model other layouts).
     #[serde(default)]
     pub ride_anchor_jitter_m: f64,
+    /// Each extra ride's sensors varied (domain randomization, for models applied to real
+    /// data): IMU rate and noise, range noise, bias, NLOS and dropouts, tag lever arms; see
+    /// [`crate::learned::randomize_sensors`] (default false).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub ride_randomize: bool,
 }
 
 impl Default for LearningSettings {
@@ -231,6 +236,7 @@ impl Default for LearningSettings {
             val_rides: None,
             ride_speed_spread: 0.1,
             ride_anchor_jitter_m: 0.0,
+            ride_randomize: false,
         }
     }
 }

@@ -177,6 +177,35 @@ pub struct ExtraRides {
     pub speed_spread: f64,
     /// Half-width of the uniform displacement of each anchor per axis, m (0: none).
     pub anchor_jitter_m: f64,
+    /// Vary each ride's sensors ([`randomize_sensors`]).
+    pub randomize_sensors: bool,
+}
+
+/// Domain randomization of a ride's sensors, drawn from `rng`: IMU rate from 100, 200 or
+/// 400 Hz, its noise densities and bias spreads scaled by 2^U(-1, 1); the range noise scaled
+/// by 2^U(-1, 1), a common range bias of U(-0.1, 0.1) m added, the NLOS onset and the
+/// visibility dropout rates scaled by 2^U(-1, 1); each tag's lever arm moved by U(-0.05, 0.05)
+/// m per axis. The ranging rate (and so the grid) stays.
+pub fn randomize_sensors(s: &mut Scenario, rng: &mut impl Rng) {
+    let factor = |rng: &mut dyn rand::RngCore| 2f64.powf(2.0 * rng.random::<f64>() - 1.0);
+    s.imu.rate_hz = [100.0, 200.0, 400.0][rng.random_range(0..3)];
+    for v in [
+        &mut s.imu.accel_noise_density,
+        &mut s.imu.gyro_noise_density,
+        &mut s.imu.accel_bias_sigma_mps2,
+        &mut s.imu.gyro_bias_sigma_radps,
+    ] {
+        *v *= factor(rng);
+    }
+    s.ranging.sigma_los_m *= factor(rng);
+    s.ranging.los_bias_m += 0.2 * rng.random::<f64>() - 0.1;
+    s.ranging.p_los_to_nlos = (s.ranging.p_los_to_nlos * factor(rng)).min(1.0);
+    s.visibility.p_good_to_bad = (s.visibility.p_good_to_bad * factor(rng)).min(1.0);
+    for t in s.tags.iter_mut() {
+        for v in t.lever_m.iter_mut() {
+            *v += 0.1 * rng.random::<f64>() - 0.05;
+        }
+    }
 }
 
 /// Seed of extra ride `i` for an evaluation with `seed` (never a small seed a user evaluates).
@@ -207,6 +236,10 @@ pub fn simulate_rides(
                         *v += rides.anchor_jitter_m * (2.0 * rng.random::<f64>() - 1.0);
                     }
                 }
+            }
+            if rides.randomize_sensors {
+                // drawn last, as the jitter: the other draws stay as they were without it
+                randomize_sensors(&mut ride, &mut rng);
             }
             // the ride's speed: the cable car's cruise, the drone's speed on its circles
             let speed = if let Some(path) = ride.path.as_mut() {
@@ -450,6 +483,7 @@ mod tests {
             count: 2,
             speed_spread: 0.1,
             anchor_jitter_m,
+            randomize_sensors: false,
         };
         let layout = |r: &[(Labeled, f64)]| -> Vec<Vec<Vec3>> {
             r.iter()
@@ -471,5 +505,51 @@ mod tests {
             }
         }
         assert_ne!(moved[0], moved[1], "each ride its own layout");
+    }
+
+    #[test]
+    fn randomized_sensors_stay_within_their_ranges_and_the_ride_simulates() {
+        let base = Scenario::builtin("drone-lab").unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut seen_rates = Vec::new();
+        for _ in 0..6 {
+            let mut s = base.clone();
+            randomize_sensors(&mut s, &mut rng);
+            assert!([100.0, 200.0, 400.0].contains(&s.imu.rate_hz));
+            seen_rates.push(s.imu.rate_hz);
+            let r = s.imu.accel_noise_density / base.imu.accel_noise_density;
+            assert!((0.5..=2.0).contains(&r), "{r}");
+            let r = s.ranging.sigma_los_m / base.ranging.sigma_los_m;
+            assert!((0.5..=2.0).contains(&r), "{r}");
+            assert!((s.ranging.los_bias_m - base.ranging.los_bias_m).abs() <= 0.1);
+            for (a, b) in s.tags.iter().zip(&base.tags) {
+                for i in 0..3 {
+                    assert!((a.lever_m[i] - b.lever_m[i]).abs() <= 0.05);
+                }
+            }
+            assert_eq!(s.ranging.rate_hz, base.ranging.rate_hz);
+        }
+        seen_rates.dedup();
+        assert!(seen_rates.len() > 1, "the rate varies");
+        let rides = ExtraRides {
+            count: 1,
+            speed_spread: 0.1,
+            anchor_jitter_m: 0.0,
+            randomize_sensors: true,
+        };
+        let r = simulate_rides(&base, 0, &rides, &PipelineConfig::default()).unwrap();
+        let plain = simulate_rides(
+            &base,
+            0,
+            &ExtraRides {
+                randomize_sensors: false,
+                ..rides
+            },
+            &PipelineConfig::default(),
+        )
+        .unwrap();
+        // the same flight (the speed drawn first), other sensors
+        assert_eq!(r[0].1, plain[0].1);
+        assert_eq!(r[0].0.prep.grid.dt_s, plain[0].0.prep.grid.dt_s);
     }
 }

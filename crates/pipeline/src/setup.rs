@@ -58,6 +58,7 @@ pub fn extra_rides(
         count,
         speed_spread: cfg.learning.ride_speed_spread,
         anchor_jitter_m: cfg.learning.ride_anchor_jitter_m,
+        randomize_sensors: cfg.learning.ride_randomize,
     };
     let val_rides = validating_rides(cfg, count);
     if val_rides >= count {

@@ -276,10 +276,13 @@ fn train_single(req: &TrainRequest, source: &Source) -> Result<TrainSummary> {
         // a ride is the scenario varied by its own seed (see `simulate_rides`)
         let s = ride_seed(seed, i);
         // the ride also follows the rides' settings (speed spread, anchor jitter)
-        let settings = format!(
+        let mut settings = format!(
             "{} {}",
             cfg.learning.ride_speed_spread, cfg.learning.ride_anchor_jitter_m
         );
+        if cfg.learning.ride_randomize {
+            settings += " randomized";
+        }
         let sha = sha256_hex(&[
             content_sha256(source, scenario.as_ref(), s)?.as_bytes(),
             settings.as_bytes(),
