@@ -131,7 +131,6 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     };
     let (out, seed, cfg) = (req.out.as_path(), req.seed, &req.config);
     cfg.validate()?;
-    let tcfg = train_config(cfg, seed);
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     let loaded = req.source.load(seed, |what| stage(1, 5, what, &start))?;
     let rec = loaded.recording;
@@ -187,85 +186,17 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     let mut estimates = classical.fit(&data)?.predict(&data)?;
     if !learned.is_empty() {
         let extra = extra_rides(loaded.scenario.as_ref(), seed, cfg, &pcfg)?;
-        let preset = cfg.lc_bilstm.preset;
-        let aoi = aoi_config(rec.anchors.len(), cfg);
-        let augment = augment_settings(
-            cfg.augment.generator,
-            Some(GeneratorKind::Diffusion),
-            cfg,
-            seed,
-        );
-        let with_motion = learned.iter().any(|m| m.motion_filter().is_some());
-        // the learned-motion methods' network, trained once (also aoi-fusionnet's, whose
-        // increments it trains exactly as without its variance head)
-        let shares = |m: MethodId| {
-            m.motion_filter().is_some() || (m == MethodId::AoiFusionNet && with_motion)
-        };
-        let mut motion: Option<FittedNetwork<ModelConfig>> = None;
-        let data = FitData {
+        let ctx = LearnedRun {
+            rec: rec.sensors(),
+            anchors: rec.anchors.len(),
             main: &main,
             extra: &extra,
+            cfg,
+            pcfg: &pcfg,
+            seed,
+            out,
         };
-        for &l in &learned {
-            let validating = extra
-                .iter()
-                .filter(|l| l.prep.split.train.is_empty())
-                .count();
-            let with = |k: usize| {
-                if k > 0 {
-                    format!(" and {k} extra rides")
-                } else {
-                    String::new()
-                }
-            };
-            if !shares(l) || motion.is_none() {
-                let shared = if shares(l) {
-                    " (with the variance head; one network for the learned-motion methods)"
-                } else {
-                    ""
-                };
-                eprintln!(
-                    "      training {}{shared} on the training part{} (validation: the next 15 %{})",
-                    l.name(),
-                    with(extra.len() - validating),
-                    with(validating)
-                );
-            }
-            if !shares(l) {
-                estimates.push(run_learned(
-                    l,
-                    &main,
-                    &extra,
-                    &tcfg,
-                    aoi,
-                    preset,
-                    augment.as_ref(),
-                    out,
-                    true,
-                )?);
-                continue;
-            }
-            let fitted = match motion.take() {
-                Some(f) => f,
-                None => {
-                    // named as aoi-fusionnet's model where it is that too
-                    let name = if learned.contains(&MethodId::AoiFusionNet) {
-                        MethodId::AoiFusionNet.name()
-                    } else {
-                        l.name()
-                    };
-                    motion_network(name, aoi, &tcfg, out, true)
-                        .fit(&data)
-                        .with_context(|| format!("training {name}"))?
-                }
-            };
-            estimates.push(if l == MethodId::AoiFusionNet {
-                fitted.predict(&data)?.remove(0)
-            } else {
-                motion_estimate(l, rec.sensors(), &data, &pcfg, &fitted, &l.output_name(cfg))?
-            });
-            motion = Some(fitted);
-        }
+        estimates.extend(learned_estimates(&learned, &ctx)?);
     }
     for m in &req.models {
         eprintln!("      applying the trained model {}", m.display());
@@ -352,6 +283,111 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         report_index,
         wall_time_s: start.elapsed().as_secs_f64(),
     })
+}
+
+/// What the learned methods of a run train and predict on.
+struct LearnedRun<'a> {
+    /// The recording's sensors.
+    rec: aoifusion_core::Sensors<'a>,
+    /// Its anchor count.
+    anchors: usize,
+    /// The recording, prepared, with its reference.
+    main: &'a Labeled,
+    /// The extra rides.
+    extra: &'a [Labeled],
+    /// The run's settings.
+    cfg: &'a RunConfig,
+    /// The pipeline's settings.
+    pcfg: &'a PipelineConfig,
+    /// The run's seed.
+    seed: u64,
+    /// The run folder.
+    out: &'a Path,
+}
+
+/// Trains and runs the `learned` methods, in order: each network once, one AoI-FusionNet
+/// with the variance head for `aoi-fusionnet` and the learned-motion methods together.
+fn learned_estimates(learned: &[MethodId], ctx: &LearnedRun) -> Result<Vec<Estimate>> {
+    let (main, extra, cfg, pcfg, seed, out) =
+        (ctx.main, ctx.extra, ctx.cfg, ctx.pcfg, ctx.seed, ctx.out);
+    let tcfg = train_config(cfg, seed);
+    let mut estimates = Vec::new();
+    let preset = cfg.lc_bilstm.preset;
+    let aoi = aoi_config(ctx.anchors, cfg);
+    let augment = augment_settings(
+        cfg.augment.generator,
+        Some(GeneratorKind::Diffusion),
+        cfg,
+        seed,
+    );
+    let with_motion = learned.iter().any(|m| m.motion_filter().is_some());
+    // the learned-motion methods' network, trained once (also aoi-fusionnet's, whose
+    // increments it trains exactly as without its variance head)
+    let shares =
+        |m: MethodId| m.motion_filter().is_some() || (m == MethodId::AoiFusionNet && with_motion);
+    let mut motion: Option<FittedNetwork<ModelConfig>> = None;
+    let data = FitData { main, extra };
+    for &l in learned {
+        let validating = extra
+            .iter()
+            .filter(|l| l.prep.split.train.is_empty())
+            .count();
+        let with = |k: usize| {
+            if k > 0 {
+                format!(" and {k} extra rides")
+            } else {
+                String::new()
+            }
+        };
+        if !shares(l) || motion.is_none() {
+            let shared = if shares(l) {
+                " (with the variance head; one network for the learned-motion methods)"
+            } else {
+                ""
+            };
+            eprintln!(
+                "      training {}{shared} on the training part{} (validation: the next 15 %{})",
+                l.name(),
+                with(extra.len() - validating),
+                with(validating)
+            );
+        }
+        if !shares(l) {
+            estimates.push(run_learned(
+                l,
+                main,
+                extra,
+                &tcfg,
+                aoi,
+                preset,
+                augment.as_ref(),
+                out,
+                true,
+            )?);
+            continue;
+        }
+        let fitted = match motion.take() {
+            Some(f) => f,
+            None => {
+                // named as aoi-fusionnet's model where it is that too
+                let name = if learned.contains(&MethodId::AoiFusionNet) {
+                    MethodId::AoiFusionNet.name()
+                } else {
+                    l.name()
+                };
+                motion_network(name, aoi, &tcfg, out, true)
+                    .fit(&data)
+                    .with_context(|| format!("training {name}"))?
+            }
+        };
+        estimates.push(if l == MethodId::AoiFusionNet {
+            fitted.predict(&data)?.remove(0)
+        } else {
+            motion_estimate(l, ctx.rec, &data, pcfg, &fitted, &l.output_name(cfg))?
+        });
+        motion = Some(fitted);
+    }
+    Ok(estimates)
 }
 
 /// The files of the evaluation, written only when the recording has a reference.
