@@ -263,17 +263,8 @@ pub trait NetConfig: Clone + Serialize + serde::de::DeserializeOwned {
 
 impl WindowNet for AoiFusionNet {
     fn increments(&self, b: &Batch) -> (Tensor<3>, Option<Tensor<3>>) {
-        let out = self.forward_after_context(
-            b.context,
-            b.imu.clone(),
-            b.range.clone(),
-            b.rate.clone(),
-            b.aoi.clone(),
-            b.mask.clone(),
-            b.avail.clone(),
-            b.geometry.clone(),
-        );
-        (out.dp, Some(out.alpha))
+        let out = self.outputs(b);
+        (out.dp, out.alpha)
     }
     fn outputs(&self, b: &Batch) -> WindowOutputs {
         let out = self.forward_after_context(
