@@ -661,7 +661,16 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
     let skipped = run["skipped_methods"].as_object().unwrap();
     let mut names: Vec<&str> = skipped.keys().map(|k| k.as_str()).collect();
     names.sort();
-    assert_eq!(names, ["aoi-fusionnet", "aoi-fusionnet-dgan", "lc-bilstm"]);
+    assert_eq!(
+        names,
+        [
+            "aoi-fusionnet",
+            "aoi-fusionnet-dgan",
+            "lc-bilstm",
+            "tc-eskf+net",
+            "tc-rts+net"
+        ]
+    );
     assert!(skipped["aoi-fusionnet"]
         .as_str()
         .unwrap()
