@@ -117,8 +117,12 @@ pub struct LearnedMotionReport {
     pub used: usize,
     /// Rejected by its chi-square gate (the innovation disagreed with the filter).
     pub rejected_gate: usize,
-    /// Mean normalized innovation squared of the used ones (3 when consistent).
+    /// Mean normalized innovation squared of the used ones, with their inflated variances
+    /// (3 when consistent).
     pub mean_nis: f64,
+    /// Mean factor the used ones' variances were inflated by for the network's recent
+    /// inconsistency (1: none; see the estimators' docs).
+    pub mean_inflation: f64,
     /// Length of a displacement's interval, s.
     pub interval_s: f64,
     /// Factor on the network's predicted variances, fitted on validation data so that their

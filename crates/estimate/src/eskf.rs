@@ -554,16 +554,42 @@ impl VelocityMeasurement {
 /// innovation is rejected: a network out of its depth must not pull the filter away.
 pub const VELOCITY_GATE_NIS: f64 = 16.27;
 
+/// How many of the latest velocity measurements judge the network's consistency (see
+/// [`velocity_update`]).
+pub const VELOCITY_NIS_WINDOW: usize = 10;
+/// The largest normalized innovation squared one measurement adds to that judgement.
+const VELOCITY_NIS_CAP: f64 = 300.0;
+/// Above this inflation the network is taken as out of its depth and its measurements are
+/// not used (counted as rejected) until its recent measurements agree again: errors about
+/// twice their stated sigma and more are not noise the filter can average out.
+pub const VELOCITY_MAX_INFLATION: f64 = 4.0;
+
 /// How a pass used its velocity measurements.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 struct VelocityCounts {
     used: usize,
     rejected: usize,
+    /// Sum of the used ones' normalized innovation squared (with the inflated variances).
     nis_sum: f64,
+    /// Sum of the used ones' variance inflation.
+    inflation_sum: f64,
+    /// The latest measurements' normalized innovation squared with their stated variances
+    /// (each at most [`VELOCITY_NIS_CAP`]).
+    recent: std::collections::VecDeque<f64>,
 }
 
-/// Applies velocity measurement `m` to `x` and `p` unless its normalized innovation squared
-/// exceeds [`VELOCITY_GATE_NIS`]; true when used.
+/// Applies velocity measurement `m` to `x` and `p`, its variances inflated by the network's
+/// recent inconsistency, unless its normalized innovation squared exceeds
+/// [`VELOCITY_GATE_NIS`]; true when used.
+///
+/// The inflation is the mean normalized innovation squared of the
+/// [`VELOCITY_NIS_WINDOW`] measurements before this one (used or not) with their stated
+/// variances, over its expected 3, and at least 1; the first half window of a pass only
+/// judges the network and is not used: a network on data unlike its training
+/// data, whose displacements disagree with the IMU and the ranges beyond what it states, is
+/// weighed less until it agrees again (innovation-based adaptive estimation; the gate alone
+/// lets a biased network's occasional agreeing measurement through at full weight), and not
+/// at all above [`VELOCITY_MAX_INFLATION`].
 fn velocity_update(
     m: &VelocityMeasurement,
     x: &mut NavState,
@@ -573,16 +599,32 @@ fn velocity_update(
     let n = p.nrows();
     let (predicted, h) = VelocityMeasurement::prediction(x, n);
     let nu = m.v_mps - predicted;
-    let s = (&h * &*p * h.transpose()) + Mat3::from_diagonal(&m.var_m2ps2);
-    let Some(chol) = nalgebra::Cholesky::new(s) else {
+    let hph = &h * &*p * h.transpose();
+    let nis_with = |scale: f64| {
+        let s = &hph + Mat3::from_diagonal(&(m.var_m2ps2 * scale));
+        nalgebra::Cholesky::new(s)
+            .map(|c| nu.dot(&c.solve(&nu)))
+            .filter(|v| v.is_finite())
+    };
+    let Some(stated) = nis_with(1.0) else {
         counts.rejected += 1;
         return false;
     };
-    let nis = nu.dot(&chol.solve(&nu));
-    if !nis.is_finite() || nis > VELOCITY_GATE_NIS {
-        counts.rejected += 1;
-        return false;
+    // judged on at least half a window before it is used at all
+    let judged = counts.recent.len() >= VELOCITY_NIS_WINDOW / 2;
+    let mean = counts.recent.iter().sum::<f64>() / counts.recent.len().max(1) as f64;
+    let inflation = (mean / 3.0).max(1.0);
+    counts.recent.push_back(stated.min(VELOCITY_NIS_CAP));
+    if counts.recent.len() > VELOCITY_NIS_WINDOW {
+        counts.recent.pop_front();
     }
+    let nis = match nis_with(inflation) {
+        Some(v) if judged && v <= VELOCITY_GATE_NIS && inflation <= VELOCITY_MAX_INFLATION => v,
+        _ => {
+            counts.rejected += 1;
+            return false;
+        }
+    };
     // the axes' noises are independent: three scalar updates are the joint one
     for axis in 0..3 {
         let mut dx = DVector::zeros(n);
@@ -593,12 +635,13 @@ fn velocity_update(
             p,
             &row,
             m.v_mps[axis] - pred[axis],
-            m.var_m2ps2[axis],
+            m.var_m2ps2[axis] * inflation,
         );
         *x = x.boxplus(&dx);
     }
     counts.used += 1;
     counts.nis_sum += nis;
+    counts.inflation_sum += inflation;
     true
 }
 
@@ -1192,6 +1235,7 @@ fn output(
                 used: fw.velocity.used,
                 rejected_gate: fw.velocity.rejected,
                 mean_nis: fw.velocity.nis_sum / fw.velocity.used.max(1) as f64,
+                mean_inflation: fw.velocity.inflation_sum / fw.velocity.used.max(1) as f64,
                 ..LearnedMotionReport::default()
             }),
             ..MethodInfo::default()
@@ -1294,24 +1338,60 @@ mod tests {
         let mut x = state();
         let mut p = DMatrix::identity(CORE_DIM, CORE_DIM) * 0.25;
         let mut counts = VelocityCounts::default();
-        let m = VelocityMeasurement {
+        // the first half window only judges the network: agreeing measurements, not used
+        let agreeing = VelocityMeasurement {
             t_s: 0.0,
-            v_mps: x.v + Vec3::new(0.5, 0.0, 0.0),
+            v_mps: x.v,
             var_m2ps2: Vec3::repeat(0.25),
         };
+        for _ in 0..VELOCITY_NIS_WINDOW / 2 {
+            assert!(!velocity_update(&agreeing, &mut x, &mut p, &mut counts));
+        }
+        assert_eq!(x, state());
+        let m = VelocityMeasurement {
+            v_mps: x.v + Vec3::new(0.5, 0.0, 0.0),
+            ..agreeing
+        };
         assert!(velocity_update(&m, &mut x, &mut p, &mut counts));
-        // equal prior and measurement variances: half-way, variance halved
+        // equal prior and measurement variances, no inflation (the judged NIS are 0):
+        // half-way, variance halved
         assert!((x.v - (state().v + Vec3::new(0.25, 0.0, 0.0))).norm() < 1e-12);
         assert!((p[(V, V)] - 0.125).abs() < 1e-12);
         assert!((counts.nis_sum - 0.5).abs() < 1e-12);
         let far = VelocityMeasurement {
-            v_mps: x.v + Vec3::new(5.0, 0.0, 0.0),
+            v_mps: x.v + Vec3::new(3.0, 0.0, 0.0),
             ..m
         };
         let before = x.clone();
         assert!(!velocity_update(&far, &mut x, &mut p, &mut counts));
         assert_eq!(x, before);
-        assert_eq!((counts.used, counts.rejected), (1, 1));
+        assert_eq!(counts.used, 1);
+        // after that disagreement the next measurement's variance is inflated by the mean
+        // stated NIS of the seven before it over 3: (0.5 + 9 / 0.375) / 7 / 3
+        let p_before = p.clone();
+        let next = VelocityMeasurement {
+            v_mps: x.v + Vec3::new(0.1, 0.0, 0.0),
+            ..m
+        };
+        assert!(velocity_update(&next, &mut x, &mut p, &mut counts));
+        let inflation = ((0.5 + 9.0 / 0.375) / 7.0 / 3.0f64).max(1.0);
+        assert!(inflation > 1.0);
+        assert!((counts.inflation_sum - 1.0 - inflation).abs() < 1e-9);
+        let (prior, r) = (p_before[(V, V)], 0.25 * inflation);
+        assert!((p[(V, V)] - prior * r / (prior + r)).abs() < 1e-12);
+        // a run of disagreements: inflated beyond VELOCITY_MAX_INFLATION, not used at all,
+        // even where a measurement agrees
+        let farther = VelocityMeasurement {
+            v_mps: x.v + Vec3::new(5.0, 0.0, 0.0),
+            ..m
+        };
+        for _ in 0..VELOCITY_NIS_WINDOW {
+            velocity_update(&farther, &mut x, &mut p, &mut counts);
+        }
+        let agreeing = VelocityMeasurement { v_mps: x.v, ..m };
+        let before = x.clone();
+        assert!(!velocity_update(&agreeing, &mut x, &mut p, &mut counts));
+        assert_eq!(x, before);
     }
 
     #[test]

@@ -532,9 +532,16 @@ fn a_perfect_learned_motion_model_is_consistent_and_helps_the_smoother() {
     let report = with.estimate.info.learned_motion.clone().expect("reported");
     assert_eq!(report.measurements, velocity.len());
     // the IMU filter's process noise is inflated (config docs), so its innovations are at
-    // most as large as a consistent filter's: mean NIS at most about 3, none gated out
+    // most as large as a consistent filter's: mean NIS at most about 3, hardly any gated
+    // out, the variances hardly inflated
     assert!(report.mean_nis > 0.5 && report.mean_nis < 3.5, "{report:?}");
-    assert!(report.rejected_gate * 100 <= report.used, "{report:?}");
+    // rejected: the first half window (it only judges the network) and at most 1 %
+    let judging = aoifusion_estimate::eskf::VELOCITY_NIS_WINDOW / 2;
+    assert!(
+        report.rejected_gate.saturating_sub(judging) * 100 <= report.used,
+        "{report:?}"
+    );
+    assert!(report.mean_inflation < 1.5, "{report:?}");
     let (a, b) = (rmse(&plain.estimate), rmse(&with.estimate));
     assert!(
         b < 0.95 * a,
