@@ -1,8 +1,10 @@
 //! A run as a library: where the recording comes from ([`source`]), the typed settings
 //! ([`config`]), the method registry ([`method`]), the learned methods' setup and training
-//! ([`setup`], [`learned`], [`learned_motion`], [`dataset`], [`train`]), the main job ([`run`]), and the other
-//! jobs of the `aoifusion` program ([`ablation`], [`generalize`], [`residual_models`],
-//! [`residuals`], [`sweep`], [`bench`], [`import`]). The binary parses arguments, calls these and prints.
+//! ([`setup`], [`learned`], [`learned_motion`]: the network inside the IMU filters,
+//! [`dataset`], [`train`]), the main job ([`run`], [`run_dataset`]: on a dataset's test
+//! entries), and the other jobs of the `aoifusion` program ([`ablation`], [`generalize`],
+//! [`residual_models`], [`residuals`], [`sweep`], [`bench`], [`import`]). The binary parses
+//! arguments, calls these and prints.
 
 pub mod ablation;
 pub mod batch;
