@@ -149,23 +149,23 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
                 models: usable.clone(),
             })
             .with_context(|| format!("testing on `{}` seed {seed}", scenario.name))?;
-            let text = std::fs::read_to_string(out.join("metrics.json"))?;
-            let metrics: Vec<serde_json::Value> = serde_json::from_str(&text)?;
-            per_seed.push(metrics);
+            per_seed.push(crate::run::read_metrics(&out)?);
         }
-        let mut names: Vec<String> = req.methods.iter().map(|m| m.name().to_string()).collect();
-        // per model: the network alone, and its displacements in tc-rts
-        names.extend(models.iter().flat_map(|(d, _)| {
+        // each row with the reason it has no numbers, if it has none: the classical methods,
+        // then per model the network alone and its displacements in tc-rts
+        let mut names: Vec<(String, Option<String>)> = req
+            .methods
+            .iter()
+            .map(|m| (m.name().to_string(), None))
+            .collect();
+        names.extend(models.iter().zip(&refusals).flat_map(|((d, _), why)| {
             [
-                model_row(MethodId::AoiFusionNet, d),
-                model_row(MethodId::TcRtsNet, d),
+                (model_row(MethodId::AoiFusionNet, d), why.clone()),
+                (model_row(MethodId::TcRtsNet, d), why.clone()),
             ]
         }));
         for protocol in ["absolute", "window-relative"] {
-            for (i, name) in names.iter().enumerate() {
-                let refused = i
-                    .checked_sub(req.methods.len())
-                    .and_then(|k| refusals[k / 2].clone());
+            for (name, refused) in &names {
                 let pick = |key: &str| -> Vec<f64> {
                     per_seed
                         .iter()
@@ -193,7 +193,7 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
                     mean_rmse_m: mean(&rmse),
                     mean_p95_m: mean(&p95),
                     rmse_m: rmse,
-                    refused,
+                    refused: refused.clone(),
                 });
             }
         }

@@ -366,28 +366,34 @@ fn learned_estimates(learned: &[MethodId], ctx: &LearnedRun) -> Result<Vec<Estim
             )?);
             continue;
         }
-        let fitted = match motion.take() {
-            Some(f) => f,
-            None => {
-                // named as aoi-fusionnet's model where it is that too
-                let name = if learned.contains(&MethodId::AoiFusionNet) {
-                    MethodId::AoiFusionNet.name()
-                } else {
-                    l.name()
-                };
-                motion_network(name, aoi, &tcfg, out, true)
-                    .fit(&data)
-                    .with_context(|| format!("training {name}"))?
-            }
-        };
+        if motion.is_none() {
+            // named as aoi-fusionnet's model where it is that too
+            let name = if learned.contains(&MethodId::AoiFusionNet) {
+                MethodId::AoiFusionNet.name()
+            } else {
+                l.name()
+            };
+            let fitted = motion_network(name, aoi, &tcfg, out, true)
+                .fit(&data)
+                .with_context(|| format!("training {name}"))?;
+            motion = Some(fitted);
+        }
+        let fitted = motion.as_ref().expect("trained above");
         estimates.push(if l == MethodId::AoiFusionNet {
             fitted.predict(&data)?.remove(0)
         } else {
-            motion_estimate(l, ctx.rec, &data, pcfg, &fitted, &l.output_name(cfg))?
+            motion_estimate(l, ctx.rec, &data, pcfg, fitted, &l.output_name(cfg))?
         });
-        motion = Some(fitted);
     }
     Ok(estimates)
+}
+
+/// The rows of a run folder's `metrics.json` (what `generalize` and `run --dataset` table).
+pub fn read_metrics(out: &Path) -> Result<Vec<serde_json::Value>> {
+    let path = out.join("metrics.json");
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| path.display().to_string())
 }
 
 /// The files of the evaluation, written only when the recording has a reference.

@@ -144,11 +144,7 @@ pub fn run_dataset(req: &DatasetRunRequest) -> Result<String> {
 
 /// The absolute and window-relative rows of a test run's metrics.json.
 fn read_rows(out: &Path, test: usize, folder: &str) -> Result<Vec<DatasetRow>> {
-    let path = out.join("metrics.json");
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("{} (a test entry needs a reference)", path.display()))?;
-    let metrics: Vec<serde_json::Value> =
-        serde_json::from_str(&text).with_context(|| path.display().to_string())?;
+    let metrics = crate::run::read_metrics(out).context("a test entry needs a reference")?;
     Ok(metrics
         .iter()
         .filter(|r| r["protocol"] == "absolute" || r["protocol"] == "window-relative")
