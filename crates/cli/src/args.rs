@@ -245,6 +245,12 @@ pub enum Command {
         /// noatt-noaoi, att-aoi-literal, att-aoi-norate, att-aoi-nocontext).
         #[arg(long, value_delimiter = ',')]
         variants: Vec<String>,
+        /// A dataset TOML instead of one recording: every variant trains on its `[[train]]`
+        /// entries (selected on `[[validate]]`) into its own model folder, then each
+        /// `[[test]]` entry runs with `uwb-only` and every variant's model, in `test<i>/`
+        /// (docs/datasets.md).
+        #[arg(long, value_name = "DATASET", conflicts_with_all = ["scenario", "scenario_file", "recording"])]
+        dataset: Option<PathBuf>,
     },
     /// The augmentation ablation: AoI-FusionNet trained without residual augmentation and
     /// with each generator (diffusion, WGAN-GP, CRMS-GAN), test segment in both protocols.

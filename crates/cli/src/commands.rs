@@ -403,7 +403,28 @@ fn estimate(command: Command) -> Result<()> {
                 p.steps, p.start.step, p.start.pos_m.x, p.start.pos_m.y, p.start.pos_m.z, p.start.from
             );
         }
-        Command::Ablation { job, variants } => emit!(
+        Command::Ablation {
+            job,
+            variants,
+            dataset: Some(dataset),
+        } => emit!(
+            "{}",
+            aoifusion_pipeline::ablation::ablation_dataset(
+                &aoifusion_pipeline::ablation::DatasetAblationRequest {
+                    dataset,
+                    seed: job.seed,
+                    config: job.settings.resolve()?,
+                    out: job.out,
+                    only: variants,
+                    command: command_line(),
+                }
+            )?
+        ),
+        Command::Ablation {
+            job,
+            variants,
+            dataset: None,
+        } => emit!(
             "{}",
             aoifusion_pipeline::ablation::ablation(
                 &job.source.source(),

@@ -2,7 +2,7 @@
 
 mod binary;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use binary::{aoifusion, predict, text};
@@ -1196,15 +1196,24 @@ fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
     );
 }
 
+/// A dataset of `drone-lab-dense` rides in `dir`: seed 1 trains, seed 2 validates, each of
+/// `test_seeds` tests.
+fn drone_lab_dataset(dir: &Path, test_seeds: &[u64]) -> PathBuf {
+    let mut text = String::from(
+        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[validate]]\nscenario = \"drone-lab-dense\"\nseed = 2\n",
+    );
+    for s in test_seeds {
+        text += &format!("\n[[test]]\nscenario = \"drone-lab-dense\"\nseed = {s}\n");
+    }
+    let path = dir.join("d.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 #[test]
 fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
     let dir = tempfile::tempdir().unwrap();
-    let dataset = dir.path().join("d.toml");
-    std::fs::write(
-        &dataset,
-        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[validate]]\nscenario = \"drone-lab-dense\"\nseed = 2\n\n[[test]]\nscenario = \"drone-lab-dense\"\nseed = 3\n\n[[test]]\nscenario = \"drone-lab-dense\"\nseed = 4\n",
-    )
-    .unwrap();
+    let dataset = drone_lab_dataset(dir.path(), &[3, 4]);
     let out = dir.path().join("out");
     let o = aoifusion(&[
         "run",
@@ -1248,11 +1257,7 @@ fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
     let md = std::fs::read_to_string(out.join("dataset_metrics.md")).unwrap();
     assert!(md.contains("| test1 | test2 |"), "{md}");
     // a dataset without test entries is refused before anything trains
-    std::fs::write(
-        &dataset,
-        "[[train]]\nscenario = \"drone-lab-dense\"\nseed = 1\n\n[[validate]]\nscenario = \"drone-lab-dense\"\nseed = 2\n",
-    )
-    .unwrap();
+    let dataset = drone_lab_dataset(dir.path(), &[]);
     let o = aoifusion(&[
         "run",
         "--dataset",
@@ -1264,4 +1269,74 @@ fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("no [[test]] entry"), "{}", text(&o));
+}
+
+#[test]
+fn ablation_with_a_dataset_trains_each_variant_and_tests_them_on_every_test_entry() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = drone_lab_dataset(dir.path(), &[3]);
+    let out = dir.path().join("out");
+    let o = aoifusion(&[
+        "ablation",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--variants",
+        "att-aoi,noatt-noaoi",
+        "--epochs",
+        "1",
+        "--window",
+        "40",
+        "--stride",
+        "40",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("ablation.json")).unwrap()).unwrap();
+    let rows = rows.as_array().unwrap();
+    for m in [
+        "uwb-only",
+        "aoi-fusionnet@att-aoi",
+        "aoi-fusionnet@noatt-noaoi",
+    ] {
+        for protocol in ["absolute", "window-relative"] {
+            assert!(
+                rows.iter().any(|r| r["test"] == 1
+                    && r["method"] == m
+                    && r["protocol"] == protocol
+                    && r["rmse_m"].is_number()),
+                "{m} {protocol}: {rows:?}"
+            );
+        }
+    }
+    // each variant's model folder carries its switches
+    let config = |v: &str| std::fs::read_to_string(out.join(v).join("config.json")).unwrap();
+    let (on, off) = (config("att-aoi"), config("noatt-noaoi"));
+    assert!(
+        on.contains("\"use_gate\": true") && on.contains("\"use_aoi_decay\": true"),
+        "{on}"
+    );
+    assert!(
+        off.contains("\"use_gate\": false") && off.contains("\"use_aoi_decay\": false"),
+        "{off}"
+    );
+    assert!(out.join("att-aoi/provenance.json").exists());
+    // an unknown variant is refused before anything trains
+    let o = aoifusion(&[
+        "ablation",
+        "--dataset",
+        dataset.to_str().unwrap(),
+        "--variants",
+        "att-nothing",
+        "--out",
+        dir.path().join("none").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("unknown ablation variant `att-nothing`"),
+        "{}",
+        text(&o)
+    );
+    assert!(!dir.path().join("none").join("att-aoi").exists());
 }

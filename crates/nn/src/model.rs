@@ -15,11 +15,14 @@ use crate::fused_pooling::relu_weighted_sum;
 use crate::matmul::{linear, matmul_2d};
 
 /// Which availability the AoI decay multiplies in the aggregation weight.
+/// Written `held` / `literal` (models saved as `Held` / `Literal` read as well).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum AoiWeighting {
     /// SPEC default: the held value's availability times exp(-tau/lambda).
+    #[serde(rename = "held", alias = "Held")]
     Held,
     /// The paper's literal m * exp(-tau/lambda) (equal to m, since tau = 0 where m = 1).
+    #[serde(rename = "literal", alias = "Literal")]
     Literal,
 }
 
@@ -380,5 +383,27 @@ impl AoiFusionNet {
     /// Number of anchors the model was built for.
     pub fn anchors(&self) -> usize {
         self.anchors
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::AoiWeighting;
+
+    #[test]
+    fn aoi_weighting_is_written_lowercase_and_reads_the_older_capitalized_names() {
+        assert_eq!(
+            serde_json::to_string(&AoiWeighting::Literal).unwrap(),
+            "\"literal\""
+        );
+        for (text, want) in [
+            ("\"held\"", AoiWeighting::Held),
+            ("\"Held\"", AoiWeighting::Held),
+            ("\"literal\"", AoiWeighting::Literal),
+            ("\"Literal\"", AoiWeighting::Literal),
+        ] {
+            assert_eq!(serde_json::from_str::<AoiWeighting>(text).unwrap(), want);
+        }
+        assert!(serde_json::from_str::<AoiWeighting>("\"decayed\"").is_err());
     }
 }

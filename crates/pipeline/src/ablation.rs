@@ -1,8 +1,10 @@
 //! `ablation` (the attention gate, the AoI decay and our additions switched off one at a time)
 //! and `augment-ablation` (AoI-FusionNet without residual augmentation and with each
 //! generator): the same data and seed for every variant, one model folder each, and a table.
+//! `ablation --dataset` trains the variants on a dataset and tests them on its `[[test]]`
+//! entries.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use aoifusion_estimate::Estimate;
@@ -13,10 +15,13 @@ use aoifusion_nn::residual::GeneratorKind;
 use aoifusion_nn::training::{TrainConfig, Trained};
 
 use crate::config::{Augmentation, RunConfig};
+use crate::dataset::Dataset;
 use crate::learned::{aoi_config, augment_settings, train_and_predict, AugmentSettings};
 use crate::method::MethodId;
+use crate::run_dataset::{require_tests, rows_table, test_entries, TestEntries};
 use crate::setup::{learning_setup, LearningSetup};
 use crate::source::Source;
+use crate::train::{train, TrainFrom, TrainRequest};
 
 /// One row of the ablation: which parts of the model are on.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,6 +38,20 @@ pub struct AblationVariant {
     pub rate: bool,
     /// Context steps before each window.
     pub context_steps: usize,
+}
+
+impl AblationVariant {
+    /// `base` with this variant's switches.
+    pub fn config(&self, base: &RunConfig) -> RunConfig {
+        let mut c = base.clone();
+        let a = &mut c.aoi_fusionnet;
+        a.attention_gate = self.gate;
+        a.aoi_decay = self.aoi;
+        a.aoi_weighting = self.weighting;
+        a.range_rate = self.rate;
+        a.context_steps = self.context_steps;
+        c
+    }
 }
 
 /// The ablation's variants: ATT x AoI, the literal weighting, and our two additions left out
@@ -130,15 +149,9 @@ fn reference_of(l: &crate::learned::Labeled) -> aoifusion_eval::Reference {
     }
 }
 
-/// `ablation`: trains the variants named in `only` (all when empty); returns the table.
-pub fn ablation(
-    source: &Source,
-    seed: u64,
-    cfg: &RunConfig,
-    out: &Path,
-    only: &[String],
-) -> Result<String> {
-    cfg.validate()?;
+/// The variants of `cfg` named in `only` (all when empty); an unknown name is an error that
+/// lists the known ones.
+fn selected_variants(cfg: &RunConfig, only: &[String]) -> Result<Vec<AblationVariant>> {
     let a = &cfg.aoi_fusionnet;
     let mut variants = ablation_variants(a.range_rate, a.context_steps);
     if let Some(unknown) = only
@@ -154,19 +167,25 @@ pub fn ablation(
     if !only.is_empty() {
         variants.retain(|v| only.iter().any(|name| name == v.label));
     }
+    Ok(variants)
+}
+
+/// `ablation`: trains the variants named in `only` (all when empty); returns the table.
+pub fn ablation(
+    source: &Source,
+    seed: u64,
+    cfg: &RunConfig,
+    out: &Path,
+    only: &[String],
+) -> Result<String> {
+    cfg.validate()?;
+    let variants = selected_variants(cfg, only)?;
     let setup = learning_setup(source, seed, cfg)?;
-    let base = aoi_config(setup.rec.anchors.len(), cfg);
     let trials = variants
         .iter()
         .map(|v| Trial {
             label: v.label.to_string(),
-            model: ModelConfig {
-                use_gate: v.gate,
-                use_aoi_decay: v.aoi,
-                aoi_weighting: v.weighting,
-                use_range_rate: v.rate,
-                ..base
-            },
+            model: aoi_config(setup.rec.anchors.len(), &v.config(cfg)),
             tcfg: TrainConfig {
                 context_steps: v.context_steps,
                 ..setup.tcfg
@@ -195,6 +214,70 @@ pub fn ablation(
         (line, json)
     };
     run_trials(&setup, out, "ablation", header, trials, &row)
+}
+
+/// What `ablation --dataset` does.
+#[derive(Debug, Clone)]
+pub struct DatasetAblationRequest {
+    /// The dataset description: `[[train]]` / `[[validate]]` train every variant, each
+    /// `[[test]]` entry evaluates them.
+    pub dataset: PathBuf,
+    /// Seed of the trainings.
+    pub seed: u64,
+    /// The settings the variants switch parts of.
+    pub config: RunConfig,
+    /// Output folder: one model folder per variant, `test<i>/` per test entry,
+    /// ablation.md / ablation.json.
+    pub out: PathBuf,
+    /// The variants to train (all when empty).
+    pub only: Vec<String>,
+    /// The command line, for provenance.
+    pub command: String,
+}
+
+/// `ablation --dataset`: every variant trained on the dataset (one model folder each, as
+/// `train --dataset` makes it), then each `[[test]]` entry run with `uwb-only` and every
+/// variant's model (`aoi-fusionnet@<variant>` rows); returns the table.
+pub fn ablation_dataset(req: &DatasetAblationRequest) -> Result<String> {
+    req.config.validate()?;
+    let variants = selected_variants(&req.config, &req.only)?;
+    let dataset = Dataset::from_path(&req.dataset)?;
+    require_tests(&dataset, &req.dataset)?;
+    let mut models = Vec::new();
+    for v in &variants {
+        eprintln!("variant {}", v.label);
+        let dir = req.out.join(v.label);
+        train(&TrainRequest {
+            net: MethodId::AoiFusionNet,
+            from: TrainFrom::Dataset(req.dataset.clone()),
+            seed: req.seed,
+            config: v.config(&req.config),
+            out: dir.clone(),
+            resume: false,
+            stop_after_epochs: None,
+        })?;
+        models.push(dir);
+    }
+    let rows = test_entries(&TestEntries {
+        dataset: &dataset,
+        path: &req.dataset,
+        models: &models,
+        classical: &[MethodId::UwbOnly],
+        config: &req.config,
+        out: &req.out,
+        report: false,
+        command: &req.command,
+    })?;
+    let md = rows_table(
+        &format!("Ablation trained on {}", req.dataset.display()),
+        &rows,
+    );
+    let json: Vec<serde_json::Value> = rows
+        .iter()
+        .map(serde_json::to_value)
+        .collect::<Result<_, _>>()?;
+    write_table(&req.out, "ablation", &md, &json)?;
+    Ok(md)
 }
 
 /// `augment-ablation`: AoI-FusionNet without augmentation and with each generator on the

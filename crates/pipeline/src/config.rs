@@ -257,6 +257,12 @@ pub struct AoiFusionNetSettings {
     /// (`run --model` adds its `tc-rts+net@<folder>` row). Always on for `tc-eskf+net` and
     /// `tc-rts+net`.
     pub variance_head: bool,
+    /// The attention gate between the IMU and UWB branches (off: the ablation's `noatt`).
+    pub attention_gate: bool,
+    /// The AoI decay of each anchor's weight (off: the ablation's `noaoi`).
+    pub aoi_decay: bool,
+    /// Which availability the AoI decay multiplies: `held` or the paper's `literal`.
+    pub aoi_weighting: aoifusion_nn::model::AoiWeighting,
 }
 
 impl Default for AoiFusionNetSettings {
@@ -266,6 +272,9 @@ impl Default for AoiFusionNetSettings {
             range_rate: true,
             anchor_input: aoifusion_nn::data::AnchorInput::Embedding,
             variance_head: false,
+            attention_gate: true,
+            aoi_decay: true,
+            aoi_weighting: aoifusion_nn::model::AoiWeighting::Held,
         }
     }
 }

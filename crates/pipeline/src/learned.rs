@@ -30,6 +30,9 @@ pub fn aoi_config(anchors: usize, cfg: &RunConfig) -> ModelConfig {
         use_range_rate: cfg.aoi_fusionnet.range_rate,
         anchor_input: cfg.aoi_fusionnet.anchor_input,
         displacement_variance: cfg.aoi_fusionnet.variance_head,
+        use_gate: cfg.aoi_fusionnet.attention_gate,
+        use_aoi_decay: cfg.aoi_fusionnet.aoi_decay,
+        aoi_weighting: cfg.aoi_fusionnet.aoi_weighting,
         ..ModelConfig::new(anchors, [1.0; 3], 0.0)
     }
 }

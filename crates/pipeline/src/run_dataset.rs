@@ -80,12 +80,7 @@ fn networks(methods: &[MethodId]) -> Result<Vec<(MethodId, bool)>> {
 pub fn run_dataset(req: &DatasetRunRequest) -> Result<String> {
     req.config.validate()?;
     let dataset = Dataset::from_path(&req.dataset)?;
-    if dataset.test.is_empty() {
-        bail!(
-            "{}: no [[test]] entry to evaluate on (docs/datasets.md)",
-            req.dataset.display()
-        );
-    }
+    require_tests(&dataset, &req.dataset)?;
     let mut models: Vec<PathBuf> = Vec::new();
     for (net, variance_head) in networks(&req.methods)? {
         let dir = req.out.join(format!("model_{net}"));
@@ -103,43 +98,100 @@ pub fn run_dataset(req: &DatasetRunRequest) -> Result<String> {
         })?;
         models.push(dir);
     }
-    // the test runs on the models' grid
-    let mut test_config = req.config.clone();
-    if let Some(dir) = models.first() {
-        test_config.grid.rate_hz = Some(1.0 / crate::generalize::read_normalization(dir)?.dt_s);
-    }
     let classical: Vec<MethodId> = req
         .methods
         .iter()
         .copied()
         .filter(|m| !m.is_learned())
         .collect();
-    let mut rows = Vec::new();
-    for (i, e) in dataset.test.iter().enumerate() {
-        let folder = format!("test{}", i + 1);
-        let out = req.out.join(&folder);
-        eprintln!("testing on [[test]] entry {}", i + 1);
-        run(&RunRequest {
-            source: e.source.clone(),
-            seed: e.seed,
-            methods: MethodSelection::List(classical.clone()),
-            config: test_config.clone(),
-            out: out.clone(),
-            report: req.report,
-            command: req.command.clone(),
-            quiet: true,
-            models: models.clone(),
-        })
-        .with_context(|| format!("{}: [[test]] entry {}", req.dataset.display(), i + 1))?;
-        rows.extend(read_rows(&out, i + 1, &folder)?);
-    }
-    let md = table(&req.dataset, &rows);
+    let rows = test_entries(&TestEntries {
+        dataset: &dataset,
+        path: &req.dataset,
+        models: &models,
+        classical: &classical,
+        config: &req.config,
+        out: &req.out,
+        report: req.report,
+        command: &req.command,
+    })?;
+    let tests = rows.iter().map(|r| r.test).max().unwrap_or(0);
+    let md = rows_table(
+        &format!(
+            "Trained on {}, tested on its {tests} [[test]] entries",
+            req.dataset.display()
+        ),
+        &rows,
+    );
     std::fs::write(req.out.join("dataset_metrics.md"), &md)?;
     std::fs::write(
         req.out.join("dataset_metrics.json"),
         serde_json::to_string_pretty(&rows)? + "\n",
     )?;
     Ok(md)
+}
+
+/// An error unless `dataset` (read from `path`) has a `[[test]]` entry: checked before any
+/// training.
+pub fn require_tests(dataset: &Dataset, path: &Path) -> Result<()> {
+    if dataset.test.is_empty() {
+        bail!(
+            "{}: no [[test]] entry to evaluate on (docs/datasets.md)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// What [`test_entries`] runs: every `[[test]]` entry of `dataset` with the `classical`
+/// methods and the trained `models` beside them.
+pub struct TestEntries<'a> {
+    /// The dataset.
+    pub dataset: &'a Dataset,
+    /// Its file, for the messages.
+    pub path: &'a Path,
+    /// Model folders (their rows `<method>@<folder>`; the runs use the first one's grid).
+    pub models: &'a [PathBuf],
+    /// Methods that learn nothing.
+    pub classical: &'a [MethodId],
+    /// The settings.
+    pub config: &'a RunConfig,
+    /// Where the `test<i>/` run folders go.
+    pub out: &'a Path,
+    /// Write each run's report.
+    pub report: bool,
+    /// The command line, for provenance.
+    pub command: &'a str,
+}
+
+/// Runs every `[[test]]` entry (`test<i>/` under `out`) and returns the absolute and
+/// window-relative rows of all.
+pub fn test_entries(t: &TestEntries) -> Result<Vec<DatasetRow>> {
+    require_tests(t.dataset, t.path)?;
+    // the test runs on the models' grid
+    let mut config = t.config.clone();
+    if let Some(dir) = t.models.first() {
+        config.grid.rate_hz = Some(1.0 / crate::generalize::read_normalization(dir)?.dt_s);
+    }
+    let mut rows = Vec::new();
+    for (i, e) in t.dataset.test.iter().enumerate() {
+        let folder = format!("test{}", i + 1);
+        let out = t.out.join(&folder);
+        eprintln!("testing on [[test]] entry {}", i + 1);
+        run(&RunRequest {
+            source: e.source.clone(),
+            seed: e.seed,
+            methods: MethodSelection::List(t.classical.to_vec()),
+            config: config.clone(),
+            out: out.clone(),
+            report: t.report,
+            command: t.command.to_string(),
+            quiet: true,
+            models: t.models.to_vec(),
+        })
+        .with_context(|| format!("{}: [[test]] entry {}", t.path.display(), i + 1))?;
+        rows.extend(read_rows(&out, i + 1, &folder)?);
+    }
+    Ok(rows)
 }
 
 /// The absolute and window-relative rows of a test run's metrics.json.
@@ -159,13 +211,11 @@ fn read_rows(out: &Path, test: usize, folder: &str) -> Result<Vec<DatasetRow>> {
         .collect())
 }
 
-/// One Markdown block per protocol: a row per method, RMSE / P95 per test entry.
-fn table(dataset: &Path, rows: &[DatasetRow]) -> String {
+/// A `title` and one Markdown block per protocol: a row per method, RMSE / P95 per test
+/// entry.
+pub fn rows_table(title: &str, rows: &[DatasetRow]) -> String {
     let tests = rows.iter().map(|r| r.test).max().unwrap_or(0);
-    let mut md = format!(
-        "### Trained on {}, tested on its {tests} [[test]] entries (test segment; RMSE / P95, m)\n",
-        dataset.display()
-    );
+    let mut md = format!("### {title} (test segment; RMSE / P95, m)\n");
     for protocol in ["absolute", "window-relative"] {
         md += &format!("\n#### protocol `{protocol}`\n\n| method |");
         for t in 1..=tests {
