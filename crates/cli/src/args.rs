@@ -333,7 +333,7 @@ pub enum Command {
         /// Comma-separated test scenarios (built-in names or scenario files).
         #[arg(
             long,
-            default_value = "nordkette,nordkette-moved,cablecar-b",
+            default_value = "nordkette,nordkette-moved,nordkette-removed,cablecar-b",
             value_delimiter = ','
         )]
         tests: Vec<String>,

@@ -14,9 +14,13 @@ pub const DRONE_LAB_DENSE_TOML: &str = include_str!("../scenarios/drone-lab-dens
 pub const NORDKETTE_MOVED_TOML: &str = include_str!("../scenarios/nordkette-moved.toml");
 /// A second cable-car route (generalization protocol).
 pub const CABLECAR_B_TOML: &str = include_str!("../scenarios/cablecar-b.toml");
+/// The default route with two anchors removed (generalization protocol).
+pub const NORDKETTE_REMOVED_TOML: &str = include_str!("../scenarios/nordkette-removed.toml");
+/// The indoor drone's flight with every anchor moved (generalization protocol).
+pub const DRONE_LAB_MOVED_TOML: &str = include_str!("../scenarios/drone-lab-moved.toml");
 
 /// The built-in scenarios: (name, one-line summary, TOML text).
-pub const BUILTIN: [(&str, &str, &str); 5] = [
+pub const BUILTIN: [(&str, &str, &str); 7] = [
     (
         "nordkette",
         "the AvaRange cable-car experiment (default)",
@@ -42,6 +46,16 @@ pub const BUILTIN: [(&str, &str, &str); 5] = [
         "a second cable-car route: shorter, half the slope, slower, five anchors",
         CABLECAR_B_TOML,
     ),
+    (
+        "nordkette-removed",
+        "the default route with anchors 2 and 5 removed (a layout with fewer anchors)",
+        NORDKETTE_REMOVED_TOML,
+    ),
+    (
+        "drone-lab-moved",
+        "the drone-lab flight with every anchor moved (an unseen indoor layout)",
+        DRONE_LAB_MOVED_TOML,
+    ),
 ];
 
 /// Errors in a scenario file.
@@ -65,7 +79,7 @@ pub enum ScenarioError {
     },
     /// No built-in scenario of that name.
     #[error(
-        "unknown scenario `{0}` (built-in: nordkette, drone-lab, drone-lab-dense, nordkette-moved, cablecar-b)"
+        "unknown scenario `{0}` (built-in: nordkette, drone-lab, drone-lab-dense, nordkette-moved, cablecar-b, nordkette-removed, drone-lab-moved)"
     )]
     Unknown(String),
 }
