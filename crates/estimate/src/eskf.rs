@@ -1091,7 +1091,12 @@ fn smoothed_passes(
             None => smoothed,
             Some(old) => relax(old, &smoothed, cfg.pass_step),
         };
-        let next = forward(inp, cfg, &start, Some(&next_lin))?;
+        let pass_start = recentred(
+            current.0.start_kept.as_ref().unwrap_or(&start),
+            &current.0,
+            &current.1,
+        );
+        let next = forward(inp, cfg, &pass_start, Some(&next_lin))?;
         lin = Some(next_lin);
         let next_states = rts_smooth(&next.nodes);
         let moved = grid_positions(&next, &next_states)
@@ -1113,6 +1118,28 @@ fn smoothed_passes(
     };
     fw.misfit = Some(cost);
     Ok((fw, states))
+}
+
+/// `start` moved to where the smoothed pass `fw`, `states` puts the first node: its position
+/// and heading (the covariance stays). The start hypotheses are points to linearize about,
+/// not information: a prior held at a hypothesis would pull every pass towards it, biasing the
+/// heading towards the grid; re-centred each pass, at convergence the prior no longer pulls
+/// and the ranges and the IMU alone decide, as in a Levenberg-Marquardt step about the last
+/// estimate.
+fn recentred(start: &Start, fw: &Forward, states: &Smoothed) -> Start {
+    let (Some(node), Some((x0, _))) = (fw.nodes.first(), states.first()) else {
+        return *start;
+    };
+    let yaw = |r: &Rotation3<f64>| {
+        let m = r.matrix();
+        m[(1, 0)].atan2(m[(0, 0)])
+    };
+    let d = yaw(&x0.rot) - yaw(&node.predicted.rot);
+    Start {
+        pos_m: x0.p,
+        yaw_offset_rad: start.yaw_offset_rad + d.sin().atan2(d.cos()),
+        ..*start
+    }
 }
 
 /// How badly the smoothed trajectory `states` (one per node of `fw`) fits the measurements:

@@ -90,6 +90,30 @@ fn the_heading_is_found_from_the_ranges_at_any_start_heading() {
     }
 }
 
+/// With one range a second there is no fix: the heading hypotheses are 30 degrees apart and
+/// the smoother's passes have to find the heading between them, which a prior held at its
+/// hypothesis prevents. Seeds 0-4 draw their start headings.
+#[test]
+fn with_one_range_a_second_the_start_heading_is_found_within_5_degrees() {
+    let cfg = config_10_hz();
+    for seed in 0..5 {
+        let rec = drone("drone-lab", None, seed);
+        let prep = prepare(&rec, &cfg).unwrap();
+        let est = run_methods(&rec, &prep, &[Method::TcRts], &cfg).unwrap();
+        let start = est[0].info.start.clone().expect("a start report");
+        assert!(!start.from_fix);
+        let [x, y, z, w] = rec.truth[0].attitude_xyzw.expect("the truth's attitude");
+        let truth_yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+        let err = wrapped_deg(start.yaw0_rad - truth_yaw);
+        assert!(
+            err < 5.0,
+            "seed {seed}: start heading {:.1} deg, found {:.1} deg ({err:.1} deg off)",
+            truth_yaw.to_degrees(),
+            start.yaw0_rad.to_degrees()
+        );
+    }
+}
+
 #[test]
 fn with_one_range_a_second_and_no_fix_the_imu_smoother_beats_the_range_only_one() {
     let rec = drone("drone-lab", None, 3);
