@@ -2,6 +2,12 @@
 
 use crate::{Mat3, Vec3};
 
+/// Heading of a body-to-local rotation: the angle of the body x axis about the local
+/// vertical, from east towards north, rad (the yaw of a ZYX Euler decomposition).
+pub fn yaw_rad(r: &Mat3) -> f64 {
+    r[(1, 0)].atan2(r[(0, 0)])
+}
+
 /// Logarithm of a rotation matrix as a rotation vector (axis times angle), accurate for
 /// small angles (unlike an acos of the trace): theta = atan2(|w|, (tr R - 1) / 2) with
 /// w = vee(R - R^T) / 2.

@@ -14,7 +14,7 @@
 //! (the reset Jacobian is taken as identity, as usual for small errors).
 
 use aoifusion_core::method_info::LearnedMotionReport;
-use aoifusion_core::rotation::log_so3;
+use aoifusion_core::rotation::{log_so3, yaw_rad};
 use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
@@ -1042,7 +1042,7 @@ fn best_run(
     fw.start = Some(StartReport {
         hypotheses: n,
         from_fix: start.from_fix,
-        yaw0_rad: rot0.map_or(f64::NAN, |r| r[(1, 0)].atan2(r[(0, 0)])),
+        yaw0_rad: rot0.map_or(f64::NAN, |r| yaw_rad(&r)),
         pos0_m: [start.pos_m.x, start.pos_m.y, start.pos_m.z],
         neg_log_likelihood: start_score(&fw),
         runner_up_neg_log_likelihood: runner_up,
@@ -1130,11 +1130,7 @@ fn recentred(start: &Start, fw: &Forward, states: &Smoothed) -> Start {
     let (Some(node), Some((x0, _))) = (fw.nodes.first(), states.first()) else {
         return *start;
     };
-    let yaw = |r: &Rotation3<f64>| {
-        let m = r.matrix();
-        m[(1, 0)].atan2(m[(0, 0)])
-    };
-    let d = yaw(&x0.rot) - yaw(&node.predicted.rot);
+    let d = yaw_rad(x0.rot.matrix()) - yaw_rad(node.predicted.rot.matrix());
     Start {
         pos_m: x0.p,
         yaw_offset_rad: start.yaw_offset_rad + d.sin().atan2(d.cos()),

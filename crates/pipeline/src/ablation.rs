@@ -272,11 +272,7 @@ pub fn ablation_dataset(req: &DatasetAblationRequest) -> Result<String> {
         &format!("Ablation trained on {}", req.dataset.display()),
         &rows,
     );
-    let json: Vec<serde_json::Value> = rows
-        .iter()
-        .map(serde_json::to_value)
-        .collect::<Result<_, _>>()?;
-    write_table(&req.out, "ablation", &md, &json)?;
+    write_table(&req.out, "ablation", &md, &rows)?;
     Ok(md)
 }
 
@@ -315,7 +311,12 @@ pub fn augment_ablation(source: &Source, seed: u64, cfg: &RunConfig, out: &Path)
 }
 
 /// Writes `out/STEM.md` (the table `md`) and `out/STEM.json` (its `rows`).
-pub fn write_table(out: &Path, stem: &str, md: &str, rows: &[serde_json::Value]) -> Result<()> {
+pub fn write_table<R: serde::Serialize>(
+    out: &Path,
+    stem: &str,
+    md: &str,
+    rows: &[R],
+) -> Result<()> {
     std::fs::write(out.join(format!("{stem}.md")), md)?;
     std::fs::write(
         out.join(format!("{stem}.json")),

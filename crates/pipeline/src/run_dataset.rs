@@ -122,11 +122,7 @@ pub fn run_dataset(req: &DatasetRunRequest) -> Result<String> {
         ),
         &rows,
     );
-    std::fs::write(req.out.join("dataset_metrics.md"), &md)?;
-    std::fs::write(
-        req.out.join("dataset_metrics.json"),
-        serde_json::to_string_pretty(&rows)? + "\n",
-    )?;
+    crate::ablation::write_table(&req.out, "dataset_metrics", &md, &rows)?;
     Ok(md)
 }
 
@@ -164,9 +160,9 @@ pub struct TestEntries<'a> {
 }
 
 /// Runs every `[[test]]` entry (`test<i>/` under `out`) and returns the absolute and
-/// window-relative rows of all.
+/// window-relative rows of all (the callers refuse a dataset without one, with
+/// [`require_tests`], before they train).
 pub fn test_entries(t: &TestEntries) -> Result<Vec<DatasetRow>> {
-    require_tests(t.dataset, t.path)?;
     // the test runs on the models' grid
     let mut config = t.config.clone();
     if let Some(dir) = t.models.first() {

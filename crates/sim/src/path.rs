@@ -375,7 +375,7 @@ mod tests {
         // at rest the specific force is +g along body z, and the heading is the start's
         let st = path.state(1.0);
         assert!((st.specific_force_b() - Vec3::new(0.0, 0.0, GRAVITY_MPS2)).norm() < 1e-6);
-        let yaw = st.rot_nb[(1, 0)].atan2(st.rot_nb[(0, 0)]);
+        let yaw = aoifusion_core::rotation::yaw_rad(&st.rot_nb);
         assert!((yaw - path.heading_rad()).abs() < 1e-9);
     }
 
