@@ -630,6 +630,10 @@ pub struct SettingsArgs {
     /// Learned methods: mini-batch size.
     #[arg(long)]
     pub batch: Option<usize>,
+    /// aoi-fusionnet(-dgan), tc-eskf/rts+net: peak learning rate of the warm-up and cosine
+    /// schedule (LC-Bi-LSTM keeps the paper's).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Learned methods on a simulated scenario: also train on this many extra rides of the
     /// scenario (other seeds, cruise speeds and station rests; the evaluated run is never
     /// among them). 0: the paper's single-trajectory protocol [default: 8 for a scenario, 0
@@ -784,6 +788,9 @@ impl SettingsArgs {
         set(&mut l.epochs, self.epochs);
         set(&mut l.stride, self.stride);
         set(&mut l.batch, self.batch);
+        if self.lr.is_some() {
+            l.lr = self.lr;
+        }
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
         set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
         l.ride_randomize |= self.ride_randomize;

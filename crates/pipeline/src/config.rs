@@ -206,6 +206,10 @@ pub struct LearningSettings {
     pub stride: usize,
     /// Mini-batch size.
     pub batch: usize,
+    /// Peak learning rate of AoI-FusionNet's schedule (and of its `+net` uses); absent: the
+    /// default of [`aoifusion_nn::training::TrainConfig`]. LC-Bi-LSTM keeps the paper's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lr: Option<f64>,
     /// Extra simulated rides of the scenario that train; absent: 8 for a scenario, none for
     /// a recording.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -232,6 +236,7 @@ impl Default for LearningSettings {
             epochs: aoifusion_nn::training::DEFAULT_MAX_EPOCHS,
             stride: 20,
             batch: 64,
+            lr: None,
             train_rides: None,
             val_rides: None,
             ride_speed_spread: 0.1,
@@ -357,14 +362,16 @@ impl RunConfig {
     /// The configuration as TOML with a header saying what the optional keys mean when they
     /// are absent (what `aoifusion config show` prints; it reads back as the same config).
     pub fn to_documented_toml(&self) -> String {
-        let header = "\
+        let lr = aoifusion_nn::training::TrainConfig::default().lr;
+        let header = format!("\
 # aoifusion run configuration (aoifusion run --config FILE; flags override it).
 # Optional keys, absent unless set:
 #   [grid] rate_hz = 10.0                         default: the recording's UWB rate, at least 10 Hz (20 Hz without one)
-#   [ranges] height_prior = { z_m = 1.0, sigma_m = 0.3 }   default: no height prior
+#   [ranges] height_prior = {{ z_m = 1.0, sigma_m = 0.3 }}   default: no height prior
 #   [learning] train_rides = 8                    default: 8 for a scenario, 0 for a recording
 #   [learning] val_rides = 2                      default: 2 when at least 6 extra rides
-";
+#   [learning] lr = 0.001                         default: {lr} (AoI-FusionNet's peak learning rate)
+");
         format!("{header}\n{}", self.to_toml())
     }
 
@@ -405,6 +412,9 @@ impl RunConfig {
         let l = &self.learning;
         if l.epochs == 0 || l.stride == 0 || l.batch == 0 {
             bail!("learning.epochs, learning.stride and learning.batch (--epochs, --stride, --batch) must be at least 1");
+        }
+        if l.lr.is_some_and(|lr| !positive(lr)) {
+            bail!("learning.lr (--lr) must be a positive number");
         }
         if !(l.ride_anchor_jitter_m.is_finite() && l.ride_anchor_jitter_m >= 0.0) {
             bail!("learning.ride_anchor_jitter_m (--ride-anchor-jitter) must be a number >= 0");
@@ -587,6 +597,7 @@ mod tests {
         cfg.lc_bilstm.preset = BiLstmPreset::Paper;
         cfg.augment.generator = Augmentation::Generator(GeneratorKind::WganGp);
         cfg.learning.train_rides = Some(3);
+        cfg.learning.lr = Some(1e-3);
         let text = cfg.to_toml();
         assert_eq!(RunConfig::from_toml(&text).unwrap(), cfg, "{text}");
     }
@@ -618,5 +629,18 @@ mod tests {
         assert!(format!("{err:#}").contains("fast"), "{err:#}");
         let err = RunConfig::from_toml("[ranges]\nsigma_m = -1.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("sigma"), "{err:#}");
+        let err = RunConfig::from_toml("[learning]\nlr = 0.0\n").unwrap_err();
+        assert!(format!("{err:#}").contains("learning.lr"), "{err:#}");
+    }
+
+    #[test]
+    fn the_learning_rate_reaches_the_training_settings_and_defaults_to_its_own() {
+        let default = crate::setup::train_config(&RunConfig::default(), 0);
+        assert_eq!(
+            default.lr,
+            aoifusion_nn::training::TrainConfig::default().lr
+        );
+        let cfg = RunConfig::from_toml("[learning]\nlr = 0.001\n").unwrap();
+        assert_eq!(crate::setup::train_config(&cfg, 0).lr, 1e-3);
     }
 }

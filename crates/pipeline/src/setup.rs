@@ -96,7 +96,10 @@ pub fn train_config(cfg: &RunConfig, seed: u64) -> TrainConfig {
         max_epochs: cfg.learning.epochs,
         context_steps: cfg.aoi_fusionnet.context_steps,
         seed,
-        ..Default::default()
+        ..TrainConfig {
+            lr: cfg.learning.lr.unwrap_or(TrainConfig::default().lr),
+            ..Default::default()
+        }
     }
 }
 
