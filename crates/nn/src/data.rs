@@ -213,10 +213,49 @@ pub struct Part<'a> {
     pub steps: Range<usize>,
 }
 
+/// The share of (step, anchor) pairs of `parts` with a range, over every part's own anchors.
+fn pooled_availability(parts: &[Part]) -> f64 {
+    let (mut ranged, mut pairs) = (0usize, 0usize);
+    for p in parts {
+        for k in p.steps.clone() {
+            ranged += p.grid.mask[k].iter().filter(|&&m| m).count();
+            pairs += p.grid.anchor_ids.len();
+        }
+    }
+    ranged as f64 / pairs.max(1) as f64
+}
+
 impl Normalization {
     /// Fits the statistics on the grid steps of the training `parts` (all with the same
     /// anchors and grid step as the first), with the range rate over `rate_baseline_steps`.
     pub fn fit(parts: &[Part], rate_baseline_steps: usize) -> Result<Self, NnError> {
+        Self::fit_layouts(parts, rate_baseline_steps, false)
+    }
+
+    /// The normalization of a model with anchor input `input` fitted on the training `parts`:
+    /// [`Normalization::fit`] for the embedding input; for the geometry input, which has no
+    /// per-anchor parameters, the parts may have different anchors (several layouts and
+    /// routes in one training): its scales pool every part's anchors ([`Self::with_geometry`]),
+    /// the gate prior q every part's anchor availability, and the per-anchor range statistics
+    /// (which it does not use) are the first layout's.
+    pub fn fit_for(
+        parts: &[Part],
+        rate_baseline_steps: usize,
+        input: AnchorInput,
+    ) -> Result<Self, NnError> {
+        match input {
+            AnchorInput::Embedding => Self::fit(parts, rate_baseline_steps),
+            AnchorInput::Geometry => {
+                Ok(Self::fit_layouts(parts, rate_baseline_steps, true)?.with_geometry(parts))
+            }
+        }
+    }
+
+    fn fit_layouts(
+        parts: &[Part],
+        rate_baseline_steps: usize,
+        any_layout: bool,
+    ) -> Result<Self, NnError> {
         let Some(first) = parts.first() else {
             return Err(NnError::Input("no training data".into()));
         };
@@ -231,19 +270,23 @@ impl Normalization {
             if p.grid.imu.is_none() {
                 return Err(NnError::Input("aoi-fusionnet needs an IMU".into()));
             }
-            if p.grid.anchor_ids != grid.anchor_ids || (p.grid.dt_s - grid.dt_s).abs() > 1e-9 {
+            if (p.grid.anchor_ids != grid.anchor_ids && !any_layout)
+                || (p.grid.dt_s - grid.dt_s).abs() > 1e-9
+            {
                 return Err(NnError::Input(
                     "every training recording needs the same anchors and grid step".into(),
                 ));
             }
         }
-        // every (part, step) pair of the training data
+        let one_layout = parts.iter().all(|p| p.grid.anchor_ids == grid.anchor_ids);
+        // every (part, step) pair of the training data with the first part's anchors
         let steps = || {
             parts
                 .iter()
+                .filter(|p| p.grid.anchor_ids == grid.anchor_ids)
                 .flat_map(|p| p.steps.clone().map(move |k| (p.grid, k)))
         };
-        let total = parts.iter().map(|p| p.steps.len()).sum::<usize>().max(1) as f64;
+        let total = steps().count().max(1) as f64;
         let mut mean = vec![0.0; na];
         let mut std = vec![1.0; na];
         let mut avail = vec![0.0; na];
@@ -280,9 +323,12 @@ impl Normalization {
                 uwb_std[i] = v.sqrt().max(1e-3);
             }
         }
-        let rates: Vec<f64> = steps()
+        let rates: Vec<f64> = parts
+            .iter()
+            .flat_map(|p| p.steps.clone().map(move |k| (p.grid, k)))
             .flat_map(|(g, k)| {
-                (0..na).filter_map(move |a| range_rate_m_per_step(g, k, a, rate_baseline_steps))
+                (0..g.anchor_ids.len())
+                    .filter_map(move |a| range_rate_m_per_step(g, k, a, rate_baseline_steps))
             })
             .collect();
         let rate_std = if rates.len() > 1 {
@@ -309,7 +355,11 @@ impl Normalization {
             range_mean_m: mean,
             range_std_m: std,
             step_scale_m: scale,
-            q_prior: avail.iter().sum::<f64>() / na.max(1) as f64,
+            q_prior: if one_layout {
+                avail.iter().sum::<f64>() / na.max(1) as f64
+            } else {
+                pooled_availability(parts)
+            },
             aoi_cap_steps: 1000.0,
             dt_s: grid.dt_s,
             uwb_mean_m: uwb_mean,

@@ -398,7 +398,8 @@ fn validate<N: WindowNet>(
 }
 
 /// What a model is trained on: training parts of one or more recordings and one validation
-/// part (all with the same anchors and grid step).
+/// part (all with the same grid step, and the same anchors unless the model's anchor input is
+/// the geometry: [`Normalization::fit_for`]).
 #[derive(Debug, Clone)]
 pub struct TrainingData<'a> {
     /// Training parts: windows and normalization come from these only.
@@ -533,11 +534,11 @@ pub fn train_with_checkpoints<C: NetConfig>(
 ) -> Result<Trained<C>, NnError> {
     let norm = Normalization {
         context_steps: cfg.context_steps,
-        ..Normalization::fit(&data.train, cfg.range_rate_baseline_steps)?
-    };
-    let norm = match model_config.anchor_input() {
-        AnchorInput::Embedding => norm,
-        AnchorInput::Geometry => norm.with_geometry(&data.train),
+        ..Normalization::fit_for(
+            &data.train,
+            cfg.range_rate_baseline_steps,
+            model_config.anchor_input(),
+        )?
     };
     // (part index, window start)
     let train_starts: Vec<(usize, usize)> = data

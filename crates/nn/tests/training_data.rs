@@ -319,6 +319,63 @@ fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
 }
 
 #[test]
+fn a_geometry_input_model_trains_on_several_layouts_at_once_and_an_embedding_one_refuses() {
+    let _serial = one_training_at_a_time();
+    use aoifusion_nn::data::AnchorInput;
+    use aoifusion_nn::model::ModelConfig;
+    let base = aoifusion_sim::Scenario::builtin("drone-lab-dense").unwrap();
+    let six = prepared_from(&base, 1);
+    let mut fewer = base.clone();
+    fewer.anchors.truncate(base.anchors.len() - 2);
+    let other = prepared_from(&fewer, 2);
+    let cfg = TrainConfig {
+        window: 40,
+        stride: 20,
+        batch: 16,
+        max_epochs: 1,
+        context_steps: 10,
+        ..TrainConfig::default()
+    };
+    let data = TrainingData {
+        train: vec![whole(&six), whole(&other)],
+        weights: Vec::new(),
+        val: whole(&other),
+        extra_val: vec![whole(&six)],
+        augment: None,
+    };
+    let model = |anchor_input| ModelConfig {
+        hidden: 16,
+        anchor_input,
+        ..ModelConfig::new(six.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+    };
+    let trained = train(&data, model(AnchorInput::Geometry), &cfg, false).unwrap();
+    assert!(trained.log[0].train_loss.is_finite() && trained.log[0].val_loss.is_finite());
+    // the gate prior pools every part's own anchors: the share of (step, anchor) pairs ranged
+    let (mut ranged, mut pairs) = (0usize, 0usize);
+    for g in [&six.0.grid, &other.0.grid] {
+        for k in 0..g.len() {
+            ranged += g.mask[k].iter().filter(|&&m| m).count();
+            pairs += g.anchor_ids.len();
+        }
+    }
+    let q = trained.normalization.q_prior;
+    assert!((q - ranged as f64 / pairs as f64).abs() < 1e-12, "{q}");
+    // with one layout the normalization is the single-layout fit's, whatever the input
+    let one = [whole(&six)];
+    let plain = Normalization::fit(&one, 20).unwrap();
+    let geometry = Normalization::fit_for(&one, 20, AnchorInput::Geometry).unwrap();
+    assert_eq!(geometry, plain.clone().with_geometry(&one));
+    assert_eq!(
+        Normalization::fit_for(&one, 20, AnchorInput::Embedding).unwrap(),
+        plain
+    );
+    let e = train(&data, model(AnchorInput::Embedding), &cfg, false)
+        .err()
+        .expect("an embedding model learns one layout");
+    assert!(e.to_string().contains("same anchors"), "{e}");
+}
+
+#[test]
 fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_validation() {
     let _serial = one_training_at_a_time();
     use aoifusion_nn::inference::{predict, predict_displacements};

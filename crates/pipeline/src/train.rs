@@ -422,15 +422,15 @@ fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     let first = &loaded[0].2.prep.grid;
     for (role, i, l, rec) in &loaded {
         let g = &l.prep.grid;
-        // the geometry input validates on any layout; training parts share one (their
-        // normalization is fitted per anchor)
+        // the geometry input has no per-anchor parameters: it trains and validates on any
+        // layouts at once
         let geometry = cfg.aoi_fusionnet.anchor_input == AnchorInput::Geometry
             && req.net != MethodId::LcBiLstm;
-        if g.anchor_ids != first.anchor_ids && (*role == Role::Train || !geometry) {
+        if g.anchor_ids != first.anchor_ids && !geometry {
             bail!(
                 "{}: [[{role}]] entry {} ({}) has anchors {:?}, the first training recording {:?}: \
-                 a model with per-anchor embeddings learns one layout, and training recordings \
-                 share one (validation recordings may differ with --anchor-input geometry)",
+                 a model with per-anchor embeddings learns one layout (with --anchor-input \
+                 geometry the recordings may have any anchors)",
                 path.display(), i + 1, rec.name, g.anchor_ids, first.anchor_ids
             );
         }
