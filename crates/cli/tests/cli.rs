@@ -984,6 +984,51 @@ fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
 }
 
 #[test]
+fn a_geometry_model_trains_on_two_layouts_and_an_embedding_model_names_the_entry_it_refuses() {
+    let dir = tempfile::tempdir().unwrap();
+    let dataset = dir.path().join("layouts.toml");
+    std::fs::write(
+        &dataset,
+        "[[train]]\nscenario = \"nordkette\"\nseed = 1\n\n[[train]]\nscenario = \"nordkette-removed\"\nseed = 2\n\n[[validate]]\nscenario = \"nordkette-removed\"\nseed = 3\n",
+    )
+    .unwrap();
+    let train = |input: &str, out: &Path| {
+        aoifusion(&[
+            "train",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--anchor-input",
+            input,
+            "--epochs",
+            "1",
+            "--window",
+            "40",
+            "--stride",
+            "80",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let model = dir.path().join("geometry");
+    let o = train("geometry", &model);
+    assert!(o.status.success(), "{}", text(&o));
+    let prov: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(model.join("provenance.json")).unwrap())
+            .unwrap();
+    assert_eq!(prov["recordings"].as_array().unwrap().len(), 3);
+    let refused = dir.path().join("embedding");
+    let o = train("embedding", &refused);
+    assert_eq!(o.status.code(), Some(1));
+    let want = format!("{}: [[train]] entry 2 (", dataset.display());
+    assert!(
+        text(&o).contains(&want) && text(&o).contains("--anchor-input geometry"),
+        "{}",
+        text(&o)
+    );
+    assert!(!refused.exists());
+}
+
+#[test]
 fn a_stopped_training_resumes_to_the_same_model() {
     let dir = tempfile::tempdir().unwrap();
     let train = |out: &Path, extra: &[&str]| {
