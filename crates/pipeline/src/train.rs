@@ -384,9 +384,8 @@ fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) 
 
 /// Trains `net` on the training recordings of the dataset file `path` (whole, each by its
 /// weight), selects on its validation recordings, and saves the model in `out` with its
-/// provenance. All recordings need a reference and an IMU, the training ones the same
-/// anchors (the validation ones too, unless the anchor input is geometry); they are put
-/// on the first training recording's grid rate.
+/// provenance. All recordings need a reference and an IMU, and the same anchors unless the
+/// anchor input is geometry; they are put on the first training recording's grid rate.
 fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     let cfg = &req.config;
     let dataset = Dataset::from_path(path)?;
