@@ -324,9 +324,12 @@ pub enum Command {
     /// or unseen route and anchor layout), both protocols; generalize.md/.json
     /// (docs/results/generalization.md).
     Generalize {
-        /// The scenario the models train on (built-in name or a scenario file).
-        #[arg(long, default_value = "nordkette")]
-        train: String,
+        /// Comma-separated scenarios the models train on (built-in names or scenario files):
+        /// one trains on its ride and extra rides; several on the same seeds' rides of each
+        /// at once (written to DIR/train_dataset.toml; the geometry input only when their
+        /// anchors differ).
+        #[arg(long, default_value = "nordkette", value_delimiter = ',')]
+        train: Vec<String>,
         /// Seed of the training ride and of the training.
         #[arg(long, default_value_t = 0)]
         train_seed: u64,

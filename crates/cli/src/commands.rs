@@ -513,7 +513,7 @@ fn estimate(command: Command) -> Result<()> {
             };
             aoifusion_pipeline::sweep::classical_only(&methods, "generalize")?;
             let req = aoifusion_pipeline::generalize::GeneralizeRequest {
-                train: source(&train),
+                train: train.iter().map(|t| source(t)).collect(),
                 train_seed,
                 tests: tests.iter().map(|t| source(t)).collect(),
                 seeds: aoifusion_pipeline::sweep::parse_seeds(&seeds)?,

@@ -1160,6 +1160,66 @@ fn generalize_trains_once_per_anchor_input_and_tables_every_test_scenario() {
 }
 
 #[test]
+fn generalize_trains_on_several_scenarios_at_once_with_the_geometry_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("gen");
+    let args = |inputs: &'static str| {
+        vec![
+            "generalize",
+            "--train",
+            "drone-lab-dense,cablecar-b",
+            "--tests",
+            "cablecar-b,nordkette-moved",
+            "--seeds",
+            "5",
+            "--anchor-inputs",
+            inputs,
+            "--epochs",
+            "1",
+            "--window",
+            "40",
+            "--stride",
+            "80",
+            "--train-rides",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ]
+    };
+    // the embedding input cannot learn two layouts: refused before anything trains
+    let o = aoifusion(&args("embedding,geometry"));
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("--anchor-inputs geometry"),
+        "{}",
+        text(&o)
+    );
+    assert!(!out.join("model_geometry").exists());
+    let o = aoifusion(&args("geometry"));
+    assert!(o.status.success(), "{}", text(&o));
+    let md = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        md.contains("trained on `drone-lab-dense`, `cablecar-b`"),
+        "{md}"
+    );
+    assert!(
+        md.contains("`cablecar-b` (seen route, seen layout)"),
+        "{md}"
+    );
+    assert!(
+        md.contains("`nordkette-moved` (unseen route, unseen layout)"),
+        "{md}"
+    );
+    // what trained: each scenario's ride and its extra ride (which validates)
+    let dataset = std::fs::read_to_string(out.join("train_dataset.toml")).unwrap();
+    assert_eq!(dataset.matches("[[train]]").count(), 2, "{dataset}");
+    assert_eq!(dataset.matches("[[validate]]").count(), 2, "{dataset}");
+    assert!(dataset.contains("cablecar-b") && dataset.contains("drone-lab-dense"));
+    let prov = std::fs::read_to_string(out.join("model_geometry/provenance.json")).unwrap();
+    assert!(prov.contains("train_dataset.toml"), "{prov}");
+}
+
+#[test]
 fn tc_rts_net_trains_its_network_and_fuses_its_displacements() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");

@@ -1,26 +1,30 @@
 //! `generalize`: trains AoI-FusionNet (with its variance head) once per anchor input on one
-//! scenario and evaluates every model, alone and as `tc-rts+net`, beside the classical methods, on rides of other scenarios (seen or unseen
+//! or more scenarios and evaluates every model, alone and as `tc-rts+net`, beside the classical methods, on rides of other scenarios (seen or unseen
 //! route, seen or unseen anchor layout), in both protocols: the generalization protocol's
 //! table (docs/results/generalization.md).
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use aoifusion_nn::data::{AnchorInput, Normalization};
 use aoifusion_sim::Scenario;
 use serde::Serialize;
 
 use crate::config::RunConfig;
+use crate::dataset::{Dataset, DatasetEntry};
+use crate::learned::ride_seed;
 use crate::method::{MethodId, MethodSelection};
 use crate::run::{run, RunRequest};
+use crate::setup::{validating_rides, DEFAULT_TRAIN_RIDES};
 use crate::source::{load_scenario, Source};
 use crate::train::{train, TrainFrom, TrainRequest};
 
 /// What `generalize` does.
 #[derive(Debug, Clone)]
 pub struct GeneralizeRequest {
-    /// The scenario the models train on (its ride of `train_seed` and the extra rides).
-    pub train: Source,
+    /// The scenarios the models train on: one, its ride of `train_seed` and the extra rides;
+    /// several, each scenario's rides of the same seeds at once (see [`training_dataset`]).
+    pub train: Vec<Source>,
     /// Seed of the training ride and of the training.
     pub train_seed: u64,
     /// The scenarios tested on, each on every seed of `seeds`.
@@ -87,17 +91,95 @@ pub(crate) fn read_normalization(model: &Path) -> Result<Normalization> {
     serde_json::from_str(&text).with_context(|| format!("{}", path.display()))
 }
 
+/// What several training scenarios train on: a dataset of each scenario's ride of `seed` and
+/// the seeds of its extra rides (`learning.train_rides`, the last `learning.val_rides` of
+/// them validating), simulated as the scenario is (without the extra rides' speed spread,
+/// anchor jitter or sensor randomization), written to `path` for `train --dataset`.
+fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -> Result<()> {
+    let count = cfg.learning.train_rides.unwrap_or(DEFAULT_TRAIN_RIDES);
+    let validating = validating_rides(cfg, count).min(count);
+    let mut dataset = Dataset::default();
+    for source in train {
+        // the dataset file lives in the output folder: a scenario file is named absolutely
+        let source = match source {
+            Source::ScenarioFile(p) => Source::ScenarioFile(
+                std::path::absolute(p)
+                    .with_context(|| format!("cannot resolve {}", p.display()))?,
+            ),
+            other => other.clone(),
+        };
+        let entry = |seed| DatasetEntry {
+            source: source.clone(),
+            seed,
+            weight: 1.0,
+        };
+        dataset.train.push(entry(seed));
+        for i in 0..count {
+            let ride = entry(ride_seed(seed, i));
+            if i < count - validating {
+                dataset.train.push(ride);
+            } else {
+                dataset.validate.push(ride);
+            }
+        }
+        if validating == 0 {
+            // every ride trains: the last one validates instead
+            let last = dataset.train.pop().expect("the scenario's own ride");
+            dataset.validate.push(last);
+        }
+    }
+    let header = "# written by `aoifusion generalize`: what its models trained and validated on\n";
+    std::fs::write(path, format!("{header}{}", dataset.to_toml()))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Trains the models, runs every test ride and writes `generalize.md` and `generalize.json`;
 /// returns the Markdown.
 pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
     req.config.validate()?;
-    let train_scenario = load_scenario(&req.train)?;
+    let train_scenarios = req
+        .train
+        .iter()
+        .map(load_scenario)
+        .collect::<Result<Vec<_>>>()?;
+    let Some(first) = train_scenarios.first() else {
+        bail!("generalize needs at least one training scenario");
+    };
+    let ids_differ = train_scenarios.iter().any(|s| {
+        s.anchors
+            .iter()
+            .map(|a| a.id)
+            .ne(first.anchors.iter().map(|a| a.id))
+    });
+    if ids_differ && req.anchor_inputs.contains(&AnchorInput::Embedding) {
+        bail!(
+            "the training scenarios have different anchors, which a model with per-anchor \
+             embeddings cannot learn at once: give --anchor-inputs geometry"
+        );
+    }
+    let names: Vec<String> = train_scenarios
+        .iter()
+        .map(|s| format!("`{}`", s.name))
+        .collect();
+    let from = match req.train.as_slice() {
+        [one] => TrainFrom::Source(one.clone()),
+        several => {
+            let path = req.out.join("train_dataset.toml");
+            training_dataset(several, req.train_seed, &req.config, &path)?;
+            eprintln!(
+                "training on {} (the rides in {})",
+                names.join(", "),
+                path.display()
+            );
+            TrainFrom::Dataset(path)
+        }
+    };
     let mut models = Vec::new();
     for &input in &req.anchor_inputs {
         let dir = req.out.join(format!("model_{input}"));
         eprintln!(
-            "training aoi-fusionnet ({input} anchor input) on `{}`",
-            train_scenario.name
+            "training aoi-fusionnet ({input} anchor input) on {}",
+            names.join(", ")
         );
         let mut config = req.config.clone();
         config.aoi_fusionnet.anchor_input = input;
@@ -105,7 +187,7 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
         config.aoi_fusionnet.variance_head = true;
         train(&TrainRequest {
             net: MethodId::AoiFusionNet,
-            from: TrainFrom::Source(req.train.clone()),
+            from: from.clone(),
             seed: req.train_seed,
             config,
             out: dir.clone(),
@@ -122,9 +204,16 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
     let mut rows = Vec::new();
     for test in &req.tests {
         let scenario = load_scenario(test)?;
-        let route =
-            seen(scenario.path == train_scenario.path && scenario.drone == train_scenario.drone);
-        let layout = seen(scenario.anchors == train_scenario.anchors);
+        let route = seen(
+            train_scenarios
+                .iter()
+                .any(|t| scenario.path == t.path && scenario.drone == t.drone),
+        );
+        let layout = seen(
+            train_scenarios
+                .iter()
+                .any(|t| scenario.anchors == t.anchors),
+        );
         let refusals: Vec<Option<String>> =
             models.iter().map(|(_, n)| refusal(n, &scenario)).collect();
         let usable: Vec<PathBuf> = models
@@ -198,7 +287,7 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
             }
         }
     }
-    let md = table(&train_scenario.name, req, &rows);
+    let md = table(&names.join(", "), req, &rows);
     std::fs::write(req.out.join("generalize.md"), &md)?;
     std::fs::write(
         req.out.join("generalize.json"),
@@ -218,7 +307,7 @@ fn model_row(m: MethodId, dir: &Path) -> String {
 fn table(train: &str, req: &GeneralizeRequest, rows: &[GeneralizeRow]) -> String {
     let seeds: Vec<String> = req.seeds.iter().map(|s| s.to_string()).collect();
     let mut md = format!(
-        "### Generalization: trained on `{train}` (seed {}), tested on seeds {} (test segment; m)\n\n",
+        "### Generalization: trained on {train} (seed {}), tested on seeds {} (test segment; m)\n\n",
         req.train_seed,
         seeds.join(", ")
     );

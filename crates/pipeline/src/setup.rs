@@ -22,7 +22,7 @@ pub const DEFAULT_VAL_RIDES: usize = 2;
 
 /// The extra rides that validate: `val_rides`, or [`DEFAULT_VAL_RIDES`] when at least three
 /// times as many rides exist.
-fn validating_rides(cfg: &RunConfig, count: usize) -> usize {
+pub(crate) fn validating_rides(cfg: &RunConfig, count: usize) -> usize {
     cfg.learning
         .val_rides
         .unwrap_or(if count >= 3 * DEFAULT_VAL_RIDES {
