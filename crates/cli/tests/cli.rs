@@ -1019,7 +1019,7 @@ fn a_geometry_model_trains_on_two_layouts_and_an_embedding_model_names_the_entry
     let refused = dir.path().join("embedding");
     let o = train("embedding", &refused);
     assert_eq!(o.status.code(), Some(1));
-    let want = format!("{}: [[train]] entry 2 (", dataset.display());
+    let want = format!("{}:5: [[train]] entry 2 (", dataset.display());
     assert!(
         text(&o).contains(&want) && text(&o).contains("--anchor-input geometry"),
         "{}",

@@ -44,8 +44,9 @@ impl fmt::Display for Role {
     }
 }
 
-/// One recording of a dataset.
-#[derive(Debug, Clone, PartialEq)]
+/// One recording of a dataset (equal to another for the same recording, seed and weight,
+/// whichever line it was written on).
+#[derive(Debug, Clone)]
 pub struct DatasetEntry {
     /// Where it comes from (a recording folder, or a scenario to simulate).
     pub source: Source,
@@ -54,6 +55,27 @@ pub struct DatasetEntry {
     /// Share of its windows in each training epoch: 1 every window once, 2 every window
     /// twice, 0.5 half of them drawn anew each epoch (training entries; default 1).
     pub weight: f64,
+    /// 1-based line of its table header in the file it was read from (0: made in code), for
+    /// the errors about it found when it is loaded.
+    pub line: usize,
+}
+
+impl PartialEq for DatasetEntry {
+    fn eq(&self, other: &Self) -> bool {
+        (&self.source, self.seed, self.weight) == (&other.source, other.seed, other.weight)
+    }
+}
+
+impl DatasetEntry {
+    /// How errors name the entry: `FILE:LINE: [[role]] entry N` (`index` 0-based).
+    pub fn locate(&self, path: &Path, role: Role, index: usize) -> String {
+        format!(
+            "{}:{}: [[{role}]] entry {}",
+            path.display(),
+            self.line,
+            index + 1
+        )
+    }
 }
 
 /// Training, validation and test recordings.
@@ -110,7 +132,7 @@ fn line_of(text: &str, offset: usize) -> usize {
 
 impl RawEntry {
     /// The entry, with relative paths taken from `base` (the dataset file's folder).
-    fn resolve(self, role: Role, base: &Path) -> Result<DatasetEntry, String> {
+    fn resolve(self, role: Role, base: &Path, line: usize) -> Result<DatasetEntry, String> {
         let at = |p: PathBuf| if p.is_absolute() { p } else { base.join(p) };
         let source = match (self.recording, self.scenario, self.scenario_file) {
             (Some(dir), None, None) => Source::Recording(at(dir)),
@@ -136,6 +158,7 @@ impl RawEntry {
             source,
             seed: self.seed.unwrap_or(0),
             weight,
+            line,
         })
     }
 
@@ -168,7 +191,7 @@ impl Dataset {
         ] {
             for (i, e) in entries.into_iter().enumerate() {
                 let line = line_of(text, e.span().start);
-                let entry = e.into_inner().resolve(role, base).map_err(|why| {
+                let entry = e.into_inner().resolve(role, base, line).map_err(|why| {
                     anyhow::anyhow!("{origin}:{line}: [[{role}]] entry {}: {why}", i + 1)
                 })?;
                 out.entries_mut(role).push(entry);
@@ -335,6 +358,19 @@ seed = 1
         );
         let again = Dataset::from_toml_str(&d.to_toml(), "again", Path::new("/elsewhere")).unwrap();
         assert_eq!(again, d);
+        // each entry knows its line, for the errors found when it is loaded
+        let lines: Vec<usize> = d.train.iter().chain(&d.validate).map(|e| e.line).collect();
+        let headers: Vec<usize> = EXAMPLE
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| l.starts_with("[[train]]") || l.starts_with("[[validate]]"))
+            .map(|(i, _)| i + 1)
+            .collect();
+        assert_eq!(lines, headers);
+        assert_eq!(
+            d.train[1].locate(Path::new("d.toml"), Role::Train, 1),
+            format!("d.toml:{}: [[train]] entry 2", headers[1])
+        );
     }
 
     fn error(text: &str) -> String {

@@ -112,6 +112,7 @@ fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -
             source: source.clone(),
             seed,
             weight: 1.0,
+            line: 0,
         };
         dataset.train.push(entry(seed));
         for i in 0..count {

@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use serde::Serialize;
 
 use crate::config::RunConfig;
-use crate::dataset::Dataset;
+use crate::dataset::{Dataset, Role};
 use crate::method::{MethodId, MethodSelection};
 use crate::run::{run, RunRequest};
 use crate::train::{train, TrainFrom, TrainRequest};
@@ -184,7 +184,7 @@ pub fn test_entries(t: &TestEntries) -> Result<Vec<DatasetRow>> {
             quiet: true,
             models: t.models.to_vec(),
         })
-        .with_context(|| format!("{}: [[test]] entry {}", t.path.display(), i + 1))?;
+        .with_context(|| e.locate(t.path, Role::Test, i))?;
         rows.extend(read_rows(&out, i + 1, &folder)?);
     }
     Ok(rows)

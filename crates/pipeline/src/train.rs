@@ -389,11 +389,11 @@ fn write_provenance(out: &Path, dataset: Option<&Path>, records: &[Provenance]) 
 fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
     let cfg = &req.config;
     let dataset = Dataset::from_path(path)?;
-    let mut loaded: Vec<(Role, usize, Labeled, Provenance)> = Vec::new();
+    let mut loaded: Vec<(Role, String, Labeled, Provenance)> = Vec::new();
     let mut grid_hz = cfg.grid.rate_hz;
     for role in [Role::Train, Role::Validate] {
         for (i, e) in dataset.entries(role).iter().enumerate() {
-            let what = format!("{}: [[{role}]] entry {}", path.display(), i + 1);
+            let what = e.locate(path, role, i);
             let l = e.source.load(e.seed, |m| eprintln!("      {m} ({what})"))?;
             if l.recording.truth.is_empty() {
                 bail!(
@@ -415,11 +415,11 @@ fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
                 steps,
                 weight: e.weight,
             };
-            loaded.push((role, i, labeled, rec));
+            loaded.push((role, what, labeled, rec));
         }
     }
     let first = &loaded[0].2.prep.grid;
-    for (role, i, l, rec) in &loaded {
+    for (_, what, l, rec) in &loaded {
         let g = &l.prep.grid;
         // the geometry input has no per-anchor parameters: it trains and validates on any
         // layouts at once
@@ -427,19 +427,16 @@ fn train_dataset(req: &TrainRequest, path: &Path) -> Result<TrainSummary> {
             && req.net != MethodId::LcBiLstm;
         if g.anchor_ids != first.anchor_ids && !geometry {
             bail!(
-                "{}: [[{role}]] entry {} ({}) has anchors {:?}, the first training recording {:?}: \
-                 a model with per-anchor embeddings learns one layout (with --anchor-input \
-                 geometry the recordings may have any anchors)",
-                path.display(), i + 1, rec.name, g.anchor_ids, first.anchor_ids
+                "{what} ({}) has anchors {:?}, the first training recording {:?}: a model with \
+                 per-anchor embeddings learns one layout (with --anchor-input geometry the \
+                 recordings may have any anchors)",
+                rec.name,
+                g.anchor_ids,
+                first.anchor_ids
             );
         }
         if g.imu.is_none() {
-            bail!(
-                "{}: [[{role}]] entry {} ({}) has no usable IMU",
-                path.display(),
-                i + 1,
-                rec.name
-            );
+            bail!("{what} ({}) has no usable IMU", rec.name);
         }
     }
     fn part(l: &Labeled) -> Part<'_> {
