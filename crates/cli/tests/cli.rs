@@ -1195,6 +1195,17 @@ fn generalize_trains_on_several_scenarios_at_once_with_the_geometry_input() {
         text(&o)
     );
     assert!(!out.join("model_geometry").exists());
+    // each scenario needs an extra ride to validate on
+    let mut none = args("geometry");
+    let k = none.iter().position(|a| *a == "--train-rides").unwrap();
+    none[k + 1] = "0";
+    let o = aoifusion(&none);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        text(&o).contains("--train-rides must be at least 1"),
+        "{}",
+        text(&o)
+    );
     let o = aoifusion(&args("geometry"));
     assert!(o.status.success(), "{}", text(&o));
     let md = String::from_utf8_lossy(&o.stdout);

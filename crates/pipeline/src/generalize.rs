@@ -93,10 +93,17 @@ pub(crate) fn read_normalization(model: &Path) -> Result<Normalization> {
 
 /// What several training scenarios train on: a dataset of each scenario's ride of `seed` and
 /// the seeds of its extra rides (`learning.train_rides`, the last `learning.val_rides` of
-/// them validating), simulated as the scenario is (without the extra rides' speed spread,
-/// anchor jitter or sensor randomization), written to `path` for `train --dataset`.
+/// them validating, or the last one when none would), simulated as the scenario is (without
+/// the extra rides' speed spread, anchor jitter or sensor randomization), written to `path`
+/// for `train --dataset`.
 fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -> Result<()> {
     let count = cfg.learning.train_rides.unwrap_or(DEFAULT_TRAIN_RIDES);
+    if count == 0 {
+        bail!(
+            "several training scenarios train on each one's ride and its extra rides, one of \
+             which validates: --train-rides must be at least 1"
+        );
+    }
     let validating = validating_rides(cfg, count).min(count);
     let mut dataset = Dataset::default();
     for source in train {
