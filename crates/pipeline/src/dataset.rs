@@ -69,13 +69,14 @@ impl PartialEq for DatasetEntry {
 impl DatasetEntry {
     /// How errors name the entry: `FILE:LINE: [[role]] entry N` (`index` 0-based).
     pub fn locate(&self, path: &Path, role: Role, index: usize) -> String {
-        format!(
-            "{}:{}: [[{role}]] entry {}",
-            path.display(),
-            self.line,
-            index + 1
-        )
+        entry_label(&path.display().to_string(), self.line, role, index)
     }
+}
+
+/// `ORIGIN:LINE: [[role]] entry N` (`index` 0-based): how every error names an entry, from
+/// the parse on.
+fn entry_label(origin: &str, line: usize, role: Role, index: usize) -> String {
+    format!("{origin}:{line}: [[{role}]] entry {}", index + 1)
 }
 
 /// Training, validation and test recordings.
@@ -192,7 +193,7 @@ impl Dataset {
             for (i, e) in entries.into_iter().enumerate() {
                 let line = line_of(text, e.span().start);
                 let entry = e.into_inner().resolve(role, base, line).map_err(|why| {
-                    anyhow::anyhow!("{origin}:{line}: [[{role}]] entry {}: {why}", i + 1)
+                    anyhow::anyhow!("{}: {why}", entry_label(origin, line, role, i))
                 })?;
                 out.entries_mut(role).push(entry);
             }

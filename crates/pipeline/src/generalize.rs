@@ -104,7 +104,7 @@ fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -
              which validates: --train-rides must be at least 1"
         );
     }
-    let validating = validating_rides(cfg, count).min(count);
+    let validating = validating_rides(cfg, count)?;
     let mut dataset = Dataset::default();
     for source in train {
         // the dataset file lives in the output folder: a scenario file is named absolutely

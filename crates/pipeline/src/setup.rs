@@ -21,15 +21,20 @@ pub const DEFAULT_TRAIN_RIDES: usize = 8;
 pub const DEFAULT_VAL_RIDES: usize = 2;
 
 /// The extra rides that validate: `val_rides`, or [`DEFAULT_VAL_RIDES`] when at least three
-/// times as many rides exist.
-pub(crate) fn validating_rides(cfg: &RunConfig, count: usize) -> usize {
-    cfg.learning
+/// times as many rides exist; refused unless fewer than the `count` rides.
+pub(crate) fn validating_rides(cfg: &RunConfig, count: usize) -> Result<usize> {
+    let val_rides = cfg
+        .learning
         .val_rides
         .unwrap_or(if count >= 3 * DEFAULT_VAL_RIDES {
             DEFAULT_VAL_RIDES
         } else {
             0
-        })
+        });
+    if val_rides >= count {
+        bail!("--val-rides ({val_rides}) must be fewer than the extra rides ({count})");
+    }
+    Ok(val_rides)
 }
 
 /// The extra simulated rides of `learning.train_rides` (for a scenario,
@@ -60,10 +65,7 @@ pub fn extra_rides(
         anchor_jitter_m: cfg.learning.ride_anchor_jitter_m,
         randomize_sensors: cfg.learning.ride_randomize,
     };
-    let val_rides = validating_rides(cfg, count);
-    if val_rides >= count {
-        bail!("--val-rides ({val_rides}) must be fewer than the extra rides ({count})");
-    }
+    let val_rides = validating_rides(cfg, count)?;
     eprintln!(
         "      simulating {} extra rides ({} training, {val_rides} validating)",
         rides.count,
