@@ -776,19 +776,9 @@ pub fn range_ekf_resolved<'a>(
         .iter()
         .map(|n| (n.filtered.clone(), n.p_filtered.clone()))
         .collect();
-    let biases = states.last().map_or(Vec::new(), |(x, p)| {
-        bias_estimates(rec, cfg.ranges.bias, 6, x, p)
-    });
-    output(
-        format!("range-ekf{}", cfg.suffix()),
-        &fw,
-        &states,
-        biases,
-        MethodInfo {
-            q_accel: Some(resolved.q_accel.clone()),
-            ..MethodInfo::default()
-        },
-    )
+    // the forward filter knows the biases best at its end
+    let at = states.last();
+    resolved_output("range-ekf", rec, resolved, &fw, &states, at)
 }
 
 /// `range-rts`: the forward filter followed by the RTS smoother, iterated
@@ -824,13 +814,30 @@ pub fn range_rts_resolved<'a>(
         fw = forward(rec, grid, fixes, cfg, Some(&lin));
         states = rts_smooth(&fw.nodes);
     }
-    let biases = states.first().map_or(Vec::new(), |(x, p)| {
+    // the smoothed start has seen every range
+    let at = states.first();
+    resolved_output("range-rts", rec, resolved, &fw, &states, at)
+}
+
+/// The output of a range-only method `name` (its option suffix added) from its pass `fw`
+/// and node states, the range biases read from the state `biases_at`, the process noise
+/// choice reported.
+fn resolved_output(
+    name: &str,
+    rec: Sensors<'_>,
+    resolved: &ResolvedRangeFilter,
+    fw: &Forward,
+    states: &[(DVector<f64>, DMatrix<f64>)],
+    biases_at: Option<&(DVector<f64>, DMatrix<f64>)>,
+) -> TightOutput {
+    let cfg = &resolved.cfg;
+    let biases = biases_at.map_or(Vec::new(), |(x, p)| {
         bias_estimates(rec, cfg.ranges.bias, 6, x, p)
     });
     output(
-        format!("range-rts{}", cfg.suffix()),
-        &fw,
-        &states,
+        format!("{name}{}", cfg.suffix()),
+        fw,
+        states,
         biases,
         MethodInfo {
             q_accel: Some(resolved.q_accel.clone()),
