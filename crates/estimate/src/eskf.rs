@@ -704,14 +704,7 @@ fn forward(
     let na = rec.anchors.len();
     let nb = cfg.ranges.bias.states(na);
     let n = CORE_DIM + nb;
-    let models: Vec<RangeModel> = rec
-        .anchors
-        .iter()
-        .map(|a| RangeModel {
-            anchor_m: a.pos_m,
-            sigma_m: cfg.ranges.sigma_range_m,
-        })
-        .collect();
+    let models = RangeModel::per_anchor(rec.anchors, cfg.ranges.sigma_range_m);
     let noise = ProcessNoise::new(cfg);
     let mut fw = Forward::empty(grid.len(), Some(*start));
     let mut recent = RecentRanges::default();

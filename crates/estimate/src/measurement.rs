@@ -2,7 +2,7 @@
 //! range to an anchor (with an optional range bias), the height prior, and the robust noise
 //! model (chi-square gate plus Huber weighting) that wraps a plain Gaussian one.
 
-use aoifusion_core::{Mat3, Vec3};
+use aoifusion_core::{Anchor, Mat3, Vec3};
 use nalgebra::Rotation3;
 
 /// A range to a fixed anchor, h(p, b) = |p - a| + b, with Gaussian noise sigma.
@@ -15,6 +15,17 @@ pub struct RangeModel {
 }
 
 impl RangeModel {
+    /// One model per anchor, in the anchors' order, with the same noise sigma (m).
+    pub fn per_anchor(anchors: &[Anchor], sigma_m: f64) -> Vec<RangeModel> {
+        anchors
+            .iter()
+            .map(|a| RangeModel {
+                anchor_m: a.pos_m,
+                sigma_m,
+            })
+            .collect()
+    }
+
     /// Predicted range for position `p` and range bias `bias_m`, m.
     pub fn predict(&self, p: &Vec3, bias_m: f64) -> f64 {
         (p - self.anchor_m).norm() + bias_m

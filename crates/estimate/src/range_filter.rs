@@ -408,14 +408,7 @@ fn forward(
 ) -> Forward {
     let na = rec.anchors.len();
     let dim = 6 + cfg.ranges.bias.states(na);
-    let models: Vec<RangeModel> = rec
-        .anchors
-        .iter()
-        .map(|a| RangeModel {
-            anchor_m: a.pos_m,
-            sigma_m: cfg.ranges.sigma_range_m,
-        })
-        .collect();
+    let models = RangeModel::per_anchor(rec.anchors, cfg.ranges.sigma_range_m);
     let mut fw = Forward {
         nodes: Vec::new(),
         grid_node: vec![None; grid.len()],
