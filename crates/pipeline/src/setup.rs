@@ -98,10 +98,8 @@ pub fn train_config(cfg: &RunConfig, seed: u64) -> TrainConfig {
         max_epochs: cfg.learning.epochs,
         context_steps: cfg.aoi_fusionnet.context_steps,
         seed,
-        ..TrainConfig {
-            lr: cfg.learning.lr.unwrap_or(TrainConfig::default().lr),
-            ..Default::default()
-        }
+        lr: cfg.learning.lr.unwrap_or(TrainConfig::default().lr),
+        ..Default::default()
     }
 }
 
