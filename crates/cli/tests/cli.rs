@@ -983,6 +983,9 @@ fn a_dataset_trains_on_several_recordings_and_the_model_records_them() {
     assert!(!dir.path().join("m2").exists());
 }
 
+/// One epoch of short windows, few of them: the trainings that only have to run.
+const ONE_SHORT_EPOCH: [&str; 6] = ["--epochs", "1", "--window", "40", "--stride", "80"];
+
 #[test]
 fn a_geometry_model_trains_on_two_layouts_and_an_embedding_model_names_the_entry_it_refuses() {
     let dir = tempfile::tempdir().unwrap();
@@ -993,21 +996,16 @@ fn a_geometry_model_trains_on_two_layouts_and_an_embedding_model_names_the_entry
     )
     .unwrap();
     let train = |input: &str, out: &Path| {
-        aoifusion(&[
+        let mut args = vec![
             "train",
             "--dataset",
             dataset.to_str().unwrap(),
             "--anchor-input",
             input,
-            "--epochs",
-            "1",
-            "--window",
-            "40",
-            "--stride",
-            "80",
-            "--out",
-            out.to_str().unwrap(),
-        ])
+        ];
+        args.extend(ONE_SHORT_EPOCH);
+        args.extend(["--out", out.to_str().unwrap()]);
+        aoifusion(&args)
     };
     let model = dir.path().join("geometry");
     let o = train("geometry", &model);
@@ -1164,7 +1162,7 @@ fn generalize_trains_on_several_scenarios_at_once_with_the_geometry_input() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("gen");
     let args = |inputs: &'static str| {
-        vec![
+        let mut args = vec![
             "generalize",
             "--train",
             "drone-lab-dense,cablecar-b",
@@ -1174,17 +1172,10 @@ fn generalize_trains_on_several_scenarios_at_once_with_the_geometry_input() {
             "5",
             "--anchor-inputs",
             inputs,
-            "--epochs",
-            "1",
-            "--window",
-            "40",
-            "--stride",
-            "80",
-            "--train-rides",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-        ]
+        ];
+        args.extend(ONE_SHORT_EPOCH);
+        args.extend(["--train-rides", "1", "--out", out.to_str().unwrap()]);
+        args
     };
     // the embedding input cannot learn two layouts: refused before anything trains
     let o = aoifusion(&args("embedding,geometry"));

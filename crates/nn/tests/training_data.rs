@@ -75,11 +75,7 @@ fn weights_repeat_whole_windows_and_draw_a_new_share_each_epoch() {
 }
 
 fn prepared(scenario: &str, seed: u64) -> (Prepared, GridReference) {
-    let s = aoifusion_sim::Scenario::builtin(scenario).unwrap();
-    let rec = aoifusion_sim::simulate(&s, seed).unwrap();
-    let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
-    let reference = GridReference::from_recording(&rec, &prep.grid);
-    (prep, reference)
+    prepared_from(&aoifusion_sim::Scenario::builtin(scenario).unwrap(), seed)
 }
 
 fn whole<'a>(p: &'a (Prepared, GridReference)) -> Part<'a> {
@@ -148,23 +144,12 @@ fn normalization_comes_from_the_training_recordings_only() {
 fn a_training_resumed_from_its_checkpoint_ends_with_the_same_model() {
     let _serial = one_training_at_a_time();
     use aoifusion_nn::checkpoint::Checkpointing;
-    use aoifusion_nn::model::ModelConfig;
     use aoifusion_nn::training::train_with_checkpoints;
     use aoifusion_nn::NnError;
     let a = prepared("drone-lab-dense", 1);
     let v = prepared("drone-lab-dense", 2);
-    let cfg = TrainConfig {
-        window: 40,
-        stride: 20,
-        batch: 16,
-        max_epochs: 4,
-        context_steps: 10,
-        ..TrainConfig::default()
-    };
-    let net = ModelConfig {
-        hidden: 16,
-        ..ModelConfig::new(a.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
-    };
+    let cfg = small_training(4);
+    let net = small_net(&a.0);
     let data = TrainingData {
         train: vec![whole(&a)],
         weights: vec![1.5],
@@ -225,6 +210,27 @@ fn a_training_resumed_from_its_checkpoint_ends_with_the_same_model() {
     );
 }
 
+/// The small AoI-FusionNet training of these tests: 40-step windows every 20 steps, batches
+/// of 16, 10 context steps, `max_epochs` epochs.
+fn small_training(max_epochs: usize) -> TrainConfig {
+    TrainConfig {
+        window: 40,
+        stride: 20,
+        batch: 16,
+        max_epochs,
+        context_steps: 10,
+        ..TrainConfig::default()
+    }
+}
+
+/// A 16-unit AoI-FusionNet for the anchors of `prep`.
+fn small_net(prep: &Prepared) -> aoifusion_nn::model::ModelConfig {
+    aoifusion_nn::model::ModelConfig {
+        hidden: 16,
+        ..aoifusion_nn::model::ModelConfig::new(prep.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+    }
+}
+
 fn prepared_from(s: &aoifusion_sim::Scenario, seed: u64) -> (Prepared, GridReference) {
     let rec = aoifusion_sim::simulate(s, seed).unwrap();
     let prep = prepare(&rec, &PipelineConfig::default()).unwrap();
@@ -247,14 +253,7 @@ fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
     }
     let unseen = prepared_from(&moved, 2);
     assert_ne!(seen.0.grid.anchor_ids, unseen.0.grid.anchor_ids);
-    let cfg = TrainConfig {
-        window: 40,
-        stride: 20,
-        batch: 16,
-        max_epochs: 2,
-        context_steps: 10,
-        ..TrainConfig::default()
-    };
+    let cfg = small_training(2);
     let data = TrainingData {
         train: vec![whole(&seen)],
         weights: Vec::new(),
@@ -263,9 +262,8 @@ fn a_geometry_input_model_applies_to_a_layout_it_did_not_see() {
         augment: None,
     };
     let model = |anchor_input| ModelConfig {
-        hidden: 16,
         anchor_input,
-        ..ModelConfig::new(seen.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+        ..small_net(&seen.0)
     };
     let predict = |t: &aoifusion_nn::training::Trained<ModelConfig>| {
         let g = &unseen.0;
@@ -328,14 +326,7 @@ fn a_geometry_input_model_trains_on_several_layouts_at_once_and_an_embedding_one
     let mut fewer = base.clone();
     fewer.anchors.truncate(base.anchors.len() - 2);
     let other = prepared_from(&fewer, 2);
-    let cfg = TrainConfig {
-        window: 40,
-        stride: 20,
-        batch: 16,
-        max_epochs: 1,
-        context_steps: 10,
-        ..TrainConfig::default()
-    };
+    let cfg = small_training(1);
     let data = TrainingData {
         train: vec![whole(&six), whole(&other)],
         weights: Vec::new(),
@@ -344,9 +335,8 @@ fn a_geometry_input_model_trains_on_several_layouts_at_once_and_an_embedding_one
         augment: None,
     };
     let model = |anchor_input| ModelConfig {
-        hidden: 16,
         anchor_input,
-        ..ModelConfig::new(six.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+        ..small_net(&six.0)
     };
     let trained = train(&data, model(AnchorInput::Geometry), &cfg, false).unwrap();
     assert!(trained.log[0].train_loss.is_finite() && trained.log[0].val_loss.is_finite());
@@ -383,14 +373,7 @@ fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_valid
     use aoifusion_nn::training::DISPLACEMENT_BLOCK_STEPS;
     let a = prepared("drone-lab-dense", 1);
     let v = prepared("drone-lab-dense", 2);
-    let cfg = TrainConfig {
-        window: 40,
-        stride: 20,
-        batch: 16,
-        max_epochs: 2,
-        context_steps: 10,
-        ..TrainConfig::default()
-    };
+    let cfg = small_training(2);
     let data = TrainingData {
         train: vec![whole(&a)],
         weights: Vec::new(),
@@ -399,9 +382,8 @@ fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_valid
         augment: None,
     };
     let model = |displacement_variance| ModelConfig {
-        hidden: 16,
         displacement_variance,
-        ..ModelConfig::new(a.0.grid.anchor_ids.len(), [0.5, 0.5, 0.3], 0.6)
+        ..small_net(&a.0)
     };
     let plain = train(&data, model(false), &cfg, false).unwrap();
     let with = train(&data, model(true), &cfg, false).unwrap();
