@@ -116,7 +116,8 @@ pub fn train_step_seconds<C: NetConfig>(
     out
 }
 
-/// Seconds of each of `repeats` inference passes of `net` over one batch, after `warmup`.
+/// Seconds of each of `repeats` inference passes of `net` over one batch, after `warmup`, as
+/// `predict` runs them (the batch's halves side by side).
 pub fn infer_seconds<C: NetConfig>(
     net: &C,
     s: &BenchShape,
@@ -130,8 +131,8 @@ pub fn infer_seconds<C: NetConfig>(
     for k in 0..warmup + repeats {
         let b = synthetic_batch(s, &device);
         let start = Instant::now();
-        let (dp, _) = model.increments(&b);
-        let _ = dp.into_data();
+        let pass = crate::training::outputs_in_halves(&model, &b);
+        let _ = pass.dp.into_data();
         if k >= warmup {
             out.push(start.elapsed().as_secs_f64());
         }

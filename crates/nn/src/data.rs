@@ -484,6 +484,36 @@ pub struct Batch {
     pub target: Tensor<3>,
 }
 
+impl Batch {
+    /// Windows in the batch.
+    pub fn len(&self) -> usize {
+        self.imu.dims()[0]
+    }
+
+    /// Whether the batch holds no window.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The batch's windows `0..at` and `at..`, as two batches.
+    pub fn split_at(&self, at: usize) -> (Batch, Batch) {
+        let n = self.len();
+        let part = |r: Range<usize>| Batch {
+            context: self.context,
+            imu: self.imu.clone().narrow(0, r.start, r.len()),
+            range: self.range.clone().narrow(0, r.start, r.len()),
+            rate: self.rate.clone().narrow(0, r.start, r.len()),
+            aoi: self.aoi.clone().narrow(0, r.start, r.len()),
+            mask: self.mask.clone().narrow(0, r.start, r.len()),
+            avail: self.avail.clone().narrow(0, r.start, r.len()),
+            uwb_pos: self.uwb_pos.clone().narrow(0, r.start, r.len()),
+            geometry: self.geometry.clone().map(|g| g.narrow(0, r.start, r.len())),
+            target: self.target.clone().narrow(0, r.start, r.len()),
+        };
+        (part(0..at), part(at..n))
+    }
+}
+
 /// Window starts t0 in `segment` with all T + 1 reference points known, every `stride`.
 pub fn window_starts(
     reference: &GridReference,

@@ -219,7 +219,7 @@ fn sigmoid(x: f32) -> f32 {
 
 /// Batch rows per parallel task: the recurrence of each chunk runs on its own thread, with
 /// its own per-step GEMMs, and its results do not depend on the number of threads.
-const ROWS_PER_CHUNK: usize = 32;
+pub(crate) const ROWS_PER_CHUNK: usize = 32;
 
 /// What the backward pass needs from the forward pass of one batch chunk (time-major).
 #[derive(Debug)]

@@ -157,7 +157,7 @@ fn window_outputs<N: WindowNet>(
     for group in groups.filter(|g| !g.is_empty()) {
         let items: Vec<(&Part, usize)> = group.iter().map(|&(_, t0)| (&part, t0)).collect();
         let batch = make_batch(&items, norm, window, &device);
-        let out = model.outputs(&batch);
+        let out = crate::training::outputs_in_halves(model, &batch);
         let dp_g = to_vec(out.dp)?;
         let al_g = out.alpha.map(to_vec).transpose()?;
         let var_g = out.var.map(to_vec).transpose()?;

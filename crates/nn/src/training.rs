@@ -134,8 +134,9 @@ pub struct EpochLog {
     pub elapsed_s: f64,
 }
 
-/// A network trained by [`train`]: windows in, increments out.
-pub trait WindowNet: Module {
+/// A network trained by [`train`]: windows in, increments out (`Sync`: inference runs a
+/// batch's halves on two threads, [`outputs_in_halves`]).
+pub trait WindowNet: Module + Sync {
     /// Predicted increments of the window steps `[B, T, 3]`, m, and the IMU gate weight
     /// `[B, T, 1]` if it has one (none for the batch's context steps).
     fn increments(&self, batch: &Batch) -> (Tensor<3>, Option<Tensor<3>>);
@@ -148,6 +149,30 @@ pub trait WindowNet: Module {
             alpha,
             var: None,
         }
+    }
+}
+
+/// `model`'s outputs for `batch`, its two halves computed side by side (each half's
+/// element-wise work on its own core, where one batch would run it on one thread between
+/// the parallel products). The halves split at a boundary of the LSTM recurrence's chunks of
+/// rows, so every window meets the same arithmetic as in the whole batch and gets the same
+/// outputs to the bit (no layer mixes windows). A batch of one chunk runs whole, and so does
+/// one whose second half would be a single window (a batch of one window takes other paths
+/// through the products, which round differently), and any batch on a GPU.
+pub fn outputs_in_halves<N: WindowNet>(model: &N, batch: &Batch) -> WindowOutputs {
+    let rows = crate::fused_lstm::ROWS_PER_CHUNK;
+    let at = batch.len().div_ceil(rows).div_ceil(2) * rows;
+    let on_cpu = crate::device::is_flex(&batch.imu.device());
+    if batch.len() < at + 2 || rayon::current_num_threads() < 2 || !on_cpu {
+        return model.outputs(batch);
+    }
+    let (a, b) = batch.split_at(at);
+    let (oa, ob) = rayon::join(|| model.outputs(&a), || model.outputs(&b));
+    let cat = |x: Tensor<3>, y: Tensor<3>| Tensor::cat(vec![x, y], 0);
+    WindowOutputs {
+        dp: cat(oa.dp, ob.dp),
+        alpha: oa.alpha.zip(ob.alpha).map(|(x, y)| cat(x, y)),
+        var: oa.var.zip(ob.var).map(|(x, y)| cat(x, y)),
     }
 }
 
@@ -226,7 +251,7 @@ fn calibrate_displacements<N: WindowNet>(
     for chunk in starts.chunks(cfg.batch) {
         let batch = make_batch(chunk, norm, cfg.window, device);
         let target = batch.target.clone();
-        let out = model.outputs(&batch);
+        let out = outputs_in_halves(model, &batch);
         let (e, v) = block_errors(out.dp, out.var?, target, DISPLACEMENT_BLOCK_STEPS);
         let [b, nb, _] = e.dims();
         nees += (e.clone() * e / v).sum().into_scalar::<f32>() as f64;
@@ -358,8 +383,7 @@ pub fn composite_loss(dp: Tensor<3>, target: Tensor<3>, cfg: &TrainConfig) -> Te
 }
 
 fn forward_batch<N: WindowNet>(model: &N, b: Batch) -> (Tensor<3>, Tensor<3>) {
-    let (dp, _) = model.increments(&b);
-    (dp, b.target)
+    (outputs_in_halves(model, &b).dp, b.target)
 }
 
 /// Learning rate of an epoch (0-based): linear warm-up, then cosine decay to 10 %.

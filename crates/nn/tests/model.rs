@@ -309,3 +309,46 @@ fn context_steps_are_the_inputs_before_a_window_and_carry_no_targets() {
     }
     assert!(whole.estimate.pos_m[1..120].iter().all(Option::is_some));
 }
+
+#[test]
+fn a_batch_computed_in_two_halves_gives_every_window_the_same_outputs() {
+    use aoifusion_nn::bench::{synthetic_batch, BenchShape};
+    use aoifusion_nn::training::outputs_in_halves;
+    let device = aoifusion_nn::device::compute_device();
+    // the product's sizes (hidden 128, 200 steps after 40 of context), with the variance head
+    let cfg = ModelConfig {
+        hidden: 128,
+        displacement_variance: true,
+        ..small(4)
+    };
+    let model = cfg.init(&device);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    // one chunk of recurrence rows (whole), two, two and a window (whole: a half of one
+    // window would round differently), three, and more
+    for batch in [3, 34, 64, 65, 97] {
+        let shape = BenchShape {
+            batch,
+            window: 200,
+            anchors: 4,
+            hidden: 128,
+            context: 40,
+        };
+        let b = synthetic_batch(&shape, &device);
+        let whole = model.outputs(&b);
+        let halves = pool.install(|| outputs_in_halves(&model, &b));
+        assert_eq!(to_vec(whole.dp), to_vec(halves.dp), "batch {batch}");
+        assert_eq!(
+            to_vec(whole.alpha.unwrap()),
+            to_vec(halves.alpha.unwrap()),
+            "batch {batch}"
+        );
+        assert_eq!(
+            to_vec(whole.var.unwrap()),
+            to_vec(halves.var.unwrap()),
+            "batch {batch}"
+        );
+    }
+}
