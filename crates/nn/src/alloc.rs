@@ -6,9 +6,13 @@
 //! and the kernel's zeroing for every page it touches: measured with `perf` on
 //! `aoifusion bench train-step`, about a quarter of the step's CPU time. This cache keeps
 //! freed blocks of 256 KiB or more (up to [`MAX_CACHED_BYTES`] in all) and hands them out again to a
-//! request of exactly the same size and alignment, so a steady training loop stops faulting.
-//! Smaller blocks and everything it does not keep go to [`System`]. The numbers computed are
-//! unchanged: only where the bytes live changes.
+//! request of the same size class and alignment, so a steady training loop stops faulting.
+//! A large block is allocated at its size class ([`class_bytes`]: sizes rounded up to eight
+//! classes per power of two, at most an eighth more), because training batches differ in
+//! length (each draws its own number of context steps) and their buffers would otherwise
+//! never meet a freed block of exactly their size. Smaller blocks and everything it does not
+//! keep go to [`System`]. The numbers computed are unchanged: only where the bytes live
+//! changes.
 //!
 //! The binary installs it with `#[global_allocator]`. It counts the allocations made
 //! through it ([`allocations`]), which the benchmarks report.
@@ -33,6 +37,24 @@ fn count_allocation() {
 
 /// Blocks from this size up are cached, bytes.
 pub const MIN_CACHED_BLOCK_BYTES: usize = 256 << 10;
+/// Size classes per power of two of a cached block's size.
+const CLASSES_PER_OCTAVE: u32 = 8;
+
+/// The bytes a block of `size` bytes (at least [`MIN_CACHED_BLOCK_BYTES`]) is allocated
+/// with: `size` rounded up to a multiple of 1/[`CLASSES_PER_OCTAVE`] of the power of two
+/// below it.
+pub fn class_bytes(size: usize) -> usize {
+    let octave = usize::BITS - 1 - size.leading_zeros();
+    let granule = 1usize << (octave - CLASSES_PER_OCTAVE.trailing_zeros());
+    size.div_ceil(granule) * granule
+}
+
+/// The layout a large request is served with: its size class, the same alignment.
+fn class_layout(layout: Layout) -> Layout {
+    // a class beyond what a layout can hold (never in practice) serves the request as it is
+    Layout::from_size_align(class_bytes(layout.size()), layout.align()).unwrap_or(layout)
+}
+
 /// Most bytes held in free cached blocks.
 pub const MAX_CACHED_BYTES: usize = 2 << 30;
 /// Most free blocks held.
@@ -104,7 +126,7 @@ impl BlockCache {
         r
     }
 
-    /// A cached block of exactly `layout`, removed from the cache.
+    /// A cached block of exactly `layout` (a class layout), removed from the cache.
     fn take(&self, layout: Layout) -> Option<*mut u8> {
         self.with_cache(|c| {
             let i = c
@@ -117,7 +139,7 @@ impl BlockCache {
         })
     }
 
-    /// Keeps a freed block, evicting the oldest ones when the cache is full; returns the
+    /// Keeps a freed block of `layout` (a class layout), evicting the oldest ones when the cache is full; returns the
     /// blocks to free now: those evicted (at most three), and this one when it still does
     /// not fit.
     fn put(&self, ptr: *mut u8, layout: Layout) -> [Option<Slot>; 4] {
@@ -190,9 +212,12 @@ unsafe impl GlobalAlloc for BlockCache {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         count_allocation();
         if layout.size() >= MIN_CACHED_BLOCK_BYTES {
-            if let Some(p) = self.take(layout) {
+            let class = class_layout(layout);
+            if let Some(p) = self.take(class) {
                 return p;
             }
+            // SAFETY: a valid layout of at least the caller's size and its alignment.
+            return unsafe { System.alloc(class) };
         }
         // SAFETY: forwarded with the caller's layout.
         unsafe { System.alloc(layout) }
@@ -201,11 +226,14 @@ unsafe impl GlobalAlloc for BlockCache {
     unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
         count_allocation();
         if layout.size() >= MIN_CACHED_BLOCK_BYTES {
-            if let Some(p) = self.take(layout) {
-                // SAFETY: the block has exactly `layout.size()` bytes and is ours.
+            let class = class_layout(layout);
+            if let Some(p) = self.take(class) {
+                // SAFETY: the block has at least `layout.size()` bytes and is ours.
                 unsafe { std::ptr::write_bytes(p, 0, layout.size()) };
                 return p;
             }
+            // SAFETY: a valid layout of at least the caller's size and its alignment.
+            return unsafe { System.alloc_zeroed(class) };
         }
         // SAFETY: forwarded with the caller's layout.
         unsafe { System.alloc_zeroed(layout) }
@@ -216,9 +244,9 @@ unsafe impl GlobalAlloc for BlockCache {
             // SAFETY: forwarded; small blocks always come from System.
             return unsafe { System.dealloc(ptr, layout) };
         }
-        for s in self.put(ptr, layout).into_iter().flatten() {
-            // SAFETY: every block, cached or not, was allocated by System with its own
-            // size and alignment, and the caller gave it up.
+        for s in self.put(ptr, class_layout(layout)).into_iter().flatten() {
+            // SAFETY: every large block, cached or not, was allocated by System with its
+            // class size and alignment, and the caller gave it up.
             unsafe { Self::release(s) };
         }
     }
@@ -248,7 +276,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_freed_large_block_is_handed_out_again_for_the_same_layout_only() {
+    fn a_freed_large_block_is_handed_out_again_for_its_class_and_alignment_only() {
         let cache = BlockCache::new();
         let big = Layout::from_size_align(3 << 20, 64).unwrap();
         unsafe {
@@ -256,7 +284,7 @@ mod tests {
             p.write(7);
             cache.dealloc(p, big);
             assert_eq!(cache.cached_bytes(), 3 << 20);
-            // another size or alignment does not get it
+            // another size class does not get it
             let other = Layout::from_size_align(2 << 20, 64).unwrap();
             let q = cache.alloc(other);
             assert_ne!(q, p);
@@ -278,6 +306,40 @@ mod tests {
     }
 
     #[test]
+    fn a_block_serves_requests_of_its_size_class() {
+        // eight classes per power of two: 1 MiB, 1.125 MiB, ...
+        assert_eq!(class_bytes(1 << 20), 1 << 20);
+        assert_eq!(class_bytes((1 << 20) + 1), (1 << 20) + (128 << 10));
+        assert_eq!(class_bytes(3 << 20), 3 << 20);
+        for size in [MIN_CACHED_BLOCK_BYTES, 300_001, 7 << 20, 123_456_789] {
+            let c = class_bytes(size);
+            assert!(c >= size && c - size <= size / 8, "{size} {c}");
+        }
+        let cache = BlockCache::new();
+        let a = Layout::from_size_align((1 << 20) + 1000, 64).unwrap();
+        unsafe {
+            let p = cache.alloc(a);
+            // the whole class is usable
+            p.add(class_bytes(a.size()) - 1).write(1);
+            cache.dealloc(p, a);
+            assert_eq!(cache.cached_bytes(), (1 << 20) + (128 << 10));
+            // a request of another size in the same class gets the block, zeroed if asked
+            let b = Layout::from_size_align((1 << 20) + 90_000, 64).unwrap();
+            let q = cache.alloc_zeroed(b);
+            assert_eq!(q, p);
+            assert!(std::slice::from_raw_parts(q, b.size())
+                .iter()
+                .all(|&x| x == 0));
+            cache.dealloc(q, b);
+            // one in the next class does not
+            let c = Layout::from_size_align((1 << 20) + (200 << 10), 64).unwrap();
+            let r = cache.alloc(c);
+            assert_ne!(r, p);
+            cache.dealloc(r, c);
+        }
+    }
+
+    #[test]
     fn the_cache_evicts_its_oldest_blocks_when_full_and_keeps_data_through_realloc() {
         let cache = BlockCache::new();
         unsafe {
@@ -289,7 +351,7 @@ mod tests {
             for (&p, &l) in ptrs.iter().zip(&layouts) {
                 cache.dealloc(p, l);
             }
-            let held: usize = layouts[10..].iter().map(|l| l.size()).sum();
+            let held: usize = layouts[10..].iter().map(|l| class_bytes(l.size())).sum();
             assert_eq!(cache.cached_bytes(), held);
             // realloc across the threshold keeps the contents
             let l = Layout::from_size_align(1000, 8).unwrap();
