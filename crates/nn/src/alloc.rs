@@ -139,9 +139,9 @@ impl BlockCache {
         })
     }
 
-    /// Keeps a freed block of `layout` (a class layout), evicting the oldest ones when the cache is full; returns the
-    /// blocks to free now: those evicted (at most three), and this one when it still does
-    /// not fit.
+    /// Keeps a freed block of `layout` (a class layout), evicting the oldest ones when the
+    /// cache is full; returns the blocks to free now: those evicted (at most three), and this
+    /// one when it still does not fit.
     fn put(&self, ptr: *mut u8, layout: Layout) -> [Option<Slot>; 4] {
         let block = Slot {
             ptr: ptr as usize,
