@@ -157,8 +157,8 @@ pub trait WindowNet: Module + Sync {
 /// the parallel products). The halves split at a boundary of the LSTM recurrence's chunks of
 /// rows, so every window meets the same arithmetic as in the whole batch and gets the same
 /// outputs to the bit (no layer mixes windows). A batch of one chunk runs whole, and so does
-/// one whose second half would be a single window (a batch of one window takes other paths
-/// through the products, which round differently), and any batch on a GPU.
+/// one whose second half would be a single window (measured: a window computed alone rounds
+/// differently from the same window inside a larger batch), and any batch on a GPU.
 pub fn outputs_in_halves<N: WindowNet>(model: &N, batch: &Batch) -> WindowOutputs {
     let rows = crate::fused_lstm::ROWS_PER_CHUNK;
     let at = batch.len().div_ceil(rows).div_ceil(2) * rows;
