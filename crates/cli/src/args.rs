@@ -654,6 +654,12 @@ pub struct SettingsArgs {
     /// bias, NLOS and dropouts, tag lever arms) for models applied to real data.
     #[arg(long)]
     pub ride_randomize: bool,
+    /// aoi-fusionnet(-dgan), tc-eskf/rts+net: train each batch as two halves side by side on
+    /// copies of the network, the gradients summed (faster on two or more cores; the same
+    /// training up to rounding, so its numbers differ from a run without in the last digits
+    /// and then by the spread between seeds). Off by default.
+    #[arg(long)]
+    pub parallel_halves: bool,
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long)]
     pub bilstm_preset: Option<BiLstmPreset>,
@@ -797,6 +803,7 @@ impl SettingsArgs {
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
         set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
         l.ride_randomize |= self.ride_randomize;
+        l.parallel_halves |= self.parallel_halves;
         if self.train_rides.is_some() {
             l.train_rides = self.train_rides;
         }

@@ -334,7 +334,17 @@ fn estimate(command: Command) -> Result<()> {
                 BenchTarget::TrainStep => NetBench::TrainStep,
                 _ => NetBench::Infer,
             };
-            emit!("{}", bench_network(target, net, preset, &shape, repeat)?);
+            emit!(
+                "{}",
+                bench_network(
+                    target,
+                    net,
+                    preset,
+                    &shape,
+                    repeat,
+                    cfg.learning.parallel_halves
+                )?
+            );
         }
         Command::Train {
             net,

@@ -3,13 +3,13 @@
 
 use std::time::Instant;
 
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::AdamWConfig;
 use burn::prelude::*;
 use burn::tensor::{Distribution, TensorData};
 
 use crate::data::Batch;
 use crate::model::ModelConfig;
-use crate::training::{loss, NetConfig, TrainConfig, WindowNet};
+use crate::training::{loss_and_gradients, NetConfig, TrainConfig};
 
 /// Shapes of a benchmark.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -102,9 +102,7 @@ pub fn train_step_seconds<C: NetConfig>(
     for k in 0..warmup + repeats {
         let b = synthetic_batch(s, &device);
         let start = Instant::now();
-        let (dp, _) = model.increments(&b);
-        let l = loss(dp, b.target, cfg);
-        let grads = GradientsParams::from_grads(l.backward(), &model);
+        let (_, grads) = loss_and_gradients(&model, &b, cfg);
         model = optim.step(cfg.lr, model, grads);
         // wait for the step to finish (a GPU runs asynchronously)
         let _ = model.clone().into_record();

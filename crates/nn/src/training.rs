@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use aoifusion_preprocess::{GridReference, SequenceSplit, TimeGrid};
 use burn::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamWConfig, GradientsParams};
+use burn::optim::{AdamWConfig, GradientsAccumulator, GradientsParams};
 use burn::prelude::*;
 use burn::store::ModuleRecord;
 use rand::seq::SliceRandom;
@@ -71,6 +71,12 @@ pub struct TrainConfig {
     /// recording's start has none).
     #[serde(default)]
     pub context_steps: usize,
+    /// Each training batch as two halves side by side, each on its own copy of the network
+    /// (see [`loss_and_gradients`]; default false). The gradient is the whole batch's up to
+    /// rounding, so a training with it differs from one without in the last digits and then
+    /// by the usual seed-to-seed spread.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub parallel_halves: bool,
 }
 
 /// Default context steps before a window (2 s at 20 Hz): from a zero LSTM state a window's
@@ -113,6 +119,7 @@ impl Default for TrainConfig {
             range_rate_baseline_steps: RANGE_RATE_BASELINE_STEPS,
             weight_average_decay: WEIGHT_AVERAGE_DECAY,
             context_steps: DEFAULT_CONTEXT_STEPS,
+            parallel_halves: false,
         }
     }
 }
@@ -160,12 +167,9 @@ pub trait WindowNet: Module + Sync {
 /// one whose second half would be a single window (measured: a window computed alone rounds
 /// differently from the same window inside a larger batch), and any batch on a GPU.
 pub fn outputs_in_halves<N: WindowNet>(model: &N, batch: &Batch) -> WindowOutputs {
-    let rows = crate::fused_lstm::ROWS_PER_CHUNK;
-    let at = batch.len().div_ceil(rows).div_ceil(2) * rows;
-    let on_cpu = crate::device::is_flex(&batch.imu.device());
-    if batch.len() < at + 2 || rayon::current_num_threads() < 2 || !on_cpu {
+    let Some(at) = halves_split(batch) else {
         return model.outputs(batch);
-    }
+    };
     let (a, b) = batch.split_at(at);
     let (oa, ob) = rayon::join(|| model.outputs(&a), || model.outputs(&b));
     let cat = |x: Tensor<3>, y: Tensor<3>| Tensor::cat(vec![x, y], 0);
@@ -380,6 +384,65 @@ pub fn composite_loss(dp: Tensor<3>, target: Tensor<3>, cfg: &TrainConfig) -> Te
     let end_norm = (end.clone() * end).sum_dim(1).sqrt(); // [B, 1]
     let tail = huber(end_norm, cfg.huber_delta_m[2]).mean();
     inc + cum * cfg.loss_weights[0] + tail * cfg.loss_weights[1]
+}
+
+/// The training loss of `batch`: `cfg`'s loss of the increments, plus the displacement NLL
+/// for a network with a variance head (the increments enter it detached: the head learns
+/// their uncertainty only).
+pub fn batch_loss<N: WindowNet>(model: &N, batch: &Batch, cfg: &TrainConfig) -> Tensor<1> {
+    let target = batch.target.clone();
+    let out = model.outputs(batch);
+    let l = loss(out.dp.clone(), target.clone(), cfg);
+    match out.var {
+        Some(var) => l + displacement_nll(out.dp.detach(), var, target, DISPLACEMENT_BLOCK_STEPS),
+        None => l,
+    }
+}
+
+/// [`batch_loss`] of `batch` (its value) and its gradients. With `cfg.parallel_halves` on the
+/// CPU the batch's two halves (split as [`outputs_in_halves`] splits) run side by side, each
+/// on its own fork of `model` and weighted by its share of the windows, and their gradients
+/// are summed: forked parameters are new leaves of the autodiff graph, so the two halves'
+/// graphs do not meet and their element-wise work, which burn runs on the calling thread,
+/// runs on both cores (the same halves on the shared parameters ran one after the other).
+pub fn loss_and_gradients<N: WindowNet>(
+    model: &N,
+    batch: &Batch,
+    cfg: &TrainConfig,
+) -> (f64, GradientsParams) {
+    let whole = |m: &N, b: &Batch, share: f64| {
+        let mut l = batch_loss(m, b, cfg);
+        if share != 1.0 {
+            l = l * share;
+        }
+        let value = l.clone().into_scalar::<f32>() as f64;
+        (value, GradientsParams::from_grads(l.backward(), m))
+    };
+    let at = match (cfg.parallel_halves, halves_split(batch)) {
+        (true, Some(at)) => at,
+        _ => return whole(model, batch, 1.0),
+    };
+    let (a, b) = batch.split_at(at);
+    let n = batch.len() as f64;
+    let half = |part: &Batch| {
+        let fork = model.clone().fork(&part.imu.device());
+        whole(&fork, part, part.len() as f64 / n)
+    };
+    let ((la, ga), (lb, gb)) = rayon::join(|| half(&a), || half(&b));
+    let mut sum = GradientsAccumulator::new();
+    sum.accumulate(model, ga);
+    sum.accumulate(model, gb);
+    (la + lb, sum.grads())
+}
+
+/// Where [`outputs_in_halves`] splits `batch`: at a boundary of the LSTM recurrence's chunks
+/// of rows, leaving no half of one window; `None` where it runs whole (one chunk, a
+/// one-window second half, fewer than two threads, a GPU).
+fn halves_split(batch: &Batch) -> Option<usize> {
+    let rows = crate::fused_lstm::ROWS_PER_CHUNK;
+    let at = batch.len().div_ceil(rows).div_ceil(2) * rows;
+    let on_cpu = crate::device::is_flex(&batch.imu.device());
+    (batch.len() >= at + 2 && rayon::current_num_threads() >= 2 && on_cpu).then_some(at)
 }
 
 fn forward_batch<N: WindowNet>(model: &N, b: Batch) -> (Tensor<3>, Tensor<3>) {
@@ -689,17 +752,9 @@ pub fn train_with_checkpoints<C: NetConfig>(
                 c => context_rng.random_range(0..=c),
             };
             let batch = make_batch_with(&windows, &norm, cfg.window, context, &device, &overrides);
-            let target = batch.target.clone();
-            let out = model.outputs(&batch);
-            let mut loss = loss(out.dp.clone(), target.clone(), cfg);
-            if let Some(var) = out.var {
-                // the increments enter detached: the head learns their uncertainty only
-                loss =
-                    loss + displacement_nll(out.dp.detach(), var, target, DISPLACEMENT_BLOCK_STEPS);
-            }
-            sum += loss.clone().into_scalar::<f32>() as f64 * chunk.len() as f64;
+            let (value, grads) = loss_and_gradients(&model, &batch, cfg);
+            sum += value * chunk.len() as f64;
             n += chunk.len() as f64;
-            let grads = GradientsParams::from_grads(loss.backward(), &model);
             model = optim.step(lr, model, grads);
             average = average.map(|avg| {
                 crate::averaging::update(avg, &model.valid(), cfg.weight_average_decay, updates)

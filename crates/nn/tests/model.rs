@@ -352,3 +352,81 @@ fn a_batch_computed_in_two_halves_gives_every_window_the_same_outputs() {
         );
     }
 }
+
+/// Every float parameter's gradient in `grads`, flattened in the model's visiting order.
+fn gradients_of<M: burn::module::Module>(
+    model: &M,
+    grads: &burn::optim::GradientsParams,
+) -> Vec<Vec<f32>> {
+    struct Visit<'a>(&'a burn::optim::GradientsParams, Vec<Vec<f32>>);
+    impl burn::module::ModuleVisitor for Visit<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            let g = self
+                .0
+                .get::<D>(param.id)
+                .expect("every parameter has a gradient");
+            self.1.push(g.into_data().try_to_vec::<f32>().unwrap());
+        }
+    }
+    let mut v = Visit(grads, Vec::new());
+    model.visit(&mut v);
+    v.1
+}
+
+#[test]
+fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
+    use aoifusion_nn::bench::{synthetic_batch, BenchShape};
+    use aoifusion_nn::training::loss_and_gradients;
+    let device = aoifusion_nn::device::compute_device().autodiff();
+    let model = ModelConfig {
+        displacement_variance: true,
+        ..small(4)
+    }
+    .init(&device);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let whole_cfg = TrainConfig::default();
+    let halves_cfg = TrainConfig {
+        parallel_halves: true,
+        ..whole_cfg
+    };
+    // two equal halves, and halves of 64 and 6 windows (split at a chunk of 32 rows)
+    for batch in [64, 70] {
+        let shape = BenchShape {
+            batch,
+            window: 50,
+            anchors: 4,
+            hidden: 16,
+            context: 10,
+        };
+        let b = synthetic_batch(&shape, &device);
+        let (lw, gw) = pool.install(|| loss_and_gradients(&model, &b, &whole_cfg));
+        let (lh, gh) = pool.install(|| loss_and_gradients(&model, &b, &halves_cfg));
+        assert!(
+            (lw - lh).abs() <= 1e-5 * lw.abs(),
+            "batch {batch}: {lw} {lh}"
+        );
+        let (gw, gh) = (gradients_of(&model, &gw), gradients_of(&model, &gh));
+        assert_eq!(gw.len(), gh.len());
+        for (w, h) in gw.iter().zip(&gh) {
+            let scale = w.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+            for (x, y) in w.iter().zip(h) {
+                assert!(
+                    (x - y).abs() <= 1e-4 * scale,
+                    "batch {batch}: {x} against {y}"
+                );
+            }
+        }
+        // the halves' gradients are not the whole batch's to the bit, but close: and a
+        // gradient of one half alone is not close, so the test sees a missing half
+        let (_, ga) = pool.install(|| loss_and_gradients(&model, &b.split_at(32).0, &whole_cfg));
+        let ga = gradients_of(&model, &ga);
+        let differs = gw.iter().zip(&ga).any(|(w, a)| {
+            let scale = w.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+            w.iter().zip(a).any(|(x, y)| (x - y).abs() > 1e-2 * scale)
+        });
+        assert!(differs, "batch {batch}");
+    }
+}

@@ -33,13 +33,15 @@ pub fn default_hidden(net: MethodId, preset: BiLstmPreset) -> usize {
 }
 
 /// Times a training step or inference pass of `net` (median of `repeat`, after two untimed
-/// warm-up passes); returns the report.
+/// warm-up passes; with `parallel_halves`, AoI-FusionNet's training step as two halves on
+/// forks of the network, [`aoifusion_nn::training::loss_and_gradients`]); returns the report.
 pub fn bench_network(
     target: NetBench,
     net: MethodId,
     preset: BiLstmPreset,
     shape: &BenchShape,
     repeat: usize,
+    parallel_halves: bool,
 ) -> Result<String> {
     if !net.is_learned() {
         bail!("--net `{net}` is not a network (aoi-fusionnet, aoi-fusionnet-dgan or lc-bilstm)");
@@ -54,7 +56,11 @@ pub fn bench_network(
     }
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let train = target == NetBench::TrainStep;
-    let what = if train { "train-step" } else { "infer" };
+    let what = match (train, parallel_halves && net != MethodId::LcBiLstm) {
+        (true, true) => "train-step (parallel halves)",
+        (true, false) => "train-step",
+        (false, _) => "infer",
+    };
     let times = match net {
         MethodId::LcBiLstm => {
             let c = BiLstmConfig {
@@ -70,7 +76,10 @@ pub fn bench_network(
         }
         _ => {
             let c = aoi_config(shape);
-            let t = aoifusion_nn::training::TrainConfig::default();
+            let t = aoifusion_nn::training::TrainConfig {
+                parallel_halves,
+                ..Default::default()
+            };
             if train {
                 train_step_seconds(&c, &t, shape, 2, repeat)
             } else {

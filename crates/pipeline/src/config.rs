@@ -228,6 +228,12 @@ pub struct LearningSettings {
     /// [`crate::learned::randomize_sensors`] (default false).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub ride_randomize: bool,
+    /// AoI-FusionNet (and its `+net` uses): each training batch as two halves side by side on
+    /// forks of the network, the gradients summed ([`aoifusion_nn::training::loss_and_gradients`];
+    /// default false): faster on two or more cores, equal to the whole batch's training up
+    /// to rounding.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub parallel_halves: bool,
 }
 
 impl Default for LearningSettings {
@@ -242,6 +248,7 @@ impl Default for LearningSettings {
             ride_speed_spread: 0.1,
             ride_anchor_jitter_m: 0.0,
             ride_randomize: false,
+            parallel_halves: false,
         }
     }
 }

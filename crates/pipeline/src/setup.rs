@@ -99,6 +99,7 @@ pub fn train_config(cfg: &RunConfig, seed: u64) -> TrainConfig {
         context_steps: cfg.aoi_fusionnet.context_steps,
         seed,
         lr: cfg.learning.lr.unwrap_or(TrainConfig::default().lr),
+        parallel_halves: cfg.learning.parallel_halves,
         ..Default::default()
     }
 }
