@@ -410,6 +410,8 @@ fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
         );
         let (gw, gh) = (gradients_of(&model, &gw), gradients_of(&model, &gh));
         assert_eq!(gw.len(), gh.len());
+        // the halves did run: their sums round differently from the whole batch's
+        assert_ne!(gw, gh, "batch {batch}");
         for (w, h) in gw.iter().zip(&gh) {
             let scale = w.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
             for (x, y) in w.iter().zip(h) {
