@@ -412,6 +412,7 @@ pub fn loss_and_gradients<N: WindowNet>(
 ) -> (f64, GradientsParams) {
     let whole = |m: &N, b: &Batch, share: f64| {
         let mut l = batch_loss(m, b, cfg);
+        // a whole batch keeps exactly its former operations (and outputs)
         if share != 1.0 {
             l = l * share;
         }

@@ -408,12 +408,13 @@ fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
             (lw - lh).abs() <= 1e-5 * lw.abs(),
             "batch {batch}: {lw} {lh}"
         );
+        let largest = |g: &[f32]| g.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
         let (gw, gh) = (gradients_of(&model, &gw), gradients_of(&model, &gh));
         assert_eq!(gw.len(), gh.len());
         // the halves did run: their sums round differently from the whole batch's
         assert_ne!(gw, gh, "batch {batch}");
         for (w, h) in gw.iter().zip(&gh) {
-            let scale = w.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+            let scale = largest(w);
             for (x, y) in w.iter().zip(h) {
                 assert!(
                     (x - y).abs() <= 1e-4 * scale,
@@ -426,7 +427,7 @@ fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
         let (_, ga) = pool.install(|| loss_and_gradients(&model, &b.split_at(32).0, &whole_cfg));
         let ga = gradients_of(&model, &ga);
         let differs = gw.iter().zip(&ga).any(|(w, a)| {
-            let scale = w.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+            let scale = largest(w);
             w.iter().zip(a).any(|(x, y)| (x - y).abs() > 1e-2 * scale)
         });
         assert!(differs, "batch {batch}");
