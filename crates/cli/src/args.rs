@@ -618,10 +618,14 @@ pub struct SettingsArgs {
     /// methods are then named with `+rf`.
     #[arg(long)]
     pub rangefinder: bool,
-    /// Learned methods: most training epochs (early stopping may end sooner; the cosine
-    /// schedule ends here).
+    /// Learned methods: most training epochs (the cosine schedule ends here; `--patience`
+    /// may end a training sooner).
     #[arg(long)]
     pub epochs: Option<usize>,
+    /// aoi-fusionnet(-dgan), tc-eskf/rts+net: stop a training after this many epochs without
+    /// a better validation endpoint error (versions before 2026-12-20 stopped after 20).
+    #[arg(long, value_name = "EPOCHS")]
+    pub patience: Option<usize>,
     /// Learned methods: stride between training windows, steps.
     #[arg(long)]
     pub stride: Option<usize>,
@@ -656,10 +660,11 @@ pub struct SettingsArgs {
     pub ride_randomize: bool,
     /// aoi-fusionnet(-dgan), tc-eskf/rts+net: train each batch as two halves side by side on
     /// copies of the network, the gradients summed (faster on two or more cores; the same
-    /// training up to rounding, so its numbers differ from a run without in the last digits
-    /// and then by the spread between seeds). Off by default.
-    #[arg(long)]
-    pub parallel_halves: bool,
+    /// training up to rounding, so its numbers differ from whole batches' in the last digits
+    /// and then by the spread between seeds); `--parallel-halves false` trains whole
+    /// batches, as versions before 2026-12-20 did.
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub parallel_halves: Option<bool>,
     /// lc-bilstm: size preset, `default` (3 x 64 units per direction) or `paper` (3 x 512).
     #[arg(long)]
     pub bilstm_preset: Option<BiLstmPreset>,
@@ -715,6 +720,14 @@ fn settings_defaults() -> Vec<(&'static str, String)> {
             c.imu_filter.heading_hypotheses.to_string(),
         ),
         ("epochs", c.learning.epochs.to_string()),
+        (
+            "patience",
+            c.learning
+                .patience
+                .map_or("none, the schedule runs to its end".into(), |p| {
+                    p.to_string()
+                }),
+        ),
         ("stride", c.learning.stride.to_string()),
         ("context_steps", c.aoi_fusionnet.context_steps.to_string()),
         ("anchor_input", c.aoi_fusionnet.anchor_input.to_string()),
@@ -727,6 +740,7 @@ fn settings_defaults() -> Vec<(&'static str, String)> {
             "ride_anchor_jitter",
             c.learning.ride_anchor_jitter_m.to_string(),
         ),
+        ("parallel_halves", c.learning.parallel_halves.to_string()),
         ("bilstm_preset", c.lc_bilstm.preset.to_string()),
         ("alpha_gan", c.augment.alpha_gan.to_string()),
         ("augment_share", c.augment.share.to_string()),
@@ -795,6 +809,9 @@ impl SettingsArgs {
         c.imu_filter.rangefinder |= self.rangefinder;
         let l = &mut c.learning;
         set(&mut l.epochs, self.epochs);
+        if self.patience.is_some() {
+            l.patience = self.patience;
+        }
         set(&mut l.stride, self.stride);
         set(&mut l.batch, self.batch);
         if self.lr.is_some() {
@@ -803,7 +820,7 @@ impl SettingsArgs {
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
         set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
         l.ride_randomize |= self.ride_randomize;
-        l.parallel_halves |= self.parallel_halves;
+        set(&mut l.parallel_halves, self.parallel_halves);
         if self.train_rides.is_some() {
             l.train_rides = self.train_rides;
         }

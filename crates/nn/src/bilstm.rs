@@ -82,10 +82,11 @@ impl BiLstmConfig {
             weight_decay: 0.0,
             warmup_epochs: 0,
             cosine_decay: false,
-            patience: 30,
+            patience: Some(30),
             loss: crate::training::LossKind::Wmse(VERTICAL_WEIGHTED),
             weight_average_decay: 0.0, // the paper's baseline keeps its raw weights
             context_steps: 0,          // and its windows
+            parallel_halves: false,    // and its whole batches (docs/lc-bilstm.md's figures)
             seed,
             ..Default::default()
         }

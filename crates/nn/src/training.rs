@@ -36,8 +36,11 @@ pub struct TrainConfig {
     pub batch: usize,
     /// Most epochs (default [`DEFAULT_MAX_EPOCHS`]).
     pub max_epochs: usize,
-    /// Early-stopping patience on the validation endpoint error, epochs (default 20).
-    pub patience: usize,
+    /// Early-stopping patience on the validation endpoint error, epochs; `None` (the default)
+    /// runs the schedule to its end, the best epoch kept: a cosine schedule's best epochs come
+    /// at its end, where the rate is low, and a patience of 20 stopped trainings on a plateau
+    /// in its middle (docs/results/speed.md, 2026-12-20).
+    pub patience: Option<usize>,
     /// Peak learning rate (default 3e-4).
     pub lr: f64,
     /// AdamW weight decay (default 1e-4).
@@ -72,9 +75,10 @@ pub struct TrainConfig {
     #[serde(default)]
     pub context_steps: usize,
     /// Each training batch as two halves side by side, each on its own copy of the network
-    /// (see [`loss_and_gradients`]; default false). The gradient is the whole batch's up to
+    /// (see [`loss_and_gradients`]; default true; absent from a saved config: false, what
+    /// configs written before it existed did). The gradient is the whole batch's up to
     /// rounding, so a training with it differs from one without in the last digits and then
-    /// by the usual seed-to-seed spread.
+    /// by the usual seed-to-seed spread; with fewer than two threads a batch runs whole.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub parallel_halves: bool,
 }
@@ -84,8 +88,8 @@ pub struct TrainConfig {
 pub const DEFAULT_CONTEXT_STEPS: usize = 40;
 
 /// Default most epochs: chosen so that `reproduce` with every default method fits its time
-/// budget on a 2-core machine (timings in docs/results/aoi-fusionnet.md).
-pub const DEFAULT_MAX_EPOCHS: usize = 150;
+/// budget on a 2-core machine with the batches in halves (timings in docs/results/speed.md).
+pub const DEFAULT_MAX_EPOCHS: usize = 180;
 
 /// Default decay of the weight average per optimizer step: a half-life of about 34 steps,
 /// three epochs of the default scenario with its 8 extra rides.
@@ -107,7 +111,7 @@ impl Default for TrainConfig {
             stride: 20,
             batch: 64,
             max_epochs: DEFAULT_MAX_EPOCHS,
-            patience: 20,
+            patience: None,
             lr: 3e-4,
             weight_decay: 1e-4,
             warmup_epochs: 5,
@@ -119,7 +123,7 @@ impl Default for TrainConfig {
             range_rate_baseline_steps: RANGE_RATE_BASELINE_STEPS,
             weight_average_decay: WEIGHT_AVERAGE_DECAY,
             context_steps: DEFAULT_CONTEXT_STEPS,
-            parallel_halves: false,
+            parallel_halves: true,
         }
     }
 }
@@ -450,6 +454,12 @@ fn forward_batch<N: WindowNet>(model: &N, b: Batch) -> (Tensor<3>, Tensor<3>) {
     (outputs_in_halves(model, &b).dp, b.target)
 }
 
+/// Whether a training stops after `epoch` (1-based) whose best validation came at `best_epoch`
+/// (0: none recorded): `patience` epochs without a better one; never without a patience.
+pub fn patience_exhausted(epoch: usize, best_epoch: usize, patience: Option<usize>) -> bool {
+    patience.is_some_and(|p| epoch.saturating_sub(best_epoch) >= p)
+}
+
 /// Learning rate of an epoch (0-based): linear warm-up, then cosine decay to 10 %.
 pub fn learning_rate(cfg: &TrainConfig, epoch: usize) -> f64 {
     if epoch < cfg.warmup_epochs {
@@ -728,8 +738,9 @@ pub fn train_with_checkpoints<C: NetConfig>(
     );
     bar.set_position(first_epoch as u64);
     let stopped_early = |log: &[EpochLog], best: &Option<(f64, C::Net, usize)>| {
-        log.last()
-            .is_some_and(|l| l.epoch - best.as_ref().map_or(0, |b| b.2) >= cfg.patience)
+        log.last().is_some_and(|l| {
+            patience_exhausted(l.epoch, best.as_ref().map_or(0, |b| b.2), cfg.patience)
+        })
     };
     if stopped_early(&log, &best) {
         first_epoch = cfg.max_epochs;

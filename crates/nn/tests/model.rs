@@ -112,7 +112,7 @@ fn tiny_training_lowers_validation_loss_and_a_saved_model_predicts_the_same() {
         stride: 40,
         batch: 16,
         max_epochs: 6,
-        patience: 10,
+        patience: Some(10),
         warmup_epochs: 1,
         lr: 3e-3,
         ..Default::default()
@@ -387,10 +387,11 @@ fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
         .num_threads(2)
         .build()
         .unwrap();
-    let whole_cfg = TrainConfig::default();
-    let halves_cfg = TrainConfig {
-        parallel_halves: true,
-        ..whole_cfg
+    let halves_cfg = TrainConfig::default();
+    assert!(halves_cfg.parallel_halves, "the default trains in halves");
+    let whole_cfg = TrainConfig {
+        parallel_halves: false,
+        ..halves_cfg
     };
     // two equal halves, and halves of 64 and 6 windows (split at a chunk of 32 rows)
     for batch in [64, 70] {
@@ -432,4 +433,21 @@ fn a_batch_trained_in_two_halves_gets_the_whole_batchs_loss_and_gradients() {
         });
         assert!(differs, "batch {batch}");
     }
+}
+
+#[test]
+fn a_training_stops_after_its_patience_and_never_without_one() {
+    use aoifusion_nn::training::patience_exhausted;
+    assert_eq!(
+        TrainConfig::default().patience,
+        None,
+        "the schedule runs to its end"
+    );
+    assert!(!patience_exhausted(180, 3, None));
+    // the best at epoch 3: 19 epochs without a better one go on, the 20th stops
+    assert!(!patience_exhausted(22, 3, Some(20)));
+    assert!(patience_exhausted(23, 3, Some(20)));
+    // no best recorded
+    assert!(!patience_exhausted(19, 0, Some(20)));
+    assert!(patience_exhausted(20, 0, Some(20)));
 }

@@ -200,8 +200,14 @@ impl Default for ImuFilterSettings {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LearningSettings {
-    /// Most training epochs (early stopping may end sooner; the cosine schedule ends here).
+    /// Most training epochs (the cosine schedule ends here; early stopping, if `patience` is
+    /// set, may end sooner).
     pub epochs: usize,
+    /// AoI-FusionNet (and its `+net` uses): stop after this many epochs without a better
+    /// validation endpoint error; absent: the default of
+    /// [`aoifusion_nn::training::TrainConfig`], none (the schedule runs to its end).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub patience: Option<usize>,
     /// Stride between training windows, steps.
     pub stride: usize,
     /// Mini-batch size.
@@ -230,9 +236,8 @@ pub struct LearningSettings {
     pub ride_randomize: bool,
     /// AoI-FusionNet (and its `+net` uses): each training batch as two halves side by side on
     /// forks of the network, the gradients summed ([`aoifusion_nn::training::loss_and_gradients`];
-    /// default false): faster on two or more cores, equal to the whole batch's training up
-    /// to rounding.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    /// default that of [`aoifusion_nn::training::TrainConfig`], on): faster on two or more
+    /// cores, equal to the whole batch's training up to rounding; false trains whole batches.
     pub parallel_halves: bool,
 }
 
@@ -240,6 +245,7 @@ impl Default for LearningSettings {
     fn default() -> Self {
         Self {
             epochs: aoifusion_nn::training::DEFAULT_MAX_EPOCHS,
+            patience: aoifusion_nn::training::TrainConfig::default().patience,
             stride: 20,
             batch: 64,
             lr: None,
@@ -248,7 +254,7 @@ impl Default for LearningSettings {
             ride_speed_spread: 0.1,
             ride_anchor_jitter_m: 0.0,
             ride_randomize: false,
-            parallel_halves: false,
+            parallel_halves: aoifusion_nn::training::TrainConfig::default().parallel_halves,
         }
     }
 }
@@ -419,6 +425,9 @@ impl RunConfig {
         let l = &self.learning;
         if l.epochs == 0 || l.stride == 0 || l.batch == 0 {
             bail!("learning.epochs, learning.stride and learning.batch (--epochs, --stride, --batch) must be at least 1");
+        }
+        if l.patience == Some(0) {
+            bail!("learning.patience (--patience) must be at least 1 (leave it out to run the schedule to its end)");
         }
         if l.lr.is_some_and(|lr| !positive(lr)) {
             bail!("learning.lr (--lr) must be a positive number");

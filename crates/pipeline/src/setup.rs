@@ -96,6 +96,7 @@ pub fn train_config(cfg: &RunConfig, seed: u64) -> TrainConfig {
         stride: cfg.learning.stride,
         batch: cfg.learning.batch,
         max_epochs: cfg.learning.epochs,
+        patience: cfg.learning.patience,
         context_steps: cfg.aoi_fusionnet.context_steps,
         seed,
         lr: cfg.learning.lr.unwrap_or(TrainConfig::default().lr),
