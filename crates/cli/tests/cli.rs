@@ -794,15 +794,16 @@ fn config_show_prints_the_defaults_and_a_config_file_sets_them() {
     // the help shows the defaults of RunConfig
     let o = aoifusion(&["run", "--help"]);
     let help = String::from_utf8_lossy(&o.stdout).to_string();
+    let epochs = aoifusion_nn::training::DEFAULT_MAX_EPOCHS;
     assert!(
-        help.contains("[default: 150]") && help.contains("[default: auto]"),
+        help.contains(&format!("[default: {epochs}]")) && help.contains("[default: auto]"),
         "{help}"
     );
     let o = aoifusion(&["config", "show"]);
     assert!(o.status.success(), "{}", text(&o));
     let shown = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(
-        shown.contains("[learning]") && shown.contains("epochs = 150"),
+        shown.contains("[learning]") && shown.contains(&format!("epochs = {epochs}")),
         "{shown}"
     );
     let dir = tempfile::tempdir().unwrap();
