@@ -1,5 +1,5 @@
-//! Training: AdamW, the composite Huber loss, linear warm-up then cosine decay, early stopping
-//! on the validation endpoint error, the best checkpoint with its config, normalization and
+//! Training: AdamW, the composite Huber loss, linear warm-up then cosine decay, optional early
+//! stopping on the validation endpoint error, the best checkpoint with its config, normalization and
 //! per-epoch log.
 
 use std::io::Write;
