@@ -777,6 +777,11 @@ fn set<T>(field: &mut T, value: Option<T>) {
     }
 }
 
+/// Sets the optional setting `*field` to `value` when the flag was given.
+fn set_optional<T>(field: &mut Option<T>, value: Option<T>) {
+    set(field, value.map(Some));
+}
+
 impl SettingsArgs {
     /// The configuration file (or the defaults) with the flags applied, checked.
     pub fn resolve(&self) -> Result<RunConfig> {
@@ -785,9 +790,7 @@ impl SettingsArgs {
             None => RunConfig::default(),
         };
         set(&mut c.evaluation.window_steps, self.window);
-        if self.grid_hz.is_some() {
-            c.grid.rate_hz = self.grid_hz;
-        }
+        set_optional(&mut c.grid.rate_hz, self.grid_hz);
         if let Some(v) = &self.height_prior {
             c.ranges.height_prior = Some(HeightPrior {
                 z_m: v[0],
@@ -809,24 +812,16 @@ impl SettingsArgs {
         c.imu_filter.rangefinder |= self.rangefinder;
         let l = &mut c.learning;
         set(&mut l.epochs, self.epochs);
-        if self.patience.is_some() {
-            l.patience = self.patience;
-        }
+        set_optional(&mut l.patience, self.patience);
         set(&mut l.stride, self.stride);
         set(&mut l.batch, self.batch);
-        if self.lr.is_some() {
-            l.lr = self.lr;
-        }
+        set_optional(&mut l.lr, self.lr);
         set(&mut l.ride_speed_spread, self.ride_speed_spread);
         set(&mut l.ride_anchor_jitter_m, self.ride_anchor_jitter);
         l.ride_randomize |= self.ride_randomize;
         set(&mut l.parallel_halves, self.parallel_halves);
-        if self.train_rides.is_some() {
-            l.train_rides = self.train_rides;
-        }
-        if self.val_rides.is_some() {
-            l.val_rides = self.val_rides;
-        }
+        set_optional(&mut l.train_rides, self.train_rides);
+        set_optional(&mut l.val_rides, self.val_rides);
         set(&mut c.aoi_fusionnet.context_steps, self.context_steps);
         set(&mut c.aoi_fusionnet.anchor_input, self.anchor_input);
         c.aoi_fusionnet.range_rate &= !self.no_range_rate;
