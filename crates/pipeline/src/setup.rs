@@ -10,9 +10,25 @@ use crate::config::RunConfig;
 use crate::learned::{simulate_rides, ExtraRides, Labeled};
 use crate::source::Source;
 
-/// Extra rides of the learned methods on a simulated scenario unless `learning.train_rides`
-/// says otherwise.
+/// Fewest extra rides of the learned methods on a simulated scenario unless
+/// `learning.train_rides` says otherwise.
 pub const DEFAULT_TRAIN_RIDES: usize = 8;
+
+/// Simulated time the default extra rides add up to at least, s: a short scenario gets more
+/// rides. Why: on `drone-lab` (67 s flights) the 8 rides of a cable-car ride left the
+/// network overfitting from epoch 20 (docs/results/generalization.md).
+pub const DEFAULT_TRAIN_RIDES_TIME_S: f64 = 1000.0;
+
+/// The default number of extra rides of `scenario`: [`DEFAULT_TRAIN_RIDES`], or more where
+/// that many rides last less than [`DEFAULT_TRAIN_RIDES_TIME_S`] (8 for the cable-car
+/// scenarios, 15 for `drone-lab`).
+pub fn default_train_rides(scenario: &Scenario) -> usize {
+    let ride_s = scenario.ride_duration_s();
+    if ride_s <= 0.0 {
+        return DEFAULT_TRAIN_RIDES;
+    }
+    DEFAULT_TRAIN_RIDES.max((DEFAULT_TRAIN_RIDES_TIME_S / ride_s).ceil() as usize)
+}
 
 /// How many of the extra rides validate unless `learning.val_rides` says. The run's own
 /// validation part holds only about four overlapping windows of cruise; selecting and
@@ -38,7 +54,7 @@ pub(crate) fn validating_rides(cfg: &RunConfig, count: usize) -> Result<usize> {
 }
 
 /// The extra simulated rides of `learning.train_rides` (for a scenario,
-/// [`DEFAULT_TRAIN_RIDES`] by default; none for a recording), each split whole into training
+/// [`default_train_rides`] by default; none for a recording), each split whole into training
 /// or validation.
 pub fn extra_rides(
     scenario: Option<&Scenario>,
@@ -56,7 +72,7 @@ pub fn extra_rides(
         (_, Some(0)) | (None, None) => return Ok(Vec::new()),
         (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
         (Some(_), Some(k)) => k,
-        (Some(_), None) => DEFAULT_TRAIN_RIDES,
+        (Some(s), None) => default_train_rides(s),
     };
     let scenario = scenario.expect("matched above");
     let rides = ExtraRides {
@@ -149,4 +165,21 @@ pub fn learning_setup(source: &Source, seed: u64, cfg: &RunConfig) -> Result<Lea
         extra,
         scenario: loaded.scenario,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_short_scenario_gets_more_default_rides_than_a_cable_car() {
+        let rides = |name| default_train_rides(&Scenario::builtin(name).unwrap());
+        assert_eq!(rides("nordkette"), DEFAULT_TRAIN_RIDES);
+        assert_eq!(rides("cablecar-b"), DEFAULT_TRAIN_RIDES);
+        let drone = Scenario::builtin("drone-lab").unwrap();
+        let k = default_train_rides(&drone);
+        assert_eq!(k, 15);
+        assert!(k as f64 * drone.ride_duration_s() >= DEFAULT_TRAIN_RIDES_TIME_S);
+        assert!((k - 1) as f64 * drone.ride_duration_s() < DEFAULT_TRAIN_RIDES_TIME_S);
+    }
 }
