@@ -644,8 +644,8 @@ pub struct SettingsArgs {
     /// Learned methods on a simulated scenario: also train on this many extra rides of the
     /// scenario (other seeds, cruise speeds and station rests; the evaluated run is never
     /// among them). 0: the paper's single-trajectory protocol [default: for a scenario 8,
-    /// or as many as last 1000 s when its rides are shorter (drone-lab: 15); 0 for a
-    /// recording].
+    /// or as many as make 16 000 grid steps when its rides are shorter (drone-lab: 24); 0
+    /// for a recording].
     #[arg(long)]
     pub train_rides: Option<usize>,
     /// Learned methods: relative cruise-speed spread of the extra rides (0.1: +-10 %).

@@ -108,7 +108,12 @@ fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -
     for source in train {
         let count = match cfg.learning.train_rides {
             Some(k) => k,
-            None => default_train_rides(&load_scenario(source)?),
+            None => {
+                // the grid the scenario's rides are prepared on, as the training will
+                let scenario = load_scenario(source)?;
+                let rec = aoifusion_sim::simulate(&scenario, seed)?;
+                default_train_rides(&scenario, cfg.pipeline(Some(&rec)).grid.rate_hz)
+            }
         };
         let validating = validating_rides(cfg, count)?;
         // the dataset file lives in the output folder: a scenario file is named absolutely

@@ -14,20 +14,23 @@ use crate::source::Source;
 /// `learning.train_rides` says otherwise.
 pub const DEFAULT_TRAIN_RIDES: usize = 8;
 
-/// Simulated time the default extra rides add up to at least, s: a short scenario gets more
-/// rides. Why: on `drone-lab` (67 s flights) the 8 rides of a cable-car ride left the
-/// network overfitting from epoch 20 (docs/results/generalization.md).
-pub const DEFAULT_TRAIN_RIDES_TIME_S: f64 = 1000.0;
+/// Grid steps the default extra rides add up to at least (800 windows at the default stride
+/// of 20): a short scenario, or one on a coarse grid, gets more rides. Why: on `drone-lab`
+/// (67 s flights on a 10 Hz grid) the 8 rides of a cable car left the network overfitting
+/// from epoch 20, and 15 rides did not make the embedding model help `tc-rts` on every layout
+/// (docs/results/generalization.md).
+pub const DEFAULT_TRAIN_RIDES_STEPS: f64 = 16_000.0;
 
-/// The default number of extra rides of `scenario`: [`DEFAULT_TRAIN_RIDES`], or more where
-/// that many rides last less than [`DEFAULT_TRAIN_RIDES_TIME_S`] (8 for the cable-car
-/// scenarios, 15 for `drone-lab`).
-pub fn default_train_rides(scenario: &Scenario) -> usize {
-    let ride_s = scenario.ride_duration_s();
-    if ride_s <= 0.0 {
+/// The default number of extra rides of `scenario` on a grid of `grid_hz`:
+/// [`DEFAULT_TRAIN_RIDES`], or more where that many rides have fewer than
+/// [`DEFAULT_TRAIN_RIDES_STEPS`] steps (the cable cars at 20 Hz keep 8, `drone-lab` at its
+/// 10 Hz gets 24).
+pub fn default_train_rides(scenario: &Scenario, grid_hz: f64) -> usize {
+    let steps = scenario.ride_duration_s() * grid_hz;
+    if steps.is_nan() || steps <= 0.0 {
         return DEFAULT_TRAIN_RIDES;
     }
-    DEFAULT_TRAIN_RIDES.max((DEFAULT_TRAIN_RIDES_TIME_S / ride_s).ceil() as usize)
+    DEFAULT_TRAIN_RIDES.max((DEFAULT_TRAIN_RIDES_STEPS / steps).ceil() as usize)
 }
 
 /// How many of the extra rides validate unless `learning.val_rides` says. The run's own
@@ -72,7 +75,7 @@ pub fn extra_rides(
         (_, Some(0)) | (None, None) => return Ok(Vec::new()),
         (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
         (Some(_), Some(k)) => k,
-        (Some(s), None) => default_train_rides(s),
+        (Some(s), None) => default_train_rides(s, pcfg.grid.rate_hz),
     };
     let scenario = scenario.expect("matched above");
     let rides = ExtraRides {
@@ -173,13 +176,15 @@ mod tests {
 
     #[test]
     fn a_short_scenario_gets_more_default_rides_than_a_cable_car() {
-        let rides = |name| default_train_rides(&Scenario::builtin(name).unwrap());
-        assert_eq!(rides("nordkette"), DEFAULT_TRAIN_RIDES);
-        assert_eq!(rides("cablecar-b"), DEFAULT_TRAIN_RIDES);
+        let rides = |name, hz| default_train_rides(&Scenario::builtin(name).unwrap(), hz);
+        assert_eq!(rides("nordkette", 20.0), DEFAULT_TRAIN_RIDES);
+        assert_eq!(rides("cablecar-b", 20.0), DEFAULT_TRAIN_RIDES);
+        assert_eq!(rides("nordkette", 10.0), 13, "half the steps per ride");
         let drone = Scenario::builtin("drone-lab").unwrap();
-        let k = default_train_rides(&drone);
-        assert_eq!(k, 15);
-        assert!(k as f64 * drone.ride_duration_s() >= DEFAULT_TRAIN_RIDES_TIME_S);
-        assert!((k - 1) as f64 * drone.ride_duration_s() < DEFAULT_TRAIN_RIDES_TIME_S);
+        let k = default_train_rides(&drone, 10.0);
+        assert_eq!(k, 24);
+        let steps = drone.ride_duration_s() * 10.0;
+        assert!(k as f64 * steps >= DEFAULT_TRAIN_RIDES_STEPS);
+        assert!((k - 1) as f64 * steps < DEFAULT_TRAIN_RIDES_STEPS);
     }
 }
