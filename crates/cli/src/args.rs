@@ -643,8 +643,7 @@ pub struct SettingsArgs {
     pub lr: Option<f64>,
     /// Learned methods on a simulated scenario: also train on this many extra rides of the
     /// scenario (other seeds, cruise speeds and station rests; the evaluated run is never
-    /// among them). 0: the paper's single-trajectory protocol [default: for a scenario 8,
-    /// or as many as make 16 000 grid steps when its rides are shorter (drone-lab: 24); 0
+    /// among them). 0: the paper's single-trajectory protocol [default: 8 for a scenario, 0
     /// for a recording].
     #[arg(long)]
     pub train_rides: Option<usize>,

@@ -216,9 +216,8 @@ pub struct LearningSettings {
     /// default of [`aoifusion_nn::training::TrainConfig`]. LC-Bi-LSTM keeps the paper's.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lr: Option<f64>,
-    /// Extra simulated rides of the scenario that train; absent: for a scenario
-    /// [`crate::setup::default_train_rides`] (at least 8, and at least 16 000 grid steps of
-    /// rides), none for a recording.
+    /// Extra simulated rides of the scenario that train; absent: 8 for a scenario, none for
+    /// a recording.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub train_rides: Option<usize>,
     /// How many of the extra rides validate instead; absent: 2 when at least 6 extra rides.
@@ -382,7 +381,7 @@ impl RunConfig {
 # Optional keys, absent unless set:
 #   [grid] rate_hz = 10.0                         default: the recording's UWB rate, at least 10 Hz (20 Hz without one)
 #   [ranges] height_prior = {{ z_m = 1.0, sigma_m = 0.3 }}   default: no height prior
-#   [learning] train_rides = 8                    default: 8 for a scenario, more for a short one (16 000 grid steps of rides; drone-lab 24), 0 for a recording
+#   [learning] train_rides = 8                    default: 8 for a scenario, 0 for a recording
 #   [learning] val_rides = 2                      default: 2 when at least 6 extra rides
 #   [learning] lr = 0.001                         default: {lr} (AoI-FusionNet's peak learning rate)
 ");

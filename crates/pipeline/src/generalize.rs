@@ -15,7 +15,7 @@ use crate::dataset::{Dataset, DatasetEntry};
 use crate::learned::ride_seed;
 use crate::method::{MethodId, MethodSelection};
 use crate::run::{run, RunRequest};
-use crate::setup::{default_train_rides, validating_rides};
+use crate::setup::{validating_rides, DEFAULT_TRAIN_RIDES};
 use crate::source::{load_scenario, Source};
 use crate::train::{train, TrainFrom, TrainRequest};
 
@@ -92,30 +92,21 @@ pub(crate) fn read_normalization(model: &Path) -> Result<Normalization> {
 }
 
 /// What several training scenarios train on: a dataset of each scenario's ride of `seed` and
-/// the seeds of its extra rides (`learning.train_rides`, or each scenario's
-/// [`default_train_rides`]; the last `learning.val_rides` of
+/// the seeds of its extra rides (`learning.train_rides`, the last `learning.val_rides` of
 /// them validating, or the last one when none would), simulated as the scenario is (without
 /// the extra rides' speed spread, anchor jitter or sensor randomization), written to `path`
 /// for `train --dataset`.
 fn training_dataset(train: &[Source], seed: u64, cfg: &RunConfig, path: &Path) -> Result<()> {
-    if cfg.learning.train_rides == Some(0) {
+    let count = cfg.learning.train_rides.unwrap_or(DEFAULT_TRAIN_RIDES);
+    if count == 0 {
         bail!(
             "several training scenarios train on each one's ride and its extra rides, one of \
              which validates: --train-rides must be at least 1"
         );
     }
+    let validating = validating_rides(cfg, count)?;
     let mut dataset = Dataset::default();
     for source in train {
-        let count = match cfg.learning.train_rides {
-            Some(k) => k,
-            None => {
-                // the grid the scenario's rides are prepared on, as the training will
-                let scenario = load_scenario(source)?;
-                let rec = aoifusion_sim::simulate(&scenario, seed)?;
-                default_train_rides(&scenario, cfg.pipeline(Some(&rec)).grid.rate_hz)
-            }
-        };
-        let validating = validating_rides(cfg, count)?;
         // the dataset file lives in the output folder: a scenario file is named absolutely
         let source = match source {
             Source::ScenarioFile(p) => Source::ScenarioFile(

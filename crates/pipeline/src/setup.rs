@@ -10,28 +10,9 @@ use crate::config::RunConfig;
 use crate::learned::{simulate_rides, ExtraRides, Labeled};
 use crate::source::Source;
 
-/// Fewest extra rides of the learned methods on a simulated scenario unless
-/// `learning.train_rides` says otherwise.
+/// Extra rides of the learned methods on a simulated scenario unless `learning.train_rides`
+/// says otherwise.
 pub const DEFAULT_TRAIN_RIDES: usize = 8;
-
-/// Grid steps the default extra rides add up to at least (800 windows at the default stride
-/// of 20): a short scenario, or one on a coarse grid, gets more rides. Why: on `drone-lab`
-/// (67 s flights on a 10 Hz grid) the 8 rides of a cable car left the network overfitting
-/// from epoch 20, and 15 rides did not make the embedding model help `tc-rts` on every layout
-/// (docs/results/generalization.md).
-pub const DEFAULT_TRAIN_RIDES_STEPS: f64 = 16_000.0;
-
-/// The default number of extra rides of `scenario` on a grid of `grid_hz`:
-/// [`DEFAULT_TRAIN_RIDES`], or more where that many rides have fewer than
-/// [`DEFAULT_TRAIN_RIDES_STEPS`] steps (the cable cars at 20 Hz keep 8, `drone-lab` at its
-/// 10 Hz gets 24).
-pub fn default_train_rides(scenario: &Scenario, grid_hz: f64) -> usize {
-    let steps = scenario.ride_duration_s() * grid_hz;
-    if steps.is_nan() || steps <= 0.0 {
-        return DEFAULT_TRAIN_RIDES;
-    }
-    DEFAULT_TRAIN_RIDES.max((DEFAULT_TRAIN_RIDES_STEPS / steps).ceil() as usize)
-}
 
 /// How many of the extra rides validate unless `learning.val_rides` says. The run's own
 /// validation part holds only about four overlapping windows of cruise; selecting and
@@ -57,7 +38,7 @@ pub(crate) fn validating_rides(cfg: &RunConfig, count: usize) -> Result<usize> {
 }
 
 /// The extra simulated rides of `learning.train_rides` (for a scenario,
-/// [`default_train_rides`] by default; none for a recording), each split whole into training
+/// [`DEFAULT_TRAIN_RIDES`] by default; none for a recording), each split whole into training
 /// or validation.
 pub fn extra_rides(
     scenario: Option<&Scenario>,
@@ -75,7 +56,7 @@ pub fn extra_rides(
         (_, Some(0)) | (None, None) => return Ok(Vec::new()),
         (None, Some(_)) => bail!("--train-rides needs a simulated scenario, not a recording"),
         (Some(_), Some(k)) => k,
-        (Some(s), None) => default_train_rides(s, pcfg.grid.rate_hz),
+        (Some(_), None) => DEFAULT_TRAIN_RIDES,
     };
     let scenario = scenario.expect("matched above");
     let rides = ExtraRides {
@@ -168,23 +149,4 @@ pub fn learning_setup(source: &Source, seed: u64, cfg: &RunConfig) -> Result<Lea
         extra,
         scenario: loaded.scenario,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_short_scenario_gets_more_default_rides_than_a_cable_car() {
-        let rides = |name, hz| default_train_rides(&Scenario::builtin(name).unwrap(), hz);
-        assert_eq!(rides("nordkette", 20.0), DEFAULT_TRAIN_RIDES);
-        assert_eq!(rides("cablecar-b", 20.0), DEFAULT_TRAIN_RIDES);
-        assert_eq!(rides("nordkette", 10.0), 13, "half the steps per ride");
-        let drone = Scenario::builtin("drone-lab").unwrap();
-        let k = default_train_rides(&drone, 10.0);
-        assert_eq!(k, 24);
-        let steps = drone.ride_duration_s() * 10.0;
-        assert!(k as f64 * steps >= DEFAULT_TRAIN_RIDES_STEPS);
-        assert!((k - 1) as f64 * steps < DEFAULT_TRAIN_RIDES_STEPS);
-    }
 }

@@ -202,34 +202,6 @@ fn window(t: f64, (a, b): (f64, f64), fade: f64) -> f64 {
     smooth_step(t, a, a + fade) * (1.0 - smooth_step(t, b - fade, b))
 }
 
-/// A flight's phases (start, end) in s; every phase lasts as configured, whatever the seed.
-struct FlightPhases {
-    climb: (f64, f64),
-    circles: (f64, f64),
-    wander: (f64, f64),
-    descent: (f64, f64),
-    end_s: f64,
-}
-
-impl FlightPhases {
-    fn of(cfg: &DroneConfig) -> Self {
-        let t0 = cfg.rest_start_s;
-        let climb = (t0, t0 + cfg.takeoff_s);
-        let c0 = climb.1 + cfg.hover_s;
-        let circles = (c0, c0 + cfg.circles as f64 * cfg.circle_period_s);
-        let wander = (circles.1, circles.1 + cfg.random_s);
-        let d0 = wander.1 + cfg.hover_s;
-        let descent = (d0, d0 + cfg.land_s);
-        Self {
-            climb,
-            circles,
-            wander,
-            descent,
-            end_s: descent.1 + cfg.rest_end_s,
-        }
-    }
-}
-
 impl DronePath {
     /// Builds the flight from its configuration (validated by [`crate::Scenario::validate`])
     /// with the random motion (and, when the scenario leaves it open, the start heading)
@@ -250,13 +222,13 @@ impl DronePath {
                 );
             }
         }
-        let FlightPhases {
-            climb,
-            circles,
-            wander,
-            descent,
-            end_s,
-        } = FlightPhases::of(cfg);
+        let t0 = cfg.rest_start_s;
+        let climb = (t0, t0 + cfg.takeoff_s);
+        let c0 = climb.1 + cfg.hover_s;
+        let circles = (c0, c0 + cfg.circles as f64 * cfg.circle_period_s);
+        let wander = (circles.1, circles.1 + cfg.random_s);
+        let d0 = wander.1 + cfg.hover_s;
+        let descent = (d0, d0 + cfg.land_s);
         Self {
             cfg: cfg.clone(),
             yaw0_rad,
@@ -265,13 +237,8 @@ impl DronePath {
             circles,
             wander,
             descent,
-            end_s,
+            end_s: descent.1 + cfg.rest_end_s,
         }
-    }
-
-    /// How long a flight of `cfg` lasts, s (the same for every seed).
-    pub fn duration_of(cfg: &DroneConfig) -> f64 {
-        FlightPhases::of(cfg).end_s
     }
 
     fn yaw_rad(&self, t_s: f64) -> f64 {

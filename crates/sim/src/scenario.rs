@@ -423,17 +423,6 @@ fn validate_drone(d: &DroneConfig) -> Result<(), FieldProblem> {
 }
 
 impl Scenario {
-    /// How long one ride (or flight) of the scenario lasts, s: the scenario's rests and motion
-    /// (an extra training ride's speed and rests vary about it).
-    pub fn ride_duration_s(&self) -> f64 {
-        use crate::path::{CableCarPath, DronePath, Trajectory};
-        match (&self.path, &self.drone) {
-            (Some(p), _) => CableCarPath::new(p).duration_s(),
-            (None, Some(d)) => DronePath::duration_of(d),
-            (None, None) => 0.0,
-        }
-    }
-
     /// A built-in scenario by name.
     pub fn builtin(name: &str) -> Result<Self, ScenarioError> {
         let text = Self::builtin_toml(name)?;
@@ -615,21 +604,6 @@ mod tests {
         }
         let drone = Scenario::builtin("drone-lab").unwrap();
         assert!(drone.path.is_none() && drone.drone.is_some() && drone.tags.len() == 2);
-    }
-
-    #[test]
-    fn a_ride_lasts_as_long_as_its_simulation() {
-        for name in ["nordkette", "drone-lab"] {
-            let s = Scenario::builtin(name).unwrap();
-            let rec = crate::simulate(&s, 3).unwrap();
-            let last = rec.truth.last().unwrap().t_s - rec.truth[0].t_s;
-            let rate = s.reference.rate_hz;
-            assert!(
-                (s.ride_duration_s() - last).abs() <= 1.0 / rate + 1e-9,
-                "{name}: {} s against {last} s simulated",
-                s.ride_duration_s()
-            );
-        }
     }
 
     #[test]
