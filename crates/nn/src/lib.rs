@@ -1,8 +1,9 @@
 //! AoI-FusionNet (paper, section "AoI-FusionNet") in burn on the pure-Rust `flex` CPU
 //! backend: [`model`] (the network and its config), [`data`] (windows of the training part,
 //! normalization fitted on it), [`training`] (AdamW, composite Huber loss, warm-up and cosine
-//! schedule, the best epoch by the validation endpoint error, optional early stopping, checkpoints) and
-//! [`inference`] (increments chained into a trajectory, gate weights per step).
+//! schedule, the best epoch by the validation endpoint error, optional early stopping,
+//! checkpoints) and [`inference`] (increments chained into a trajectory, gate weights per
+//! step).
 
 pub mod alloc;
 pub mod averaging;

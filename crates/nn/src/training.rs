@@ -1,6 +1,6 @@
 //! Training: AdamW, the composite Huber loss, linear warm-up then cosine decay, optional early
-//! stopping on the validation endpoint error, the best checkpoint with its config, normalization and
-//! per-epoch log.
+//! stopping on the validation endpoint error, the best checkpoint with its config,
+//! normalization and per-epoch log.
 
 use std::io::Write;
 use std::path::Path;
