@@ -9,7 +9,7 @@ use aoifusion_eval::protocol::ProtocolName;
 use aoifusion_nn::bilstm::BiLstmPreset;
 use aoifusion_nn::device::ComputeDevice;
 use aoifusion_nn::residual::GeneratorKind;
-use aoifusion_pipeline::config::{Augmentation, HeightPrior, QAccel};
+use aoifusion_pipeline::config::{Augmentation, HeightPrior, NetworkBias, QAccel};
 use aoifusion_pipeline::{MethodId, RunConfig, Source};
 use clap::{Args, Parser, Subcommand};
 
@@ -580,7 +580,7 @@ pub struct SettingsArgs {
     pub grid_hz: Option<f64>,
     /// uwb-robust and range-ekf/rts: height prior `Z,SIGMA` in m (known tag height of a
     /// ground vehicle; off by default; the methods are then named with `+z`).
-    #[arg(long, value_delimiter = ',', num_args = 2, value_names = ["Z", "SIGMA"])]
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_names = ["Z", "SIGMA"])]
     pub height_prior: Option<Vec<f64>>,
     /// uwb-robust: oldest held range used, grid steps.
     #[arg(long)]
@@ -618,6 +618,11 @@ pub struct SettingsArgs {
     /// methods are then named with `+rf`.
     #[arg(long)]
     pub rangefinder: bool,
+    /// tc-eskf/rts+net: model the error the network's velocities share as a Gauss-Markov
+    /// bias state of stationary sigma SIGMA m/s and correlation time TAU s, `SIGMA,TAU`
+    /// (off by default: each displacement's error independent; docs/learned-motion.md).
+    #[arg(long, value_delimiter = ',', num_args = 1..=2, value_names = ["SIGMA", "TAU"])]
+    pub net_bias: Option<Vec<f64>>,
     /// Learned methods: most training epochs (the cosine schedule ends here; `--patience`
     /// may end a training sooner).
     #[arg(long)]
@@ -770,6 +775,14 @@ pub fn with_setting_defaults(mut cmd: clap::Command) -> clap::Command {
     cmd
 }
 
+/// The two numbers of a `flag A,B` (or `flag A B`).
+fn two_values(flag: &str, form: &str, v: &[f64]) -> Result<[f64; 2]> {
+    match v {
+        [a, b] => Ok([*a, *b]),
+        _ => anyhow::bail!("{flag} takes two numbers, {form}; got {}", v.len()),
+    }
+}
+
 /// Sets `*field` to `value` when the flag was given.
 fn set<T>(field: &mut T, value: Option<T>) {
     if let Some(v) = value {
@@ -792,10 +805,8 @@ impl SettingsArgs {
         set(&mut c.evaluation.window_steps, self.window);
         set_optional(&mut c.grid.rate_hz, self.grid_hz);
         if let Some(v) = &self.height_prior {
-            c.ranges.height_prior = Some(HeightPrior {
-                z_m: v[0],
-                sigma_m: v[1],
-            });
+            let [z_m, sigma_m] = two_values("--height-prior", "Z,SIGMA", v)?;
+            c.ranges.height_prior = Some(HeightPrior { z_m, sigma_m });
         }
         set(&mut c.uwb_robust.range_age_steps, self.range_age);
         c.ranges.gate &= !self.no_gate;
@@ -810,6 +821,10 @@ impl SettingsArgs {
             self.heading_hypotheses,
         );
         c.imu_filter.rangefinder |= self.rangefinder;
+        if let Some(v) = &self.net_bias {
+            let [sigma_mps, tau_s] = two_values("--net-bias", "SIGMA,TAU", v)?;
+            c.imu_filter.network_bias = Some(NetworkBias { sigma_mps, tau_s });
+        }
         let l = &mut c.learning;
         set(&mut l.epochs, self.epochs);
         set_optional(&mut l.patience, self.patience);

@@ -237,6 +237,28 @@ fn user_errors_are_clear() {
         "{}",
         text(&o)
     );
+    // a two-number flag given one number, and a bias sigma that is not positive
+    for (flag, value, says) in [
+        (
+            "--net-bias",
+            "0.1",
+            "--net-bias takes two numbers, SIGMA,TAU; got 1",
+        ),
+        ("--net-bias", "0,10", "sigma_mps and tau_s must be positive"),
+        (
+            "--height-prior",
+            "1.0",
+            "--height-prior takes two numbers, Z,SIGMA; got 1",
+        ),
+    ] {
+        let o = aoifusion(&["run", flag, value, "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(says),
+            "{}",
+            text(&o)
+        );
+    }
     // an ablation variant that does not exist is named, with the ones that do, before any work
     let o = aoifusion(&[
         "ablation",
@@ -292,8 +314,7 @@ fn import_hanyang_then_run_writes_the_authors_protocol() {
         "--methods",
         "uwb-only,uwb-robust",
         "--height-prior",
-        "1.0",
-        "0.3",
+        "1.0,0.3",
         "--out",
         out.to_str().unwrap(),
     ]);

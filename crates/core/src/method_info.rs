@@ -138,6 +138,22 @@ pub struct LearnedMotionReport {
     /// Test displacements whose NEES is within the chi-square (3 dof) 95 % bound, share.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub test_within_95: Option<f64>,
+    /// The bias state of the network's shared velocity error, when modelled: its stationary
+    /// sigma per local axis (m/s), its correlation time (s) and its estimate at the end
+    /// (m/s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network_bias: Option<NetworkBiasReport>,
+}
+
+/// See [`LearnedMotionReport::network_bias`].
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NetworkBiasReport {
+    /// Stationary sigma per local axis, m/s.
+    pub sigma_mps: [f64; 3],
+    /// Correlation time, s.
+    pub tau_s: f64,
+    /// The estimate at the end of the recording (smoothed: at its start), m/s.
+    pub final_mps: [f64; 3],
 }
 
 /// A learned method's training.

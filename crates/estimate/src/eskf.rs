@@ -13,7 +13,7 @@
 //! [`crate::measurement`]. The error is injected into the nominal state after each update
 //! (the reset Jacobian is taken as identity, as usual for small errors).
 
-use aoifusion_core::method_info::LearnedMotionReport;
+use aoifusion_core::method_info::{LearnedMotionReport, NetworkBiasReport};
 use aoifusion_core::rotation::{log_so3, yaw_rad};
 use aoifusion_core::units::GRAVITY_MPS2;
 use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
@@ -89,6 +89,20 @@ pub struct EskfConfig {
     /// `tc-rts`: share of the way each pass after the second moves its linearization
     /// point towards the last smoothed trajectory (default 0.5; 1: plain Gauss-Newton).
     pub pass_step: f64,
+    /// `tc-eskf+net` / `tc-rts+net`: the network's velocity error modelled as a bias state
+    /// that walks (`None`: its measurements' errors taken as independent).
+    pub velocity_bias: Option<VelocityBias>,
+}
+
+/// A slowly varying error of the learned motion model's velocities, a first-order
+/// Gauss-Markov process per local axis: the blocks of one window come from one network pass
+/// and are wrong together.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityBias {
+    /// Stationary sigma per local axis, m/s.
+    pub sigma_mps: Vec3,
+    /// Correlation time, s.
+    pub tau_s: f64,
 }
 
 /// Initial standard deviations of the filter's error state.
@@ -129,6 +143,7 @@ impl Default for EskfConfig {
             smoother_passes: 20,
             refined_starts: 8,
             pass_step: 0.5,
+            velocity_bias: None,
         }
     }
 }
@@ -298,8 +313,12 @@ impl Transition {
         for i in 0..CORE_DIM {
             p[(i, i)] += half_qc_dt[i];
         }
-        for j in CORE_DIM..n {
-            p[(j, j)] += noise.bias_psd * self.dt;
+        for (j, a) in (CORE_DIM..n).zip(noise.extra_transition(self.dt)) {
+            if a != 1.0 {
+                p.row_mut(j).scale_mut(a);
+                p.column_mut(j).scale_mut(a);
+            }
+            p[(j, j)] += noise.added_variance(j - CORE_DIM, a, self.dt);
         }
     }
 }
@@ -308,6 +327,7 @@ impl Transition {
 /// the identity, so only the core's is held).
 struct SinceNode {
     phi: CoreMat,
+    elapsed_s: f64,
 }
 
 impl SinceNode {
@@ -315,19 +335,24 @@ impl SinceNode {
     fn start() -> Self {
         Self {
             phi: CoreMat::identity(),
+            elapsed_s: 0.0,
         }
     }
 
     /// One more IMU interval.
     fn step(&mut self, tr: &Transition) {
         tr.apply_in_place(self.phi.as_mut_slice(), CORE_DIM);
+        self.elapsed_s += tr.dt;
     }
 
     /// The transition as an `n` x `n` matrix (the smoother's).
-    fn phi_matrix(&self, n: usize) -> DMatrix<f64> {
+    fn phi_matrix(&self, n: usize, noise: &ProcessNoise) -> DMatrix<f64> {
         let mut out = DMatrix::identity(n, n);
         out.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
             .copy_from(&self.phi);
+        for (j, a) in (CORE_DIM..n).zip(noise.extra_transition(self.elapsed_s)) {
+            out[(j, j)] = a;
+        }
         out
     }
 }
@@ -336,11 +361,15 @@ impl SinceNode {
 /// range biases' walk, per second.
 struct ProcessNoise {
     core_psd: CoreDiag,
-    bias_psd: f64,
+    /// Per extra state (the range biases, then the network's velocity bias): a random walk's
+    /// variance per second, or a Gauss-Markov state's stationary variance.
+    extra_psd: Vec<f64>,
+    /// Per extra state, the rate its error decays at, 1/s (0 for a random walk).
+    extra_decay_per_s: Vec<f64>,
 }
 
 impl ProcessNoise {
-    fn new(cfg: &EskfConfig) -> Self {
+    fn new(cfg: &EskfConfig, range_biases: usize, velocity_bias: Option<VelocityBias>) -> Self {
         let mut core_psd = CoreDiag::zeros();
         for i in 0..3 {
             core_psd[V + i] = cfg.accel_noise_density.powi(2);
@@ -348,10 +377,35 @@ impl ProcessNoise {
             core_psd[BA + i] = cfg.accel_bias_walk.powi(2);
             core_psd[BG + i] = cfg.gyro_bias_walk.powi(2);
         }
+        let mut extra_psd = vec![cfg.ranges.bias_walk.powi(2); range_biases];
+        let mut extra_decay_per_s = vec![0.0; range_biases];
+        if let Some(vb) = velocity_bias {
+            // a Gauss-Markov state's "psd" is its stationary variance (see `added_variance`)
+            extra_psd.extend(vb.sigma_mps.iter().map(|s| s * s));
+            extra_decay_per_s.extend([1.0 / vb.tau_s; 3]);
+        }
         Self {
             core_psd,
-            bias_psd: cfg.ranges.bias_walk.powi(2),
+            extra_psd,
+            extra_decay_per_s,
         }
+    }
+
+    /// The variance extra state `j` gains over `dt_s` s with transition `a`: exactly what
+    /// keeps a Gauss-Markov state at its stationary variance, a random walk's psd dt.
+    fn added_variance(&self, j: usize, a: f64, dt_s: f64) -> f64 {
+        if self.extra_decay_per_s[j] > 0.0 {
+            self.extra_psd[j] * (1.0 - a * a)
+        } else {
+            self.extra_psd[j] * dt_s
+        }
+    }
+
+    /// The extra states' transitions over `dt_s` s (the diagonal of their block of Phi).
+    fn extra_transition(&self, dt_s: f64) -> impl Iterator<Item = f64> + '_ {
+        self.extra_decay_per_s
+            .iter()
+            .map(move |r| (-r * dt_s).exp())
     }
 }
 
@@ -543,10 +597,15 @@ impl VelocityMeasurement {
     }
 
     /// The measurement predicted from state `x` and its Jacobian over the `n` error states.
-    pub fn prediction(x: &NavState, n: usize) -> (Vec3, DMatrix<f64>) {
+    pub fn prediction(x: &NavState, n: usize, bias: Option<usize>) -> (Vec3, DMatrix<f64>) {
         let mut h = DMatrix::zeros(3, n);
         h.view_mut((0, V), (3, 3)).fill_with_identity();
-        (x.v, h)
+        let Some(b) = bias else {
+            return (x.v, h);
+        };
+        h.view_mut((0, b), (3, 3)).fill_with_identity();
+        let j = b - CORE_DIM;
+        (x.v + Vec3::new(x.br[j], x.br[j + 1], x.br[j + 2]), h)
     }
 }
 
@@ -592,12 +651,13 @@ struct VelocityCounts {
 /// at all above [`VELOCITY_MAX_INFLATION`].
 fn velocity_update(
     m: &VelocityMeasurement,
+    bias: Option<usize>,
     x: &mut NavState,
     p: &mut DMatrix<f64>,
     counts: &mut VelocityCounts,
 ) -> bool {
     let n = p.nrows();
-    let (predicted, h) = VelocityMeasurement::prediction(x, n);
+    let (predicted, h) = VelocityMeasurement::prediction(x, n, bias);
     let nu = m.v_mps - predicted;
     let hph = &h * &*p * h.transpose();
     let nis_with = |scale: f64| {
@@ -629,7 +689,7 @@ fn velocity_update(
     for axis in 0..3 {
         let mut dx = DVector::zeros(n);
         let row = h.row(axis).transpose();
-        let (pred, _) = VelocityMeasurement::prediction(x, n);
+        let (pred, _) = VelocityMeasurement::prediction(x, n, bias);
         scalar_update(
             &mut dx,
             p,
@@ -703,9 +763,12 @@ fn forward(
     }
     let na = rec.anchors.len();
     let nb = cfg.ranges.bias.states(na);
-    let n = CORE_DIM + nb;
+    // the network's velocity bias, after the range biases, where there is a network
+    let vbias = cfg.velocity_bias.filter(|_| !inp.velocity.is_empty());
+    let vbias_index = vbias.map(|_| CORE_DIM + nb);
+    let n = CORE_DIM + nb + if vbias.is_some() { 3 } else { 0 };
     let models = RangeModel::per_anchor(rec.anchors, cfg.ranges.sigma_range_m);
-    let noise = ProcessNoise::new(cfg);
+    let noise = ProcessNoise::new(cfg, nb, vbias);
     let mut fw = Forward::empty(grid.len(), Some(*start));
     let mut recent = RecentRanges::default();
     let k0 = start.k0;
@@ -736,7 +799,7 @@ fn forward(
         rot: Rotation3::from_matrix_unchecked(inp.nav[i].rot_nb),
         ba: inp.calibration.accel_bias_b_mps2,
         bg: inp.calibration.gyro_bias_b_radps,
-        br: DVector::zeros(nb),
+        br: DVector::zeros(n - CORE_DIM),
     };
     if start.yaw_offset_rad != 0.0 {
         let yaw = Rotation3::from_axis_angle(&Vec3::z_axis(), start.yaw_offset_rad);
@@ -755,8 +818,13 @@ fn forward(
         sig.theta_rad,
         start.sigma_yaw_rad,
     ));
-    for j in CORE_DIM..n {
+    for j in CORE_DIM..CORE_DIM + nb {
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
+    }
+    if let (Some(vb), Some(b)) = (vbias, vbias_index) {
+        for axis in 0..3 {
+            p[(b + axis, b + axis)] = vb.sigma_mps[axis].powi(2);
+        }
     }
     let mut since = SinceNode::start();
     // pred: the state and covariance carried from the last node, None at the first
@@ -773,7 +841,7 @@ fn forward(
             p_filtered: p.clone(),
             predicted,
             p_predicted,
-            phi: since.phi_matrix(n),
+            phi: since.phi_matrix(n, &noise),
         });
         *since = SinceNode::start();
     };
@@ -791,6 +859,11 @@ fn forward(
         tr.carry_covariance(&mut p, &noise);
         since.step(&tr);
         x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
+        if vbias.is_some() {
+            for (b, a) in x.br.iter_mut().zip(noise.extra_transition(dt)) {
+                *b *= a;
+            }
+        }
         i += 1;
         let t = s1.t_s;
         let at_grid = t >= grid.t_s[k];
@@ -907,7 +980,7 @@ fn forward(
         while vi < inp.velocity.len() && inp.velocity[vi].t_s <= t {
             let m = inp.velocity[vi];
             vi += 1;
-            updated |= velocity_update(&m, &mut x, &mut p, &mut fw.velocity);
+            updated |= velocity_update(&m, vbias_index, &mut x, &mut p, &mut fw.velocity);
         }
         if at_grid && from_rest && t <= inp.calibration.rest_end_s {
             if let Some(sigma) = cfg.rest_velocity_sigma_mps {
@@ -1252,6 +1325,7 @@ fn output(
                 rejected_gate: fw.velocity.rejected,
                 mean_nis: fw.velocity.nis_sum / fw.velocity.used.max(1) as f64,
                 mean_inflation: fw.velocity.inflation_sum / fw.velocity.used.max(1) as f64,
+                network_bias: bias_from.and_then(|(x, _)| network_bias_report(cfg, x)),
                 ..LearnedMotionReport::default()
             }),
             ..MethodInfo::default()
@@ -1268,6 +1342,18 @@ fn output(
         })
         .collect();
     out
+}
+
+/// The network's velocity bias in `x` as configured, when the filter modelled it (its states
+/// follow the range biases').
+fn network_bias_report(cfg: &EskfConfig, x: &NavState) -> Option<NetworkBiasReport> {
+    let vb = cfg.velocity_bias?;
+    let j = x.br.len().checked_sub(3)?;
+    Some(NetworkBiasReport {
+        sigma_mps: [vb.sigma_mps.x, vb.sigma_mps.y, vb.sigma_mps.z],
+        tau_s: vb.tau_s,
+        final_mps: [x.br[j], x.br[j + 1], x.br[j + 2]],
+    })
 }
 
 /// `tc-eskf`: the forward filter.
@@ -1313,23 +1399,65 @@ mod tests {
 
     #[test]
     fn the_displacement_measurement_jacobian_matches_a_numerical_derivative() {
-        let x = state();
-        let n = CORE_DIM + 2;
-        let x = NavState {
-            br: DVector::from_vec(vec![0.1, -0.2]),
-            ..x
-        };
-        let (base, h) = VelocityMeasurement::prediction(&x, n);
-        let eps = 1e-6;
-        for j in 0..n {
-            let mut d = DVector::zeros(n);
-            d[j] = eps;
-            let (plus, _) = VelocityMeasurement::prediction(&x.boxplus(&d), n);
-            let col = (plus - base) / eps;
-            for i in 0..3 {
-                assert!((col[i] - h[(i, j)]).abs() < 1e-6, "H[{i},{j}]");
+        // two range biases, then (in the second case) the network's velocity bias
+        for (extra, bias) in [(2, None), (5, Some(CORE_DIM + 2))] {
+            let n = CORE_DIM + extra;
+            let x = NavState {
+                br: DVector::from_fn(extra, |i, _| 0.1 * i as f64 - 0.2),
+                ..state()
+            };
+            let (base, h) = VelocityMeasurement::prediction(&x, n, bias);
+            let eps = 1e-6;
+            for j in 0..n {
+                let mut d = DVector::zeros(n);
+                d[j] = eps;
+                let (plus, _) = VelocityMeasurement::prediction(&x.boxplus(&d), n, bias);
+                let col = (plus - base) / eps;
+                for i in 0..3 {
+                    assert!(
+                        (col[i] - h[(i, j)]).abs() < 1e-6,
+                        "H[{i},{j}], bias {bias:?}"
+                    );
+                }
             }
         }
+    }
+
+    #[test]
+    fn the_velocity_bias_keeps_its_stationary_variance_and_decays_with_its_correlation_time() {
+        let vb = VelocityBias {
+            sigma_mps: Vec3::new(0.2, 0.3, 0.1),
+            tau_s: 4.0,
+        };
+        let noise = ProcessNoise::new(&EskfConfig::default(), 1, Some(vb));
+        let n = CORE_DIM + 4;
+        let mut p = DMatrix::identity(n, n) * 1e-4;
+        for j in CORE_DIM + 1..n {
+            p[(j, j)] = vb.sigma_mps[j - CORE_DIM - 1].powi(2);
+            // correlated with the velocity error
+            p[(V, j)] = 1e-3;
+            p[(j, V)] = 1e-3;
+        }
+        let x = state();
+        let (fm, wm, dt) = (Vec3::new(0.0, 0.0, GRAVITY_MPS2), Vec3::zeros(), 0.01);
+        let mut since = SinceNode::start();
+        for _ in 0..200 {
+            let tr = Transition::new(&x, &fm, &wm, dt);
+            tr.carry_covariance(&mut p, &noise);
+            since.step(&tr);
+        }
+        let decay = (-2.0f64 / vb.tau_s).exp();
+        let phi = since.phi_matrix(n, &noise);
+        for j in CORE_DIM + 1..n {
+            let stationary = vb.sigma_mps[j - CORE_DIM - 1].powi(2);
+            assert!((p[(j, j)] - stationary).abs() < 1e-12, "stationary");
+            assert!((phi[(j, j)] - decay).abs() < 1e-12);
+        }
+        // the range bias walks: identity transition, variance grown by psd * 2 s
+        assert_eq!(phi[(CORE_DIM, CORE_DIM)], 1.0);
+        let walked = 1e-4 + 2.0 * noise.extra_psd[0];
+        assert!((p[(CORE_DIM, CORE_DIM)] - walked).abs() < 1e-12);
+        assert!(p[(V, CORE_DIM + 1)] < 1e-3 * decay * 1.01);
     }
 
     #[test]
@@ -1361,14 +1489,20 @@ mod tests {
             var_m2ps2: Vec3::repeat(0.25),
         };
         for _ in 0..VELOCITY_NIS_WINDOW / 2 {
-            assert!(!velocity_update(&agreeing, &mut x, &mut p, &mut counts));
+            assert!(!velocity_update(
+                &agreeing,
+                None,
+                &mut x,
+                &mut p,
+                &mut counts
+            ));
         }
         assert_eq!(x, state());
         let m = VelocityMeasurement {
             v_mps: x.v + Vec3::new(0.5, 0.0, 0.0),
             ..agreeing
         };
-        assert!(velocity_update(&m, &mut x, &mut p, &mut counts));
+        assert!(velocity_update(&m, None, &mut x, &mut p, &mut counts));
         // equal prior and measurement variances, no inflation (the judged NIS are 0):
         // half-way, variance halved
         assert!((x.v - (state().v + Vec3::new(0.25, 0.0, 0.0))).norm() < 1e-12);
@@ -1379,7 +1513,7 @@ mod tests {
             ..m
         };
         let before = x.clone();
-        assert!(!velocity_update(&far, &mut x, &mut p, &mut counts));
+        assert!(!velocity_update(&far, None, &mut x, &mut p, &mut counts));
         assert_eq!(x, before);
         assert_eq!(counts.used, 1);
         // after that disagreement the next measurement's variance is inflated by the mean
@@ -1389,7 +1523,7 @@ mod tests {
             v_mps: x.v + Vec3::new(0.1, 0.0, 0.0),
             ..m
         };
-        assert!(velocity_update(&next, &mut x, &mut p, &mut counts));
+        assert!(velocity_update(&next, None, &mut x, &mut p, &mut counts));
         let inflation = ((0.5 + 9.0 / 0.375) / 7.0 / 3.0f64).max(1.0);
         assert!(inflation > 1.0);
         assert!((counts.inflation_sum - 1.0 - inflation).abs() < 1e-9);
@@ -1402,11 +1536,17 @@ mod tests {
             ..m
         };
         for _ in 0..VELOCITY_NIS_WINDOW {
-            velocity_update(&farther, &mut x, &mut p, &mut counts);
+            velocity_update(&farther, None, &mut x, &mut p, &mut counts);
         }
         let agreeing = VelocityMeasurement { v_mps: x.v, ..m };
         let before = x.clone();
-        assert!(!velocity_update(&agreeing, &mut x, &mut p, &mut counts));
+        assert!(!velocity_update(
+            &agreeing,
+            None,
+            &mut x,
+            &mut p,
+            &mut counts
+        ));
         assert_eq!(x, before);
     }
 
@@ -1465,7 +1605,7 @@ mod tests {
         // P = Phi P Phi^T + (Phi Q_c Phi^T + Q_c) dt / 2 with dense matrices, as the filter
         // had it, with two range-bias states
         let x = state();
-        let noise = ProcessNoise::new(&EskfConfig::default());
+        let noise = ProcessNoise::new(&EskfConfig::default(), 2, None);
         let n = CORE_DIM + 2;
         let mut p = DMatrix::identity(n, n) * 0.5;
         p.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
@@ -1494,14 +1634,14 @@ mod tests {
                 qc[(j, j)] = noise.core_psd[j];
             }
             for j in CORE_DIM..n {
-                qc[(j, j)] = noise.bias_psd;
+                qc[(j, j)] = noise.extra_psd[j - CORE_DIM];
             }
             let qd = (&phi * &qc * phi.transpose() + &qc) * (dt / 2.0);
             want = &phi * &want * phi.transpose() + qd;
             phi_product = &phi * phi_product;
         }
         assert!((p - want).abs().max() < 1e-12);
-        assert!((since.phi_matrix(n) - phi_product).abs().max() < 1e-13);
+        assert!((since.phi_matrix(n, &noise) - phi_product).abs().max() < 1e-13);
     }
 
     #[test]

@@ -548,3 +548,72 @@ fn a_perfect_learned_motion_model_is_consistent_and_helps_the_smoother() {
         "tc-rts {a} m, with the perfect displacements {b} m"
     );
 }
+
+/// A network whose every displacement is off by the same velocity (a shared error, as one
+/// network pass gives its blocks): with the bias state the filter estimates that velocity
+/// from the ranges and the IMU and is better than without it, which takes each displacement's
+/// error for independent and follows them.
+#[test]
+fn a_network_bias_state_estimates_a_shared_velocity_error() {
+    use aoifusion_estimate::eskf::{VelocityBias, VelocityMeasurement};
+    use aoifusion_estimate::robust::uwb_robust;
+    use aoifusion_eval::pipeline::imu_filter;
+    let s = aoifusion_sim::Scenario::builtin("nordkette").unwrap();
+    let mut cfg = PipelineConfig::default();
+    let rec = aoifusion_sim::simulate(&s, 1).unwrap();
+    let prep = prepare(&rec, &cfg).unwrap();
+    let reference = aoifusion_eval::Reference::of(&rec, &prep.grid).unwrap();
+    let truth = &reference.on_grid;
+    let sigma_m = 0.05;
+    let shared_mps = Vec3::new(0.15, -0.1, 0.05);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let noise = Normal::new(0.0, sigma_m).unwrap();
+    let mut velocity = Vec::new();
+    for k in (0..prep.grid.len() - 10).step_by(10) {
+        let (Some(a), Some(b)) = (truth.at(k), truth.at(k + 10)) else {
+            continue;
+        };
+        let (t0, t1) = (prep.grid.t_s[k], prep.grid.t_s[k + 10]);
+        let e = Vec3::from_fn(|_, _| noise.sample(&mut rng)) + shared_mps * (t1 - t0);
+        velocity.extend(VelocityMeasurement::from_displacement(
+            t0,
+            t1,
+            b - a + e,
+            Vec3::repeat(sigma_m * sigma_m),
+        ));
+    }
+    let fixes = uwb_robust(&prep.grid, &cfg.robust).fixes;
+    let rmse = |e: &aoifusion_estimate::Estimate| {
+        evaluate(e, truth, prep.split.test.clone(), Protocol::Absolute)
+            .0
+            .rmse_m
+    };
+    let run = |cfg: &PipelineConfig| {
+        imu_filter(rec.sensors(), &prep, Method::TcRts, &fixes, &velocity, cfg).unwrap()
+    };
+    let without = run(&cfg);
+    assert!(without
+        .estimate
+        .info
+        .learned_motion
+        .as_ref()
+        .unwrap()
+        .network_bias
+        .is_none());
+    cfg.eskf.velocity_bias = Some(VelocityBias {
+        sigma_mps: Vec3::repeat(0.3),
+        tau_s: 1000.0,
+    });
+    let with = run(&cfg);
+    let report = with.estimate.info.learned_motion.clone().unwrap();
+    let bias = report.network_bias.expect("the bias state is reported");
+    for axis in 0..3 {
+        assert!(
+            (bias.final_mps[axis] - shared_mps[axis]).abs() < 0.05,
+            "estimated {:?}, shared {shared_mps:?}",
+            bias.final_mps
+        );
+    }
+    let (a, b) = (rmse(&without.estimate), rmse(&with.estimate));
+    assert!(b < a, "without the bias state {a} m, with it {b} m");
+}

@@ -181,6 +181,23 @@ pub struct ImuFilterSettings {
     /// later one relinearizes the ranges about the previous smoothed trajectory; fewer once
     /// converged). From a fix, one pass.
     pub smoother_passes: usize,
+    /// `tc-eskf+net`, `tc-rts+net`: model the error the network's velocities share as a
+    /// bias state (off when absent: each displacement's error taken as independent).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub network_bias: Option<NetworkBias>,
+}
+
+/// The learned motion model's velocity error that one network pass gives all its
+/// displacements: a first-order Gauss-Markov bias per local axis in the IMU filter's state,
+/// which the ranges and the IMU estimate; the filter then takes from the network what
+/// changes faster than `tau_s` and not its slowly varying velocity beyond `sigma_mps`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkBias {
+    /// Stationary sigma, m/s.
+    pub sigma_mps: f64,
+    /// Correlation time, s.
+    pub tau_s: f64,
 }
 
 impl Default for ImuFilterSettings {
@@ -192,6 +209,7 @@ impl Default for ImuFilterSettings {
             floor_z_m: 0.0,
             rangefinder_min_m: 0.0,
             smoother_passes: 20,
+            network_bias: None,
         }
     }
 }
@@ -422,6 +440,11 @@ impl RunConfig {
         {
             bail!("imu_filter.rangefinder_sigma_m must be positive, floor_z_m and rangefinder_min_m finite");
         }
+        if let Some(b) = f.network_bias {
+            if !positive(b.sigma_mps) || !positive(b.tau_s) {
+                bail!("imu_filter.network_bias (--net-bias): sigma_mps and tau_s must be positive numbers");
+            }
+        }
         let l = &self.learning;
         if l.epochs == 0 || l.stride == 0 || l.batch == 0 {
             bail!("learning.epochs, learning.stride and learning.batch (--epochs, --stride, --batch) must be at least 1");
@@ -495,6 +518,13 @@ impl RunConfig {
         cfg.range.smoother_passes = self.range_filter.passes;
         cfg.eskf.heading_hypotheses = self.imu_filter.heading_hypotheses;
         cfg.eskf.smoother_passes = self.imu_filter.smoother_passes;
+        cfg.eskf.velocity_bias =
+            self.imu_filter
+                .network_bias
+                .map(|b| aoifusion_estimate::eskf::VelocityBias {
+                    sigma_mps: aoifusion_core::Vec3::repeat(b.sigma_mps),
+                    tau_s: b.tau_s,
+                });
         cfg.eskf.rangefinder =
             self.imu_filter
                 .rangefinder
@@ -614,8 +644,22 @@ mod tests {
         cfg.augment.generator = Augmentation::Generator(GeneratorKind::WganGp);
         cfg.learning.train_rides = Some(3);
         cfg.learning.lr = Some(1e-3);
+        cfg.imu_filter.network_bias = Some(NetworkBias {
+            sigma_mps: 0.1,
+            tau_s: 10.0,
+        });
         let text = cfg.to_toml();
         assert_eq!(RunConfig::from_toml(&text).unwrap(), cfg, "{text}");
+    }
+
+    #[test]
+    fn the_network_bias_reaches_the_imu_filters_and_is_off_by_default() {
+        assert_eq!(RunConfig::default().pipeline(None).eskf.velocity_bias, None);
+        let cfg = RunConfig::from_toml("[imu_filter.network_bias]\nsigma_mps = 0.2\ntau_s = 5.0\n")
+            .unwrap();
+        let vb = cfg.pipeline(None).eskf.velocity_bias.unwrap();
+        assert_eq!(vb.sigma_mps, aoifusion_core::Vec3::repeat(0.2));
+        assert_eq!(vb.tau_s, 5.0);
     }
 
     #[test]
@@ -647,6 +691,10 @@ mod tests {
         assert!(format!("{err:#}").contains("sigma"), "{err:#}");
         let err = RunConfig::from_toml("[learning]\nlr = 0.0\n").unwrap_err();
         assert!(format!("{err:#}").contains("learning.lr"), "{err:#}");
+        let err =
+            RunConfig::from_toml("[imu_filter.network_bias]\nsigma_mps = 0.0\ntau_s = 10.0\n")
+                .unwrap_err();
+        assert!(format!("{err:#}").contains("network_bias"), "{err:#}");
     }
 
     #[test]
