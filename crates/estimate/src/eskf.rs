@@ -1477,6 +1477,16 @@ mod tests {
         assert!(VelocityMeasurement::from_displacement(t1, t1, Vec3::zeros(), var).is_none());
     }
 
+    /// [`velocity_update`] without a bias state.
+    fn update(
+        m: &VelocityMeasurement,
+        x: &mut NavState,
+        p: &mut DMatrix<f64>,
+        counts: &mut VelocityCounts,
+    ) -> bool {
+        velocity_update(m, None, x, p, counts)
+    }
+
     #[test]
     fn a_velocity_update_moves_the_velocity_towards_the_measurement_and_gates_outliers() {
         let mut x = state();
@@ -1489,20 +1499,14 @@ mod tests {
             var_m2ps2: Vec3::repeat(0.25),
         };
         for _ in 0..VELOCITY_NIS_WINDOW / 2 {
-            assert!(!velocity_update(
-                &agreeing,
-                None,
-                &mut x,
-                &mut p,
-                &mut counts
-            ));
+            assert!(!update(&agreeing, &mut x, &mut p, &mut counts));
         }
         assert_eq!(x, state());
         let m = VelocityMeasurement {
             v_mps: x.v + Vec3::new(0.5, 0.0, 0.0),
             ..agreeing
         };
-        assert!(velocity_update(&m, None, &mut x, &mut p, &mut counts));
+        assert!(update(&m, &mut x, &mut p, &mut counts));
         // equal prior and measurement variances, no inflation (the judged NIS are 0):
         // half-way, variance halved
         assert!((x.v - (state().v + Vec3::new(0.25, 0.0, 0.0))).norm() < 1e-12);
@@ -1513,7 +1517,7 @@ mod tests {
             ..m
         };
         let before = x.clone();
-        assert!(!velocity_update(&far, None, &mut x, &mut p, &mut counts));
+        assert!(!update(&far, &mut x, &mut p, &mut counts));
         assert_eq!(x, before);
         assert_eq!(counts.used, 1);
         // after that disagreement the next measurement's variance is inflated by the mean
@@ -1523,7 +1527,7 @@ mod tests {
             v_mps: x.v + Vec3::new(0.1, 0.0, 0.0),
             ..m
         };
-        assert!(velocity_update(&next, None, &mut x, &mut p, &mut counts));
+        assert!(update(&next, &mut x, &mut p, &mut counts));
         let inflation = ((0.5 + 9.0 / 0.375) / 7.0 / 3.0f64).max(1.0);
         assert!(inflation > 1.0);
         assert!((counts.inflation_sum - 1.0 - inflation).abs() < 1e-9);
@@ -1536,17 +1540,11 @@ mod tests {
             ..m
         };
         for _ in 0..VELOCITY_NIS_WINDOW {
-            velocity_update(&farther, None, &mut x, &mut p, &mut counts);
+            update(&farther, &mut x, &mut p, &mut counts);
         }
         let agreeing = VelocityMeasurement { v_mps: x.v, ..m };
         let before = x.clone();
-        assert!(!velocity_update(
-            &agreeing,
-            None,
-            &mut x,
-            &mut p,
-            &mut counts
-        ));
+        assert!(!update(&agreeing, &mut x, &mut p, &mut counts));
         assert_eq!(x, before);
     }
 
