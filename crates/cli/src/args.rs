@@ -620,7 +620,7 @@ pub struct SettingsArgs {
     pub rangefinder: bool,
     /// tc-eskf/rts+net: model the error the network's velocities share as a Gauss-Markov
     /// bias state of stationary sigma SIGMA m/s and correlation time TAU s, `SIGMA,TAU`
-    /// (off by default: each displacement's error independent; docs/learned-motion.md).
+    /// (off by default: each displacement's error independent; docs/estimators.md).
     #[arg(long, value_delimiter = ',', num_args = 1..=2, value_names = ["SIGMA", "TAU"])]
     pub net_bias: Option<Vec<f64>>,
     /// Learned methods: most training epochs (the cosine schedule ends here; `--patience`

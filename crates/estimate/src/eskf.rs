@@ -2,8 +2,9 @@
 //! smoother (`tc-rts`).
 //!
 //! Nominal state: position p and velocity v (local frame), attitude R_nb, accelerometer and
-//! gyro biases b_a, b_g (body frame) and optional range biases. Error state
-//! dx = [dp, dv, dtheta, db_a, db_g, db_r] with R_true = R Exp(dtheta). Between IMU samples,
+//! gyro biases b_a, b_g (body frame), optional range biases and, for a learned motion model
+//! with [`VelocityBias`], its velocity bias b_v (local frame; d(b_v)' = -b_v / tau + n).
+//! Error state dx = [dp, dv, dtheta, db_a, db_g, db_r, db_v] with R_true = R Exp(dtheta). Between IMU samples,
 //! with f = f_m - b_a and w = w_m - b_g:
 //! p += v dt + a dt^2 / 2, v += a dt, a = R f - g, R = R Exp(w dt), and the error follows
 //! dp' = dv, dv' = -R [f]x dtheta - R db_a - R n_a, dtheta' = -[w]x dtheta - db_g - n_g,
@@ -89,8 +90,9 @@ pub struct EskfConfig {
     /// `tc-rts`: share of the way each pass after the second moves its linearization
     /// point towards the last smoothed trajectory (default 0.5; 1: plain Gauss-Newton).
     pub pass_step: f64,
-    /// `tc-eskf+net` / `tc-rts+net`: the network's velocity error modelled as a bias state
-    /// that walks (`None`: its measurements' errors taken as independent).
+    /// `tc-eskf+net` / `tc-rts+net`: the error the network's velocities share, modelled as
+    /// a bias state after the range biases (`None`, the default: each measurement's error
+    /// taken as independent).
     pub velocity_bias: Option<VelocityBias>,
 }
 
@@ -161,7 +163,8 @@ pub struct NavState {
     pub ba: Vec3,
     /// Gyro bias, rad/s.
     pub bg: Vec3,
-    /// Range biases, m.
+    /// The extra states: range biases (m), then the network's velocity bias (m/s) when
+    /// modelled.
     pub br: DVector<f64>,
 }
 
@@ -246,8 +249,9 @@ type CoreDiag = SVector<f64, CORE_DIM>;
 /// neither 0 nor I: the products with Phi touch those only, without the dense 15 x 15 ones.
 /// With A = -R [f]x, B = -R and W = -[w]x (block rows and columns P, V, TH, BA, BG):
 /// P: [I, I dt, A dt^2/2, B dt^2/2, 0]; V: [0, I, A dt + A W dt^2/2, B dt, -A dt^2/2];
-/// TH: [0, 0, I + W dt + W^2 dt^2/2, 0, -I dt - W dt^2/2]; BA, BG: identity rows. The range
-/// biases' block is I.
+/// TH: [0, 0, I + W dt + W^2 dt^2/2, 0, -I dt - W dt^2/2]; BA, BG: identity rows. The extra
+/// states' block is diagonal: 1 for the range biases, exp(-dt / tau) for the network's
+/// velocity bias.
 struct Transition {
     dt: f64,
     p_th: Mat3,
@@ -299,7 +303,9 @@ impl Transition {
     /// The covariance carried over this interval, P = Phi P Phi^T + Q_d with the trapezoidal
     /// Q_d = (Phi Q_c Phi^T + Q_c) dt / 2, written as Phi (P + D) Phi^T + D with
     /// D = Q_c dt / 2 on the core (one congruence instead of two); the range biases only
-    /// walk. `p` is symmetric, `n` x `n` with the range biases after the core.
+    /// walk, the network's velocity bias decays and gains what keeps it stationary. `p` is
+    /// symmetric, `n` x `n` with the extra states (range biases, then the velocity bias)
+    /// after the core.
     fn carry_covariance(&self, p: &mut DMatrix<f64>, noise: &ProcessNoise) {
         let n = p.nrows();
         let half_qc_dt = noise.core_psd * (self.dt / 2.0);
@@ -323,8 +329,8 @@ impl Transition {
     }
 }
 
-/// The product of the error's transitions since the last node (the range biases' part is
-/// the identity, so only the core's is held).
+/// The product of the error's transitions since the last node: the core's, and the time
+/// since the node, which gives the extra states' diagonal block.
 struct SinceNode {
     phi: CoreMat,
     elapsed_s: f64,
@@ -357,8 +363,8 @@ impl SinceNode {
     }
 }
 
-/// The continuous process noise: the diagonal of Q_c over the core error state and the
-/// range biases' walk, per second.
+/// The continuous process noise: the diagonal of Q_c over the core error state, and the
+/// extra states' noise.
 struct ProcessNoise {
     core_psd: CoreDiag,
     /// Per extra state (the range biases, then the network's velocity bias): a random walk's
