@@ -4,8 +4,8 @@
 //! Nominal state: position p and velocity v (local frame), attitude R_nb, accelerometer and
 //! gyro biases b_a, b_g (body frame), optional range biases and, for a learned motion model
 //! with [`VelocityBias`], its velocity bias b_v (local frame; d(b_v)' = -b_v / tau + n).
-//! Error state dx = [dp, dv, dtheta, db_a, db_g, db_r, db_v] with R_true = R Exp(dtheta). Between IMU samples,
-//! with f = f_m - b_a and w = w_m - b_g:
+//! Error state dx = [dp, dv, dtheta, db_a, db_g, db_r, db_v] with R_true = R Exp(dtheta).
+//! Between IMU samples, with f = f_m - b_a and w = w_m - b_g:
 //! p += v dt + a dt^2 / 2, v += a dt, a = R f - g, R = R Exp(w dt), and the error follows
 //! dp' = dv, dv' = -R [f]x dtheta - R db_a - R n_a, dtheta' = -[w]x dtheta - db_g - n_g,
 //! db_a' = n_ba, db_g' = n_bg. Discretization: Phi = I + F dt + (F dt)^2 / 2 and
@@ -319,12 +319,13 @@ impl Transition {
         for i in 0..CORE_DIM {
             p[(i, i)] += half_qc_dt[i];
         }
-        for (j, a) in (CORE_DIM..n).zip(noise.extra_transition(self.dt)) {
+        for (j, extra) in (CORE_DIM..n).zip(&noise.extra) {
+            let a = extra.transition(self.dt);
             if a != 1.0 {
                 p.row_mut(j).scale_mut(a);
                 p.column_mut(j).scale_mut(a);
             }
-            p[(j, j)] += noise.added_variance(j - CORE_DIM, a, self.dt);
+            p[(j, j)] += extra.added_variance(a, self.dt);
         }
     }
 }
@@ -356,8 +357,8 @@ impl SinceNode {
         let mut out = DMatrix::identity(n, n);
         out.fixed_view_mut::<CORE_DIM, CORE_DIM>(0, 0)
             .copy_from(&self.phi);
-        for (j, a) in (CORE_DIM..n).zip(noise.extra_transition(self.elapsed_s)) {
-            out[(j, j)] = a;
+        for (j, extra) in (CORE_DIM..n).zip(&noise.extra) {
+            out[(j, j)] = extra.transition(self.elapsed_s);
         }
         out
     }
@@ -367,11 +368,37 @@ impl SinceNode {
 /// extra states' noise.
 struct ProcessNoise {
     core_psd: CoreDiag,
-    /// Per extra state (the range biases, then the network's velocity bias): a random walk's
-    /// variance per second, or a Gauss-Markov state's stationary variance.
-    extra_psd: Vec<f64>,
-    /// Per extra state, the rate its error decays at, 1/s (0 for a random walk).
-    extra_decay_per_s: Vec<f64>,
+    /// Per extra state: the range biases, then the network's velocity bias.
+    extra: Vec<ExtraNoise>,
+}
+
+/// How an extra state's error evolves between IMU samples.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ExtraNoise {
+    /// A random walk of `psd` variance per second (a range bias).
+    Walk { psd: f64 },
+    /// A first-order Gauss-Markov state of stationary `variance`, decaying at `rate_per_s`
+    /// (the network's velocity bias).
+    GaussMarkov { variance: f64, rate_per_s: f64 },
+}
+
+impl ExtraNoise {
+    /// Its transition over `dt_s` s (its diagonal entry of Phi).
+    fn transition(self, dt_s: f64) -> f64 {
+        match self {
+            Self::Walk { .. } => 1.0,
+            Self::GaussMarkov { rate_per_s, .. } => (-rate_per_s * dt_s).exp(),
+        }
+    }
+
+    /// The variance it gains over `dt_s` s with transition `a`: a walk's psd dt, exactly
+    /// what keeps a Gauss-Markov state at its stationary variance.
+    fn added_variance(self, a: f64, dt_s: f64) -> f64 {
+        match self {
+            Self::Walk { psd } => psd * dt_s,
+            Self::GaussMarkov { variance, .. } => variance * (1.0 - a * a),
+        }
+    }
 }
 
 impl ProcessNoise {
@@ -383,35 +410,17 @@ impl ProcessNoise {
             core_psd[BA + i] = cfg.accel_bias_walk.powi(2);
             core_psd[BG + i] = cfg.gyro_bias_walk.powi(2);
         }
-        let mut extra_psd = vec![cfg.ranges.bias_walk.powi(2); range_biases];
-        let mut extra_decay_per_s = vec![0.0; range_biases];
+        let walk = ExtraNoise::Walk {
+            psd: cfg.ranges.bias_walk.powi(2),
+        };
+        let mut extra = vec![walk; range_biases];
         if let Some(vb) = velocity_bias {
-            // a Gauss-Markov state's "psd" is its stationary variance (see `added_variance`)
-            extra_psd.extend(vb.sigma_mps.iter().map(|s| s * s));
-            extra_decay_per_s.extend([1.0 / vb.tau_s; 3]);
+            extra.extend(vb.sigma_mps.iter().map(|s| ExtraNoise::GaussMarkov {
+                variance: s * s,
+                rate_per_s: 1.0 / vb.tau_s,
+            }));
         }
-        Self {
-            core_psd,
-            extra_psd,
-            extra_decay_per_s,
-        }
-    }
-
-    /// The variance extra state `j` gains over `dt_s` s with transition `a`: exactly what
-    /// keeps a Gauss-Markov state at its stationary variance, a random walk's psd dt.
-    fn added_variance(&self, j: usize, a: f64, dt_s: f64) -> f64 {
-        if self.extra_decay_per_s[j] > 0.0 {
-            self.extra_psd[j] * (1.0 - a * a)
-        } else {
-            self.extra_psd[j] * dt_s
-        }
-    }
-
-    /// The extra states' transitions over `dt_s` s (the diagonal of their block of Phi).
-    fn extra_transition(&self, dt_s: f64) -> impl Iterator<Item = f64> + '_ {
-        self.extra_decay_per_s
-            .iter()
-            .map(move |r| (-r * dt_s).exp())
+        Self { core_psd, extra }
     }
 }
 
@@ -610,8 +619,7 @@ impl VelocityMeasurement {
             return (x.v, h);
         };
         h.view_mut((0, b), (3, 3)).fill_with_identity();
-        let j = b - CORE_DIM;
-        (x.v + Vec3::new(x.br[j], x.br[j + 1], x.br[j + 2]), h)
+        (x.v + block(&x.br, b - CORE_DIM), h)
     }
 }
 
@@ -866,8 +874,8 @@ fn forward(
         since.step(&tr);
         x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
         if vbias.is_some() {
-            for (b, a) in x.br.iter_mut().zip(noise.extra_transition(dt)) {
-                *b *= a;
+            for (b, extra) in x.br.iter_mut().zip(&noise.extra) {
+                *b *= extra.transition(dt);
             }
         }
         i += 1;
@@ -1356,9 +1364,9 @@ fn network_bias_report(cfg: &EskfConfig, x: &NavState) -> Option<NetworkBiasRepo
     let vb = cfg.velocity_bias?;
     let j = x.br.len().checked_sub(3)?;
     Some(NetworkBiasReport {
-        sigma_mps: [vb.sigma_mps.x, vb.sigma_mps.y, vb.sigma_mps.z],
+        sigma_mps: vb.sigma_mps.into(),
         tau_s: vb.tau_s,
-        final_mps: [x.br[j], x.br[j + 1], x.br[j + 2]],
+        final_mps: block(&x.br, j).into(),
     })
 }
 
@@ -1461,7 +1469,7 @@ mod tests {
         }
         // the range bias walks: identity transition, variance grown by psd * 2 s
         assert_eq!(phi[(CORE_DIM, CORE_DIM)], 1.0);
-        let walked = 1e-4 + 2.0 * noise.extra_psd[0];
+        let walked = 1e-4 + 2.0 * EskfConfig::default().ranges.bias_walk.powi(2);
         assert!((p[(CORE_DIM, CORE_DIM)] - walked).abs() < 1e-12);
         assert!(p[(V, CORE_DIM + 1)] < 1e-3 * decay * 1.01);
     }
@@ -1638,7 +1646,7 @@ mod tests {
                 qc[(j, j)] = noise.core_psd[j];
             }
             for j in CORE_DIM..n {
-                qc[(j, j)] = noise.extra_psd[j - CORE_DIM];
+                qc[(j, j)] = EskfConfig::default().ranges.bias_walk.powi(2);
             }
             let qd = (&phi * &qc * phi.transpose() + &qc) * (dt / 2.0);
             want = &phi * &want * phi.transpose() + qd;
