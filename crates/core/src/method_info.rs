@@ -131,6 +131,10 @@ pub struct LearnedMotionReport {
     /// Mean NEES of the validation displacements before that scaling (3 when the network's
     /// own variances are calibrated).
     pub validation_nees_raw: f64,
+    /// The same per local axis x, y, z (1 each when calibrated; they sum to
+    /// `validation_nees_raw`); `None` for a model saved without it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub validation_nees_axes: Option<[f64; 3]>,
     /// Mean NEES of the displacements against the reference on the test segment, with the
     /// scaled variances (3 when consistent; `None` without a reference).
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -244,6 +244,11 @@ pub struct DisplacementCalibration {
     pub validation_nees_raw: f64,
     /// Validation blocks it was fitted on.
     pub validation_blocks: usize,
+    /// The same per local axis (x, y, z): the mean of e^2 / V over the validation blocks, 1
+    /// where that axis' variances fit; the three sum to `validation_nees_raw`. It says which
+    /// axes the network over- or understates (`None` in models saved before it was kept).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub validation_nees_axes: Option<[f64; 3]>,
 }
 
 /// [`DisplacementCalibration`] of `model` on the validation windows `starts`; `None` for a
@@ -255,14 +260,18 @@ fn calibrate_displacements<N: WindowNet>(
     cfg: &TrainConfig,
     device: &Device,
 ) -> Option<DisplacementCalibration> {
-    let (mut nees, mut blocks) = (0.0, 0usize);
+    let (mut nees, mut axes, mut blocks) = (0.0, [0.0f64; 3], 0usize);
     for chunk in starts.chunks(cfg.batch) {
         let batch = make_batch(chunk, norm, cfg.window, device);
         let target = batch.target.clone();
         let out = outputs_in_halves(model, &batch);
         let (e, v) = block_errors(out.dp, out.var?, target, DISPLACEMENT_BLOCK_STEPS);
         let [b, nb, _] = e.dims();
-        nees += (e.clone() * e / v).sum().into_scalar::<f32>() as f64;
+        let ratio = e.clone() * e / v;
+        for (axis, sum) in axes.iter_mut().enumerate() {
+            *sum += ratio.clone().narrow(2, axis, 1).sum().into_scalar::<f32>() as f64;
+        }
+        nees += ratio.sum().into_scalar::<f32>() as f64;
         blocks += b * nb;
     }
     let raw = nees / blocks.max(1) as f64;
@@ -275,6 +284,7 @@ fn calibrate_displacements<N: WindowNet>(
         },
         validation_nees_raw: raw,
         validation_blocks: blocks,
+        validation_nees_axes: Some(axes.map(|a| a / blocks.max(1) as f64)),
     })
 }
 

@@ -392,6 +392,15 @@ fn a_variance_head_leaves_the_increments_as_they_were_and_is_calibrated_on_valid
     assert_eq!(cal.block_steps, DISPLACEMENT_BLOCK_STEPS);
     assert!(cal.validation_blocks > 0);
     assert!((cal.variance_scale - cal.validation_nees_raw / 3.0).abs() < 1e-12);
+    // the per-axis NEES split the whole: each positive, together the raw NEES (f32 sums)
+    let axes = cal.validation_nees_axes.expect("per-axis NEES");
+    assert!(axes.iter().all(|a| a.is_finite() && *a > 0.0), "{axes:?}");
+    let total: f64 = axes.iter().sum();
+    assert!(
+        (total - cal.validation_nees_raw).abs() < 1e-4 * cal.validation_nees_raw,
+        "{axes:?} against {}",
+        cal.validation_nees_raw
+    );
     let g = &v.0;
     let run = |t: &aoifusion_nn::training::Trained<ModelConfig>| {
         predict(

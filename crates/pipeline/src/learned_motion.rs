@@ -114,6 +114,7 @@ pub fn fuse_displacements<N: WindowNet>(
         interval_s: cal.block_steps as f64 * prep.grid.dt_s,
         variance_scale: cal.variance_scale,
         validation_nees_raw: cal.validation_nees_raw,
+        validation_nees_axes: cal.validation_nees_axes,
         test_nees: test.map(|t| t.0),
         test_within_95: test.map(|t| t.1),
         ..report.clone()
