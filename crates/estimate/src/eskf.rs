@@ -835,9 +835,10 @@ fn forward(
     for j in CORE_DIM..CORE_DIM + nb {
         p[(j, j)] = cfg.ranges.bias_prior_sigma_m.powi(2);
     }
-    if let (Some(vb), Some(b)) = (vbias, vbias_index) {
+    if let Some(vb) = vbias {
         for axis in 0..3 {
-            p[(b + axis, b + axis)] = vb.sigma_mps[axis].powi(2);
+            let j = CORE_DIM + nb + axis;
+            p[(j, j)] = vb.sigma_mps[axis].powi(2);
         }
     }
     let mut since = SinceNode::start();
@@ -873,10 +874,9 @@ fn forward(
         tr.carry_covariance(&mut p, &noise);
         since.step(&tr);
         x.advance(&s0.accel_b_mps2, &s0.gyro_b_radps, dt);
-        if vbias.is_some() {
-            for (b, extra) in x.br.iter_mut().zip(&noise.extra) {
-                *b *= extra.transition(dt);
-            }
+        // the velocity bias decays (the range biases, after which it stands, only walk)
+        for (b, extra) in x.br.iter_mut().zip(&noise.extra).skip(nb) {
+            *b *= extra.transition(dt);
         }
         i += 1;
         let t = s1.t_s;
