@@ -6,10 +6,10 @@ For each recording folder (imu.csv, truth.csv with the attitude columns): the IM
 force turned into the local frame by the reference attitude, gravity removed, against the
 reference's acceleration (central differences of the positions over +-0.1 s, twice); the
 vertical difference over the airborne part (reference z > 0.3 m, so that take-off and
-touch-down impacts stay out) less its mean (a constant bias, which the filters estimate),
-averaged over blocks of T seconds that lie wholly in the air. The spread of the block means
-is taken robustly (1.4826 times their median absolute deviation from their median), since
-the motion capture jumps by 1-2 cm now and then (ifo002 at 43.58 s), which the double
+touch-down impacts stay out), averaged over blocks of T seconds that lie wholly in the air.
+The spread of the block means is taken about their median, so a constant bias (which the
+filters estimate) drops out, and robustly (1.4826 times their median absolute deviation),
+since the motion capture jumps by 1-2 cm now and then (ifo002 at 43.58 s), which the double
 difference turns into spikes of tens of m/s^2. For white noise of density q the block means
 have standard deviation q / sqrt(T): the script prints that std and q = std sqrt(T), the
 white-noise density that would explain it, for T = 1, 2 and 5 s (the airborne part holds
@@ -53,18 +53,24 @@ def vertical_error(rec):
     a_ref = (v[2 * h :] - v[: -2 * h]) / (t[3 * h : -h] - t[h : -3 * h])
     e = a_imu[2 * h : -2 * h] - a_ref
     airborne = p[2 * h : -2 * h, 2] > 0.3
-    e = np.where(airborne, e - e[airborne].mean(), np.nan)
-    return e, dt
+    return np.where(airborne, e, np.nan), dt
 
 
-for rec in sys.argv[1:]:
-    e, dt = vertical_error(rec)
-    cells = []
-    for T in (1, 2, 5):
-        n = int(round(T / dt))
-        k = len(e) // n
-        blocks = e[: k * n].reshape(k, n).mean(1)
-        blocks = blocks[~np.isnan(blocks)]
-        std = 1.4826 * np.median(np.abs(blocks - np.median(blocks)))
-        cells.append(f"T {T} s ({len(blocks)}): {std:.4f} m/s^2, q {std * np.sqrt(T):.4f}")
-    print(rec, "|", " | ".join(cells))
+def main():
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    for rec in sys.argv[1:]:
+        e, dt = vertical_error(rec)
+        cells = []
+        for T in (1, 2, 5):
+            n = int(round(T / dt))
+            k = len(e) // n
+            blocks = e[: k * n].reshape(k, n).mean(1)
+            blocks = blocks[~np.isnan(blocks)]
+            std = 1.4826 * np.median(np.abs(blocks - np.median(blocks)))
+            cells.append(f"T {T} s ({len(blocks)}): {std:.4f} m/s^2, q {std * np.sqrt(T):.4f}")
+        print(rec, "|", " | ".join(cells))
+
+
+if __name__ == "__main__":
+    main()
