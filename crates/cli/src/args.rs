@@ -13,8 +13,12 @@ use aoifusion_pipeline::config::{Augmentation, HeightPrior, NetworkBias, QAccel}
 use aoifusion_pipeline::{MethodId, RunConfig, Source};
 use clap::{Args, Parser, Subcommand};
 
-/// The methods of `run`, `batch` and `sweep` when `--methods` is not given.
-const DEFAULT_METHODS: &str = "uwb-only,lc-akf";
+/// The methods of `run` and `batch` when `--methods` is not given: every classical method
+/// the recording can run (seconds, no training).
+const DEFAULT_METHODS: &str = "classical";
+
+/// The methods of `sweep` when `--methods` is not given (the simulator's calibration).
+const SWEEP_METHODS: &str = "uwb-only,lc-akf";
 
 /// UWB-IMU trajectory estimation under sparse, intermittent ranging.
 #[derive(Parser, Debug)]
@@ -124,7 +128,8 @@ pub enum Command {
         seed: u64,
         /// Comma-separated methods (uwb-only, uwb-robust, lc-akf, range-ekf, range-rts,
         /// tc-eskf, tc-rts, lc-bilstm, aoi-fusionnet, aoi-fusionnet-dgan, tc-eskf+net,
-        /// tc-rts+net), or `all`: every method the recording can run.
+        /// tc-rts+net), or `all`: every method the recording can run, or `classical`: every
+        /// one of those that learns nothing (with --dataset: a list).
         #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<String>,
         #[command(flatten)]
@@ -159,7 +164,7 @@ pub enum Command {
         /// instead of running.
         #[arg(long, num_args = 1..)]
         merge: Vec<PathBuf>,
-        /// Comma-separated methods, or `all` (as for `run`).
+        /// Comma-separated methods, or `all` or `classical` (as for `run`).
         #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
         methods: Vec<String>,
         /// Recordings run at the same time [default: the number of cores].
@@ -308,7 +313,7 @@ pub enum Command {
         #[arg(long, default_value = "0..5")]
         seeds: String,
         /// Comma-separated methods.
-        #[arg(long, default_value = DEFAULT_METHODS, value_delimiter = ',')]
+        #[arg(long, default_value = SWEEP_METHODS, value_delimiter = ',')]
         methods: Vec<MethodId>,
         /// Protocol whose rows are summarized: absolute or window-relative.
         #[arg(long, default_value = "absolute")]

@@ -210,7 +210,11 @@ fn estimate(command: Command) -> Result<()> {
             let selection = MethodSelection::parse(&methods).map_err(anyhow::Error::msg)?;
             if let Some(dataset) = dataset {
                 let MethodSelection::List(methods) = selection else {
-                    anyhow::bail!("--dataset needs a list of methods, not `all`");
+                    anyhow::bail!(
+                        "--dataset needs --methods as a list: the learned methods to train \
+                         and the classical ones to test beside them (`all` and `classical` \
+                         are for one recording)"
+                    );
                 };
                 let md = aoifusion_pipeline::run_dataset::run_dataset(
                     &aoifusion_pipeline::run_dataset::DatasetRunRequest {

@@ -5,7 +5,7 @@ mod binary;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use binary::{aoifusion, predict, text};
+use binary::{aoifusion, predict, refused, text};
 
 #[test]
 fn run_writes_every_documented_output() {
@@ -17,8 +17,6 @@ fn run_writes_every_documented_output() {
         "nordkette",
         "--seed",
         "2",
-        "--methods",
-        "uwb-only,lc-akf",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -40,7 +38,8 @@ fn run_writes_every_documented_output() {
     let rows: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     let rows = rows.as_array().unwrap();
-    assert_eq!(rows.len(), 4);
+    // the default methods: the seven classical ones, two protocols each
+    assert_eq!(rows.len(), 14);
     for key in [
         "method", "protocol", "rmse_m", "mae_m", "p50_m", "p95_m", "p99_m", "rmse_x_m", "rmse_y_m",
         "rmse_z_m", "coverage",
@@ -644,6 +643,99 @@ fn aoi_fusionnet_dgan_trains_with_augmentation_and_residual_models_compare() {
     ] {
         assert!(fid.join(f).is_file(), "missing {f}");
     }
+}
+
+#[test]
+fn run_without_methods_runs_every_classical_method_the_recording_can() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let o = aoifusion(&["simulate", "--seed", "4", "--out", rec.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    let run_json = |out: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap()
+    };
+    let classical: Vec<&str> = aoifusion_pipeline::MethodId::ALL
+        .into_iter()
+        .filter(|m| !m.is_learned())
+        .map(|m| m.name())
+        .collect();
+    assert_eq!(classical.len(), 7);
+    let run_default = |out: &Path| {
+        let o = aoifusion(&[
+            "run",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--no-report",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        o
+    };
+    // with an IMU: all seven, nothing trained, nothing skipped
+    let out = dir.path().join("with_imu");
+    run_default(&out);
+    let run = run_json(&out);
+    assert_eq!(run["methods"], serde_json::json!(classical));
+    assert!(run.get("skipped_methods").is_none(), "{run}");
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let tc_rts = rows
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["method"] == "tc-rts" && r["protocol"] == "absolute")
+        .expect("a tc-rts row");
+    assert!(tc_rts["rmse_m"].as_f64().unwrap().is_finite());
+    // --rangefinder without one is refused, naming the methods that would use it
+    refused(
+        &[
+            "run",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--rangefinder",
+            "--no-report",
+            "--out",
+            dir.path().join("rf").to_str().unwrap(),
+        ],
+        "--rangefinder: `tc-eskf`, `tc-rts` would use",
+    );
+    // readings that the filters leave unused are pointed out
+    std::fs::write(rec.join("height.csv"), "t,range_m\n1.0,1.5\n2.0,1.5\n").unwrap();
+    let o = run_default(&dir.path().join("with_height"));
+    assert!(
+        text(&o).contains("2 downward rangefinder readings (height.csv) that `tc-eskf`, `tc-rts`"),
+        "{}",
+        text(&o)
+    );
+    std::fs::remove_file(rec.join("height.csv")).unwrap();
+    // without one: the range methods run, the IMU methods are listed with the reason
+    let meta = std::fs::read_to_string(rec.join("recording.toml"))
+        .unwrap()
+        .replace("has_imu = true", "has_imu = false");
+    std::fs::write(rec.join("recording.toml"), meta).unwrap();
+    let out = dir.path().join("without_imu");
+    let o = run_default(&out);
+    assert!(
+        text(&o).contains("skipping tc-rts: it needs an IMU"),
+        "{}",
+        text(&o)
+    );
+    let run = run_json(&out);
+    let ran: Vec<&str> = classical
+        .iter()
+        .copied()
+        .filter(|m| !["lc-akf", "tc-eskf", "tc-rts"].contains(m))
+        .collect();
+    assert_eq!(run["methods"], serde_json::json!(ran));
+    let mut skipped: Vec<&str> = run["skipped_methods"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(|k| k.as_str())
+        .collect();
+    skipped.sort();
+    assert_eq!(skipped, ["lc-akf", "tc-eskf", "tc-rts"]);
 }
 
 #[test]
@@ -1398,6 +1490,17 @@ fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(text(&o).contains("no [[test]] entry"), "{}", text(&o));
+    // without --methods (the default `classical` is for one recording) it says what to give
+    refused(
+        &[
+            "run",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--out",
+            dir.path().join("none").to_str().unwrap(),
+        ],
+        "--dataset needs --methods as a list",
+    );
 }
 
 #[test]
@@ -1452,20 +1555,17 @@ fn ablation_with_a_dataset_trains_each_variant_and_tests_them_on_every_test_entr
     );
     assert!(out.join("att-aoi/provenance.json").exists());
     // an unknown variant is refused before anything trains
-    let o = aoifusion(&[
-        "ablation",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--variants",
-        "att-nothing",
-        "--out",
-        dir.path().join("none").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        text(&o).contains("unknown ablation variant `att-nothing`"),
-        "{}",
-        text(&o)
+    refused(
+        &[
+            "ablation",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--variants",
+            "att-nothing",
+            "--out",
+            dir.path().join("none").to_str().unwrap(),
+        ],
+        "unknown ablation variant `att-nothing`",
     );
     assert!(!dir.path().join("none").join("att-aoi").exists());
 }

@@ -162,7 +162,7 @@ impl MethodId {
         let suffix = match self {
             MethodId::UwbRobust => method_suffix(height, BiasMode::None),
             MethodId::RangeEkf | MethodId::RangeRts => method_suffix(height, cfg.range_filter.bias),
-            MethodId::TcEskf | MethodId::TcRts | MethodId::TcEskfNet | MethodId::TcRtsNet => {
+            m if m.uses_rangefinder() => {
                 let rf = if cfg.imu_filter.rangefinder {
                     "+rf"
                 } else {
@@ -173,6 +173,15 @@ impl MethodId {
             _ => String::new(),
         };
         format!("{}{suffix}", self.name())
+    }
+
+    /// Whether `--rangefinder` applies to it: the tightly coupled IMU filters, with or
+    /// without a learned motion model.
+    pub fn uses_rangefinder(self) -> bool {
+        matches!(
+            self,
+            MethodId::TcEskf | MethodId::TcRts | MethodId::TcEskfNet | MethodId::TcRtsNet
+        )
     }
 
     /// The IMU filter a learned motion model runs in (`tc-eskf+net`, `tc-rts+net`).
@@ -207,25 +216,30 @@ impl FromStr for MethodId {
     }
 }
 
-/// What `--methods` asked for: a list, or every method the recording can run.
+/// What `--methods` asked for: a list, or every (classical) method the recording can run.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum MethodSelection {
     /// These methods, each once, in the order given.
     List(Vec<MethodId>),
     /// `all`: every method the recording can run; the others are listed as skipped.
     All,
+    /// `classical`: every method that learns nothing and that the recording can run (those
+    /// that need what it lacks are listed as skipped); seconds, no training.
+    Classical,
 }
 
 impl MethodSelection {
-    /// Parses `--methods` values (`all`, or method names; repeats are dropped).
+    /// Parses `--methods` values (`all`, `classical`, or method names; repeats are dropped).
     pub fn parse(names: &[String]) -> Result<Self, String> {
         let names: Vec<&str> = names
             .iter()
             .map(|s| s.trim())
             .filter(|s| !s.is_empty())
             .collect();
-        if names == ["all"] {
-            return Ok(MethodSelection::All);
+        match names.as_slice() {
+            ["all"] => return Ok(MethodSelection::All),
+            ["classical"] => return Ok(MethodSelection::Classical),
+            _ => {}
         }
         let mut out = Vec::new();
         for n in names {
@@ -329,6 +343,11 @@ mod tests {
             MethodSelection::parse(&v.iter().map(|s| s.to_string()).collect::<Vec<_>>())
         };
         assert_eq!(s(&["all"]).unwrap(), MethodSelection::All);
+        assert_eq!(s(&["classical"]).unwrap(), MethodSelection::Classical);
+        // the two words are whole selections, not names to mix with a list
+        assert!(s(&["classical", "tc-rts"])
+            .unwrap_err()
+            .contains("unknown method `classical`"));
         assert_eq!(
             s(&["tc-rts", "uwb-only", "tc-rts"]).unwrap(),
             MethodSelection::List(vec![MethodId::TcRts, MethodId::UwbOnly])

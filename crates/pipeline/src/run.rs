@@ -166,6 +166,9 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     for (m, why) in &skipped {
         eprintln!("      skipping {m}: {why}");
     }
+    if let Some(note) = rangefinder_note(&rec, &methods, cfg)? {
+        eprintln!("note: {note}");
+    }
     let classical: Vec<Method> = methods.iter().filter_map(|m| m.classical()).collect();
     let learned: Vec<MethodId> = methods.iter().copied().filter(|m| m.is_learned()).collect();
     let names: Vec<&str> = classical
@@ -411,10 +414,24 @@ fn evaluate(
     pcfg: &PipelineConfig,
 ) -> Vec<(MetricsRow, Vec<StepError>)> {
     let evaluated = evaluate_all(prep, reference, estimates, pcfg);
-    for (r, _) in evaluated.iter().filter(|(r, _)| r.n_steps == 0) {
+    for e in estimates {
+        let empty: Vec<&str> = evaluated
+            .iter()
+            .filter(|(r, _)| r.method == e.method && r.n_steps == 0)
+            .map(|(r, _)| r.protocol.as_str())
+            .collect();
+        if empty.is_empty() {
+            continue;
+        }
+        let why = if e.pos_m.iter().all(Option::is_none) {
+            "it has no estimate at any step of the recording"
+        } else {
+            "no step of the scored segment has both an estimate and a reference"
+        };
         eprintln!(
-            "warning: nothing scored for `{}` under `{}` (no step of the segment has both an estimate and a reference); its row holds NaN",
-            r.method, r.protocol
+            "warning: nothing scored for `{}` under `{}` ({why}); its rows hold NaN",
+            e.method,
+            empty.join("`, `")
         );
     }
     evaluated
@@ -481,7 +498,37 @@ pub fn why_cannot_run(m: MethodId, rec: &Recording, prep: &Prepared) -> Option<S
     None
 }
 
-/// Methods left out of `--methods all`, with why.
+/// With `--rangefinder`, an error when the recording has no rangefinder readings for the
+/// methods that would use them (their `+rf` rows would be the plain filters'); without it, a
+/// note when it has readings that those methods leave unused.
+fn rangefinder_note(
+    rec: &Recording,
+    methods: &[MethodId],
+    cfg: &RunConfig,
+) -> Result<Option<String>> {
+    let users: Vec<&str> = methods
+        .iter()
+        .filter(|m| m.uses_rangefinder())
+        .map(|m| m.name())
+        .collect();
+    if users.is_empty() {
+        return Ok(None);
+    }
+    let users = users.join("`, `");
+    match (cfg.imu_filter.rangefinder, rec.height.len()) {
+        (true, 0) => bail!(
+            "--rangefinder: `{users}` would use the recording's downward rangefinder, and it \
+             has none (no height.csv readings)"
+        ),
+        (false, n) if n > 0 => Ok(Some(format!(
+            "the recording has {n} downward rangefinder readings (height.csv) that `{users}` \
+             leave unused; --rangefinder (or [imu_filter] rangefinder = true) uses them"
+        ))),
+        _ => Ok(None),
+    }
+}
+
+/// Methods left out of `--methods all` or `classical`, with why.
 type Skipped = Vec<(MethodId, String)>;
 
 /// The methods to run and the skipped ones with their reasons; a listed method that cannot
@@ -500,9 +547,13 @@ fn runnable_methods(
             }
             Ok((methods.clone(), Vec::new()))
         }
-        MethodSelection::All => {
+        MethodSelection::All | MethodSelection::Classical => {
+            let classical_only = *selection == MethodSelection::Classical;
             let (mut run, mut skipped) = (Vec::new(), Vec::new());
-            for m in MethodId::ALL {
+            for m in MethodId::ALL
+                .into_iter()
+                .filter(|m| !(classical_only && m.is_learned()))
+            {
                 match why_cannot_run(m, rec, prep) {
                     None => run.push(m),
                     Some(why) => skipped.push((m, why)),

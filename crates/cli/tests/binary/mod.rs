@@ -36,3 +36,13 @@ pub fn predict(model: &std::path::Path, rec: &std::path::Path, out: &std::path::
         out.to_str().unwrap(),
     ])
 }
+
+/// Runs `aoifusion` with `args`, which must fail with exit status 1 and a message that
+/// contains `message`; returns the output for further checks.
+#[allow(dead_code)] // not every test file checks refusals
+pub fn refused(args: &[&str], message: &str) -> Output {
+    let o = aoifusion(args);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(text(&o).contains(message), "{}", text(&o));
+    o
+}
