@@ -36,7 +36,11 @@ pub struct Start {
 /// layout at the first grid step of the IMU, once below and once above the anchors, since
 /// anchors at similar heights leave a mirror solution), each with
 /// [`EskfConfig::heading_hypotheses`] headings evenly spaced around the strapdown heading
-/// unless the recording declares it. Empty when neither a fix nor anchors exist.
+/// unless the recording declares it. Without a fix the strapdown heading is the frame's x
+/// axis, which says nothing about the platform: the headings are then spaced from the
+/// [`layout_heading_rad`] instead, so that the same recording in a frame turned about the
+/// vertical gets the same hypotheses relative to its anchors and the same estimate. Empty
+/// when neither a fix nor anchors exist.
 pub fn start_hypotheses(inp: &EskfInputs, cfg: &EskfConfig) -> Vec<Start> {
     let positions = start_positions(inp);
     let n_yaw = if inp.heading_known {
@@ -45,16 +49,38 @@ pub fn start_hypotheses(inp: &EskfInputs, cfg: &EskfConfig) -> Vec<Start> {
         cfg.heading_hypotheses.max(1)
     };
     let sigma_yaw = (n_yaw > 1).then(|| PI / n_yaw as f64);
+    let from_layout = n_yaw > 1 && positions.iter().all(|s| !s.from_fix);
+    let base = if from_layout {
+        layout_heading_rad(inp.rec.anchors)
+    } else {
+        0.0
+    };
     positions
         .iter()
         .flat_map(|s| {
             (0..n_yaw).map(move |j| Start {
-                yaw_offset_rad: 2.0 * PI * j as f64 / n_yaw as f64,
+                yaw_offset_rad: base + 2.0 * PI * j as f64 / n_yaw as f64,
                 sigma_yaw_rad: sigma_yaw,
                 ..*s
             })
         })
         .collect()
+}
+
+/// A heading fixed to the anchors rather than to the frame: the direction of the first
+/// anchor (in the recording's order) from the anchors' centroid, about the local vertical,
+/// rad; 0 without anchors or with the first one at the centroid.
+pub fn layout_heading_rad(anchors: &[Anchor]) -> f64 {
+    let Some(first) = anchors.first() else {
+        return 0.0;
+    };
+    let (centre, _) = anchor_layout(anchors);
+    let d = (first.pos_m - centre).xy();
+    if d.norm() < 1e-6 {
+        0.0
+    } else {
+        d.y.atan2(d.x)
+    }
 }
 
 fn start_positions(inp: &EskfInputs) -> Vec<Start> {

@@ -191,3 +191,54 @@ fn the_rangefinder_height_improves_the_vertical() {
         "z RMSE with the rangefinder {z_with} m, without {z_without} m"
     );
 }
+
+/// `rec` in a local frame turned by `yaw_rad` about the vertical: the anchors and the
+/// reference turn, the body-frame sensors (IMU, ranges, lever arms) stay.
+fn turned(rec: &Recording, yaw_rad: f64) -> Recording {
+    let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw_rad);
+    let q = nalgebra::UnitQuaternion::from_rotation_matrix(&rot);
+    let mut out = rec.clone();
+    for a in &mut out.anchors {
+        a.pos_m = rot * a.pos_m;
+    }
+    for t in &mut out.truth {
+        t.pos_m = rot * t.pos_m;
+        t.attitude_xyzw = t.attitude_xyzw.map(|[x, y, z, w]| {
+            let turned = q * nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                w, x, y, z,
+            ));
+            [turned.i, turned.j, turned.k, turned.w]
+        });
+    }
+    out
+}
+
+/// Without a fix the heading hypotheses are spaced from a direction of the anchors' layout,
+/// not from the frame's x axis: the same flight in a turned frame gives the same estimate,
+/// turned (a grid fixed to the frame lands elsewhere on the flight's heading and the
+/// smoother ends in another minimum).
+#[test]
+fn without_a_fix_the_imu_smoother_does_not_depend_on_the_frame() {
+    let cfg = config_10_hz();
+    let rec = drone("drone-lab", None, 2);
+    let yaw = 1.9_f64;
+    let rot = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), yaw);
+    let estimate = |r: &Recording| {
+        let prep = prepare(r, &cfg).unwrap();
+        run_methods(r, &prep, &[Method::TcRts], &cfg)
+            .unwrap()
+            .remove(0)
+    };
+    let (a, b) = (estimate(&rec), estimate(&turned(&rec, yaw)));
+    assert_eq!(a.pos_m.len(), b.pos_m.len());
+    let worst = a
+        .pos_m
+        .iter()
+        .zip(&b.pos_m)
+        .filter_map(|(p, q)| Some((rot * (*p)? - (*q)?).norm()))
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-4,
+        "the turned frame's estimate differs by up to {worst} m"
+    );
+}
