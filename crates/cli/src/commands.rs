@@ -94,7 +94,13 @@ pub fn dispatch(cli: Cli) -> Result<()> {
     aoifusion_nn::device::select(cli.device)?;
     match cli.command {
         Command::Validate { dir } => {
-            emit!("{}", summarize(&load_recording(&dir)?));
+            let rec = load_recording(&dir)?;
+            // anchors are counted per step of the grid that `run` would use
+            let grid_hz = aoifusion_pipeline::RunConfig::default()
+                .pipeline(Some(&rec))
+                .grid
+                .rate_hz;
+            emit!("{}", summarize(&rec, 1.0 / grid_hz));
         }
         Command::Simulate {
             scenario,

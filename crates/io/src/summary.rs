@@ -36,12 +36,14 @@ pub struct RecordingSummary {
     pub imu: StreamStats,
     /// Reference samples.
     pub truth: StreamStats,
+    /// Downward rangefinder readings (count 0 without one).
+    pub height: StreamStats,
     /// Anchors with their number of ranges.
     pub anchors: Vec<(AnchorId, [f64; 3], usize)>,
     /// Tags with their lever arm (body frame, m) and number of ranges (empty: one tag at the
     /// body origin).
     pub tags: Vec<(u32, [f64; 3], usize)>,
-    /// Epoch length used to count visible anchors, s (1 / uwb rate).
+    /// Epoch length used to count visible anchors, s (the step of the grid `run` would use).
     pub epoch_s: f64,
     /// Share of epochs with k distinct anchors ranged, k = 0..=number of anchors.
     pub visible_share: Vec<f64>,
@@ -51,8 +53,9 @@ pub struct RecordingSummary {
     pub gap_threshold_s: f64,
 }
 
-/// Summarizes a recording; epochs are 1 / `meta.rates.uwb_hz` long (20 Hz if the rate is 0).
-pub fn summarize(rec: &Recording) -> RecordingSummary {
+/// Summarizes a recording, counting the anchors ranged in epochs of `epoch_s` (the caller's
+/// time grid step, s).
+pub fn summarize(rec: &Recording, epoch_s: f64) -> RecordingSummary {
     let span = |ts: &[f64]| {
         if ts.len() > 1 {
             ts[ts.len() - 1] - ts[0]
@@ -94,12 +97,6 @@ pub fn summarize(rec: &Recording) -> RecordingSummary {
         })
         .collect();
 
-    let uwb_hz = if rec.meta.rates.uwb_hz > 0.0 {
-        rec.meta.rates.uwb_hz
-    } else {
-        20.0
-    };
-    let epoch_s = 1.0 / uwb_hz;
     let visible_share = visible_share(rec, lo, hi, epoch_s);
     let gap_threshold_s = 1.0;
     let mut gaps = Vec::new();
@@ -125,6 +122,13 @@ pub fn summarize(rec: &Recording) -> RecordingSummary {
         truth: StreamStats {
             count: rec.truth.len(),
             rate_hz: rate(truth_t.len(), span(&truth_t)),
+        },
+        height: {
+            let t: Vec<f64> = rec.height.iter().map(|h| h.t_s).collect();
+            StreamStats {
+                count: t.len(),
+                rate_hz: rate(t.len(), span(&t)),
+            }
         },
         anchors,
         tags: rec
@@ -180,11 +184,25 @@ impl fmt::Display for RecordingSummary {
                 self.imu.count, self.imu.rate_hz
             )?;
         }
-        writeln!(
-            f,
-            "  reference       {} samples, {:.2} Hz",
-            self.truth.count, self.truth.rate_hz
-        )?;
+        if self.height.count > 0 {
+            writeln!(
+                f,
+                "  rangefinder     {} readings, {:.2} Hz (used with --rangefinder)",
+                self.height.count, self.height.rate_hz
+            )?;
+        }
+        if self.truth.count == 0 {
+            writeln!(
+                f,
+                "  reference       none (run estimates and scores nothing)"
+            )?;
+        } else {
+            writeln!(
+                f,
+                "  reference       {} samples, {:.2} Hz",
+                self.truth.count, self.truth.rate_hz
+            )?;
+        }
         writeln!(f, "  anchors         {}", self.anchors.len())?;
         for (id, p, n) in &self.anchors {
             writeln!(
@@ -202,11 +220,18 @@ impl fmt::Display for RecordingSummary {
         }
         writeln!(
             f,
-            "  anchors ranged per {:.3} s epoch (share of epochs):",
+            "  anchors ranged per {:.3} s step of run's default grid (share of steps):",
             self.epoch_s
         )?;
         for (k, share) in self.visible_share.iter().enumerate() {
             writeln!(f, "    {k}: {:5.1} %", share * 100.0)?;
+        }
+        if self.visible_share.iter().skip(4).all(|&s| s == 0.0) {
+            writeln!(
+                f,
+                "    never four anchors in one step: no multilateration fix (uwb-only and \
+                 lc-akf have no estimate; range-rts and tc-rts use single ranges)"
+            )?;
         }
         if self.gaps.is_empty() {
             writeln!(

@@ -171,14 +171,31 @@ fn recording_without_imu_round_trips_and_ignores_a_stray_imu_file_with_a_warning
 
 #[test]
 fn summary_counts_visible_anchors_and_rates() {
-    let s = summarize(&sample_recording());
+    let rec = sample_recording();
+    let s = summarize(&rec, 1.0 / rec.meta.rates.uwb_hz);
     assert_eq!(s.anchors.len(), 2);
     assert!((s.imu.rate_hz - 400.0).abs() < 1e-6);
     // 40 epochs: anchor 4 is missing in 14 of them
     let two = s.visible_share[2];
     let one = s.visible_share[1];
     assert!(two > one && (one + two + s.visible_share[0] - 1.0).abs() < 1e-12);
-    assert!(format!("{s}").contains("valid"));
+    let text = format!("{s}");
+    assert!(text.contains("valid") && !text.contains("rangefinder"));
+    // two anchors can never give a multilateration fix: the summary says so
+    assert!(text.contains("never four anchors in one step"), "{text}");
+    // a rangefinder is listed with its rate
+    let mut rec = rec;
+    rec.height = (0..11)
+        .map(|i| aoifusion_core::HeightSample {
+            t_s: 0.1 * i as f64,
+            range_m: 1.0,
+        })
+        .collect();
+    let text = format!("{}", summarize(&rec, 0.05));
+    assert!(
+        text.contains("rangefinder     11 readings, 10.00 Hz"),
+        "{text}"
+    );
 }
 
 #[test]
