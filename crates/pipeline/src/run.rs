@@ -160,7 +160,13 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
         eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
     }
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
-        eprintln!("warning: acceleration bias optimization skipped: {info}");
+        // the fit corrects the strapdown (lc-akf, the networks' IMU input); the tightly
+        // coupled filters estimate their biases in the state either way
+        eprintln!(
+            "note: the strapdown's accelerometer bias fit was skipped ({info}); lc-akf and \
+             the networks' IMU input go without it, the tightly coupled filters estimate the \
+             biases themselves"
+        );
     }
     let (methods, skipped) = runnable_methods(&req.methods, &rec, prep)?;
     for (m, why) in &skipped {
@@ -514,6 +520,7 @@ fn rangefinder_note(
     if users.is_empty() {
         return Ok(None);
     }
+    let leave = if users.len() == 1 { "leaves" } else { "leave" };
     let users = users.join("`, `");
     match (cfg.imu_filter.rangefinder, rec.height.len()) {
         (true, 0) => bail!(
@@ -522,7 +529,7 @@ fn rangefinder_note(
         ),
         (false, n) if n > 0 => Ok(Some(format!(
             "the recording has {n} downward rangefinder readings (height.csv) that `{users}` \
-             leave unused; --rangefinder (or [imu_filter] rangefinder = true) uses them"
+             {leave} unused; --rangefinder (or [imu_filter] rangefinder = true) uses them"
         ))),
         _ => Ok(None),
     }
