@@ -11,10 +11,11 @@ from T0 s on (default 90), the ranges' misfit (the sum of Huber's rho, k 1.345, 
 residuals whitened by 0.15 m, as `tc-rts` scores its passes; antennas at the body origin) of
 the reference and of the trajectory, each at the grid step nearest to the range.
 """
-import bisect
 import csv
 import math
 import sys
+
+from range_misfit import huber, nearest
 
 
 def sub(a, b):
@@ -27,11 +28,6 @@ def dot(a, b):
 
 def cross(a, b):
     return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
-def huber_rho(x, k=1.345):
-    a = abs(x)
-    return 0.5 * x * x if a <= k else k * a - 0.5 * k * k
 
 
 def steps(path):
@@ -52,10 +48,8 @@ def misfit(rows, ranges, anchors, which, t0):
     for t, a, r in ranges:
         if t < t0 or a not in anchors:
             continue
-        i = min(bisect.bisect_left(ts, t), len(ts) - 1)
-        if i > 0 and abs(ts[i - 1] - t) <= abs(ts[i] - t):
-            i -= 1
-        cost += huber_rho((r - math.dist(rows[i][which], anchors[a])) / 0.15)
+        i = nearest(ts, t)
+        cost += huber((r - math.dist(rows[i][which], anchors[a])) / 0.15, 1.345)
         n += 1
     return cost, n
 
