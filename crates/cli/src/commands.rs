@@ -96,10 +96,8 @@ pub fn dispatch(cli: Cli) -> Result<()> {
         Command::Validate { dir } => {
             let rec = load_recording(&dir)?;
             // anchors are counted per step of the grid that `run` would use
-            let grid_hz = aoifusion_pipeline::RunConfig::default()
-                .pipeline(Some(&rec))
-                .grid
-                .rate_hz;
+            let grid_hz =
+                aoifusion_pipeline::config::GridSettings::default().rate_hz_for(Some(&rec));
             emit!("{}", summarize(&rec, 1.0 / grid_hz));
         }
         Command::Simulate {

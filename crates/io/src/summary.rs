@@ -70,6 +70,10 @@ pub fn summarize(rec: &Recording, epoch_s: f64) -> RecordingSummary {
             0.0
         }
     };
+    let stream = |ts: &[f64]| StreamStats {
+        count: ts.len(),
+        rate_hz: rate(ts.len(), span(ts)),
+    };
     let uwb_t: Vec<f64> = rec.uwb.iter().map(|s| s.t_s).collect();
     let imu_t: Vec<f64> = rec.imu.iter().map(|s| s.t_s).collect();
     let truth_t: Vec<f64> = rec.truth.iter().map(|s| s.t_s).collect();
@@ -115,21 +119,9 @@ pub fn summarize(rec: &Recording, epoch_s: f64) -> RecordingSummary {
             count: rec.uwb.len(),
             rate_hz: uwb_rate,
         },
-        imu: StreamStats {
-            count: rec.imu.len(),
-            rate_hz: rate(imu_t.len(), span(&imu_t)),
-        },
-        truth: StreamStats {
-            count: rec.truth.len(),
-            rate_hz: rate(truth_t.len(), span(&truth_t)),
-        },
-        height: {
-            let t: Vec<f64> = rec.height.iter().map(|h| h.t_s).collect();
-            StreamStats {
-                count: t.len(),
-                rate_hz: rate(t.len(), span(&t)),
-            }
-        },
+        imu: stream(&imu_t),
+        truth: stream(&truth_t),
+        height: stream(&rec.height.iter().map(|h| h.t_s).collect::<Vec<f64>>()),
         anchors,
         tags: rec
             .tags

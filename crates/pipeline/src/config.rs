@@ -57,6 +57,18 @@ pub struct GridSettings {
     pub rate_hz: Option<f64>,
 }
 
+impl GridSettings {
+    /// The time-grid rate for `rec`, Hz: the configured one, else the recording's UWB rate,
+    /// at least [`MIN_DEFAULT_GRID_HZ`] (20 Hz without a recording).
+    pub fn rate_hz_for(&self, rec: Option<&Recording>) -> f64 {
+        let uwb_hz = rec
+            .map(|r| r.meta.rates.uwb_hz.max(MIN_DEFAULT_GRID_HZ))
+            .filter(|&r| r > 0.0)
+            .unwrap_or(20.0);
+        self.rate_hz.unwrap_or(uwb_hz)
+    }
+}
+
 /// `[evaluation]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -473,13 +485,9 @@ impl RunConfig {
 
     /// The estimators' settings for `rec` (the grid rate defaults to its UWB rate).
     pub fn pipeline(&self, rec: Option<&Recording>) -> PipelineConfig {
-        let uwb_hz = rec
-            .map(|r| r.meta.rates.uwb_hz.max(MIN_DEFAULT_GRID_HZ))
-            .filter(|&r| r > 0.0)
-            .unwrap_or(20.0);
         let mut cfg = PipelineConfig {
             grid: GridConfig {
-                rate_hz: self.grid.rate_hz.unwrap_or(uwb_hz),
+                rate_hz: self.grid.rate_hz_for(rec),
             },
             window_steps: self.evaluation.window_steps,
             ..PipelineConfig::default()
