@@ -847,15 +847,16 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
     );
     assert!(!dir.path().join("refused/trajectory_tc-rts.csv").exists());
     // training on it is refused before any work; a model trained elsewhere predicts on it
-    let o = aoifusion(&[
-        "train",
-        "--recording",
-        rec.to_str().unwrap(),
-        "--out",
-        dir.path().join("m0").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o).contains("no reference trajectory"), "{}", text(&o));
+    refused(
+        &[
+            "train",
+            "--recording",
+            rec.to_str().unwrap(),
+            "--out",
+            dir.path().join("m0").to_str().unwrap(),
+        ],
+        "no reference trajectory",
+    );
     let model = dir.path().join("model");
     let o = aoifusion(&[
         "train",
@@ -1292,25 +1293,13 @@ fn generalize_trains_on_several_scenarios_at_once_with_the_geometry_input() {
         args
     };
     // the embedding input cannot learn two layouts: refused before anything trains
-    let o = aoifusion(&args("embedding,geometry"));
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        text(&o).contains("--anchor-inputs geometry"),
-        "{}",
-        text(&o)
-    );
+    refused(&args("embedding,geometry"), "--anchor-inputs geometry");
     assert!(!out.join("model_geometry").exists());
     // each scenario needs an extra ride to validate on
     let mut none = args("geometry");
     let k = none.iter().position(|a| *a == "--train-rides").unwrap();
     none[k + 1] = "0";
-    let o = aoifusion(&none);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(
-        text(&o).contains("--train-rides must be at least 1"),
-        "{}",
-        text(&o)
-    );
+    refused(&none, "--train-rides must be at least 1");
     let o = aoifusion(&args("geometry"));
     assert!(o.status.success(), "{}", text(&o));
     let md = String::from_utf8_lossy(&o.stdout);
@@ -1479,17 +1468,18 @@ fn run_with_a_dataset_trains_once_and_tables_every_test_entry() {
     assert!(md.contains("| test1 | test2 |"), "{md}");
     // a dataset without test entries is refused before anything trains
     let dataset = drone_lab_dataset(dir.path(), &[]);
-    let o = aoifusion(&[
-        "run",
-        "--dataset",
-        dataset.to_str().unwrap(),
-        "--methods",
-        "tc-rts+net",
-        "--out",
-        dir.path().join("none").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(text(&o).contains("no [[test]] entry"), "{}", text(&o));
+    refused(
+        &[
+            "run",
+            "--dataset",
+            dataset.to_str().unwrap(),
+            "--methods",
+            "tc-rts+net",
+            "--out",
+            dir.path().join("none").to_str().unwrap(),
+        ],
+        "no [[test]] entry",
+    );
     // without --methods (the default `classical` is for one recording) it says what to give
     refused(
         &[
