@@ -14,7 +14,7 @@ pub mod trajectory;
 pub mod twr;
 pub mod units;
 
-pub use method_info::{MethodInfo, StartReport};
+pub use method_info::{MethodInfo, SolutionSpread, StartReport};
 pub use recording::{
     Anchor, AnchorId, HeightSample, ImuNoise, ImuSample, RangeSample, Recording, RecordingMeta,
     ScoringHint, SensorRates, Sensors, Tag, TagId, TwrRaw, Units,

@@ -33,6 +33,10 @@ pub struct MethodInfo {
     /// Where an IMU-driven filter started and which of its start hypotheses won.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub start: Option<StartReport>,
+    /// How far the smoother's other starts that fit the measurements nearly as well end from
+    /// the kept trajectory (`tc-rts` from several starts).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solution_spread: Option<SolutionSpread>,
     /// A learned method's training.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub training: Option<TrainingReport>,
@@ -70,6 +74,44 @@ pub struct StartReport {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub runner_up_neg_log_likelihood: Option<f64>,
 }
+
+/// The trajectories that the smoother's other starts end in, against the kept one: those
+/// whose robust misfit is within `misfit_margin` of the kept one's fit the measurements
+/// nearly as well, so where they lie far from it (further than the stated uncertainty) the
+/// measurements leave the trajectory undetermined, whatever the covariance says. A check that
+/// needs no reference.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SolutionSpread {
+    /// Smoothed starts compared, the kept one included.
+    pub runs: usize,
+    /// How much larger than the kept one's a misfit may be to count as fitting nearly as well
+    /// (robust negative log-likelihood units).
+    pub misfit_margin: f64,
+    /// Starts within that margin, the kept one excluded.
+    pub runs_within_margin: usize,
+    /// Largest RMS over the grid steps of the distance between such a trajectory and the kept
+    /// one, m (0 when none is within the margin).
+    pub rms_distance_m: f64,
+    /// Largest distance at any one step, m.
+    pub max_distance_m: f64,
+    /// The kept trajectory's own position uncertainty: the RMS over the grid steps of
+    /// sqrt(trace of its position covariance), m.
+    pub stated_sigma_m: f64,
+}
+
+impl SolutionSpread {
+    /// True when a trajectory that fits the measurements nearly as well lies further from the
+    /// kept one than the 95 % bound of the kept one's stated uncertainty
+    /// ([`SPREAD_BOUND`] times `stated_sigma_m`): the estimate is one of several that the
+    /// data allow.
+    pub fn undetermined(&self) -> bool {
+        self.runs_within_margin > 0 && self.rms_distance_m > SPREAD_BOUND * self.stated_sigma_m
+    }
+}
+
+/// The 95 % bound of a 3D position error in units of sqrt(trace of its covariance), for an
+/// isotropic covariance: sqrt(chi-square(3 degrees of freedom, 0.95) / 3).
+pub const SPREAD_BOUND: f64 = 1.614;
 
 /// Range counts of a tightly coupled filter.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -17,7 +17,7 @@
 use aoifusion_core::method_info::{LearnedMotionReport, NetworkBiasReport};
 use aoifusion_core::rotation::{log_so3, yaw_rad};
 use aoifusion_core::units::GRAVITY_MPS2;
-use aoifusion_core::{Mat3, MethodInfo, Sensors, StartReport, Vec3};
+use aoifusion_core::{Mat3, MethodInfo, Sensors, SolutionSpread, StartReport, Vec3};
 use aoifusion_preprocess::imu::{ImuCalibration, NavSample};
 use aoifusion_preprocess::TimeGrid;
 use nalgebra::{DMatrix, DVector, Rotation3, SMatrix, SVector};
@@ -439,6 +439,8 @@ struct Forward {
     reinitializations: usize,
     /// The start kept ([`best_forward`]).
     start: Option<StartReport>,
+    /// The other smoothed starts against the kept one ([`solution_spread`]).
+    spread: Option<SolutionSpread>,
     /// How the rangefinder's readings were used.
     heights: RangeCounts,
     /// How the velocity measurements were used.
@@ -458,6 +460,7 @@ impl Forward {
             counts: RangeCounts::default(),
             reinitializations: 0,
             start: None,
+            spread: None,
             heights: RangeCounts::default(),
             velocity: VelocityCounts::default(),
             start_kept: start,
@@ -1109,7 +1112,9 @@ fn best_run(
         .filter(|&j| j != best)
         .map(|j| start_score(&runs[j].0))
         .min_by(f64::total_cmp);
+    let spread = (smooth && runs.len() > 1).then(|| solution_spread(&runs, best));
     let (mut fw, mut states) = runs.swap_remove(best);
+    fw.spread = spread;
     if !smooth {
         states = fw
             .nodes
@@ -1128,6 +1133,45 @@ fn best_run(
         runner_up_neg_log_likelihood: runner_up,
     });
     Ok((fw, states))
+}
+
+/// How much larger than the kept start's a smoothed start's misfit may be for it to count
+/// as fitting the measurements nearly as well: a likelihood ratio of e^3, about 20.
+pub const SPREAD_MISFIT_MARGIN: f64 = 3.0;
+
+/// The smoothed `runs` that fit nearly as well as `runs[best]` (within
+/// [`SPREAD_MISFIT_MARGIN`]) and how far they lie from it, with its stated uncertainty.
+fn solution_spread(runs: &[(Forward, Smoothed)], best: usize) -> SolutionSpread {
+    let (kept, kept_states) = &runs[best];
+    let kept_score = start_score(kept);
+    let distances = |(fw, states): &(Forward, Smoothed)| -> (f64, f64) {
+        let d: Vec<f64> = kept
+            .grid_node
+            .iter()
+            .zip(&fw.grid_node)
+            .filter_map(|(a, b)| Some((kept_states[(*a)?].0.p - states[(*b)?].0.p).norm()))
+            .collect();
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+        (rms, d.iter().copied().fold(0.0, f64::max))
+    };
+    let near: Vec<(f64, f64)> = (0..runs.len())
+        .filter(|&j| j != best && start_score(&runs[j].0) - kept_score <= SPREAD_MISFIT_MARGIN)
+        .map(|j| distances(&runs[j]))
+        .collect();
+    let traces: Vec<f64> = kept
+        .grid_node
+        .iter()
+        .flatten()
+        .map(|&i| kept_states[i].1.fixed_view::<3, 3>(P, P).trace())
+        .collect();
+    SolutionSpread {
+        runs: runs.len(),
+        misfit_margin: SPREAD_MISFIT_MARGIN,
+        runs_within_margin: near.len(),
+        rms_distance_m: near.iter().map(|d| d.0).fold(0.0, f64::max),
+        max_distance_m: near.iter().map(|d| d.1).fold(0.0, f64::max),
+        stated_sigma_m: (traces.iter().sum::<f64>() / traces.len().max(1) as f64).sqrt(),
+    }
 }
 
 /// Up to [`EskfConfig::smoother_passes`] smoother passes from the forward pass `fw`: each
@@ -1332,6 +1376,7 @@ fn output(
             final_gyro_bias_b_radps: Some([x.bg.x, x.bg.y, x.bg.z]),
             reinitializations: Some(fw.reinitializations),
             start: fw.start.clone(),
+            solution_spread: fw.spread.clone(),
             rangefinder: cfg.rangefinder.map(|_| fw.heights.range_use()),
             learned_motion: (!inp.velocity.is_empty()).then(|| LearnedMotionReport {
                 measurements: inp.velocity.len(),

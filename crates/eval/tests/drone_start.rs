@@ -242,3 +242,34 @@ fn without_a_fix_the_imu_smoother_does_not_depend_on_the_frame() {
         "the turned frame's estimate differs by up to {worst} m"
     );
 }
+
+/// `tc-rts`'s report on the smoothed starts that fit the measurements nearly as well.
+fn solution_spread(rec: &Recording) -> aoifusion_core::SolutionSpread {
+    let cfg = config_10_hz();
+    let prep = prepare(rec, &cfg).unwrap();
+    let est = run_methods(rec, &prep, &[Method::TcRts], &cfg).unwrap();
+    est[0]
+        .info
+        .solution_spread
+        .clone()
+        .expect("a spread report")
+}
+
+/// Where the measurements decide the trajectory, the smoother's starts that fit them nearly as
+/// well end in it. With every anchor at one height (as on MILUV) a trajectory mirrored across
+/// their plane fits the ranges as well as the true one, and the report says that the
+/// trajectory is undetermined, which the smoother's covariance does not.
+#[test]
+fn the_solution_spread_says_when_anchors_at_one_height_leave_the_trajectory_undetermined() {
+    let s = solution_spread(&drone("drone-lab", None, 0));
+    assert!(
+        s.runs > 1 && s.runs_within_margin > 0 && !s.undetermined(),
+        "drone-lab: {s:?}"
+    );
+    let mut scenario = Scenario::builtin("drone-lab").unwrap();
+    for a in &mut scenario.anchors {
+        a.pos_m[2] = 1.8;
+    }
+    let s = solution_spread(&simulate(&scenario, 0).unwrap());
+    assert!(s.undetermined(), "anchors at one height: {s:?}");
+}

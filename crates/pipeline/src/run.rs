@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use aoifusion_core::Recording;
+use aoifusion_core::{Recording, SolutionSpread};
 use aoifusion_estimate::Estimate;
 use aoifusion_eval::pipeline::{evaluate_all, Method, PipelineConfig, Prepared};
 use aoifusion_eval::protocol::{MetricsRow, StepError};
@@ -218,6 +218,11 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
             window,
         )?);
     }
+    for e in &estimates {
+        if let Some(spread) = e.info.solution_spread.as_ref().filter(|s| s.undetermined()) {
+            eprintln!("warning: {}", spread_warning(&e.method, spread));
+        }
+    }
     let evaluated = match &reference {
         Some(reference) => {
             stage(
@@ -411,6 +416,24 @@ pub const METRICS_FILES: [&str; 4] = ["metrics.json", "metrics.csv", "metrics.md
 /// How the learned methods place their chained increments in a run (the evaluation
 /// protocols).
 const LEARNED_START: &str = "the reference at the test segment's first step";
+
+/// What a user is told when the smoother's starts end in trajectories that fit the
+/// measurements about as well but lie apart ([`SolutionSpread::undetermined`]).
+fn spread_warning(method: &str, s: &SolutionSpread) -> String {
+    format!(
+        "`{method}`: {} of its {} other smoothed starts fit the measurements about as well \
+         (robust misfit within {}) and end {:.2} m RMS from its trajectory ({:.2} m at one \
+         step), beyond the {:.2} m its covariance states: these measurements leave the \
+         trajectory undetermined, and its error may be that large (`solution_spread` in \
+         run.json)",
+        s.runs_within_margin,
+        s.runs - 1,
+        s.misfit_margin,
+        s.rms_distance_m,
+        s.max_distance_m,
+        s.stated_sigma_m,
+    )
+}
 
 /// Evaluates every estimate, warning about rows with nothing scored.
 fn evaluate(

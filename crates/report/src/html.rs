@@ -108,6 +108,31 @@ fn info_rows(info: &MethodInfo) -> Vec<(String, String)> {
     if let Some(b) = info.final_gyro_bias_b_radps {
         rows.push(("gyro bias, body (rad/s)".into(), v3(b, 5)));
     }
+    if let Some(s) = &info.solution_spread {
+        rows.push((
+            "smoothed starts fitting about as well (misfit within)".into(),
+            format!(
+                "{} of {} others (within {})",
+                s.runs_within_margin,
+                s.runs - 1,
+                s.misfit_margin
+            ),
+        ));
+        rows.push((
+            "their distance from the estimate, RMS / largest (m)".into(),
+            format!(
+                "{:.2} / {:.2} against a stated {:.2}{}",
+                s.rms_distance_m,
+                s.max_distance_m,
+                s.stated_sigma_m,
+                if s.undetermined() {
+                    ": <strong>undetermined</strong>"
+                } else {
+                    ""
+                }
+            ),
+        ));
+    }
     if let Some(t) = &info.training {
         rows.push((
             "epochs run, best epoch".into(),
