@@ -223,6 +223,7 @@ pub fn lc_akf(
     );
     let mut kf: Option<Kf> = None;
     let mut pos = Vec::with_capacity(grid.len());
+    let mut sigma = Vec::with_capacity(grid.len());
     for k in 0..grid.len() {
         match kf.as_mut() {
             None => {
@@ -254,6 +255,11 @@ pub fn lc_akf(
             }
         }
         pos.push(kf.as_ref().map(|s| Vec3::new(s.x[0], s.x[1], s.x[2])));
+        sigma.push(
+            kf.as_ref().map(|s| {
+                Vec3::new(s.p[(0, 0)], s.p[(1, 1)], s.p[(2, 2)]).map(|v| v.max(0.0).sqrt())
+            }),
+        );
     }
     let covered = pos.iter().map(Option::is_some).collect();
     Ok(Estimate {
@@ -261,6 +267,7 @@ pub fn lc_akf(
         pos_m: pos,
         covered,
         attitude: Vec::new(),
+        pos_sigma_m: sigma,
         info: Default::default(),
     })
 }

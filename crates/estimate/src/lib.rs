@@ -30,6 +30,10 @@ pub struct Estimate {
     /// Attitude per grid step as a body-to-local unit quaternion `[x, y, z, w]`, for the
     /// methods that estimate it (the IMU-driven filters); empty for the others.
     pub attitude: Vec<Option<[f64; 4]>>,
+    /// Standard deviation of the position per grid step and axis, local frame, m, from the
+    /// method's own covariance; empty for the methods that state none (the learned ones),
+    /// `None` at steps without one.
+    pub pos_sigma_m: Vec<Option<Vec3>>,
     /// What the method reports about itself (estimated biases, counts), for run.json.
     pub info: MethodInfo,
 }

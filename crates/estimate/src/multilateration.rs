@@ -51,6 +51,13 @@ pub struct Fix {
     pub iterations: usize,
 }
 
+impl Fix {
+    /// The fix's standard deviation per axis, m.
+    pub fn sigma_m(&self) -> Vec3 {
+        crate::range_filter::axis_sigmas(&self.cov_m2)
+    }
+}
+
 /// A height prior (z - z0) / sigma_z written in range units: the residual row is
 /// (z - z0) * sigma_r / sigma_z.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -712,6 +712,7 @@ pub(crate) fn tight_output(
             pos_m: pos,
             covered,
             attitude: Vec::new(),
+            pos_sigma_m: cov_m2.iter().map(|c| c.as_ref().map(axis_sigmas)).collect(),
             info,
         },
         cov_m2,
@@ -721,6 +722,11 @@ pub(crate) fn tight_output(
         ranges_rejected: counts.rejected,
         nis: counts.nis.clone(),
     }
+}
+
+/// The standard deviation per axis of a position covariance, m.
+pub fn axis_sigmas(cov_m2: &nalgebra::Matrix3<f64>) -> Vec3 {
+    cov_m2.diagonal().map(|v| v.max(0.0).sqrt())
 }
 
 fn output(

@@ -222,6 +222,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
             pos_m: pos,
             covered,
             attitude: Vec::new(),
+            pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
             info: Default::default(),
         },
         fixes,

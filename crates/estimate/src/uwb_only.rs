@@ -44,6 +44,7 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
             pos_m: pos,
             covered,
             attitude: Vec::new(),
+            pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
             info: Default::default(),
         },
         fixes,

@@ -212,6 +212,7 @@ mod tests {
                 .collect(),
             covered: vec![true; 10],
             attitude: Vec::new(),
+            pos_sigma_m: Vec::new(),
             info: Default::default(),
         };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
@@ -232,6 +233,7 @@ mod tests {
                 .collect(),
             covered: vec![true; 6],
             attitude: Vec::new(),
+            pos_sigma_m: Vec::new(),
             info: Default::default(),
         };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));

@@ -95,6 +95,7 @@ pub fn write_trajectory_csv(
     let rows = (0..grid.len()).map(|k| {
         let p = est.pos_m[k];
         let r = reference.and_then(|r| r.at(k));
+        let sd = est.pos_sigma_m.get(k).copied().flatten();
         TrajectoryRow {
             step: k,
             t: grid.t_s[k],
@@ -106,6 +107,9 @@ pub fn write_trajectory_csv(
             ref_y: r.map(|r| r.y),
             ref_z: r.map(|r| r.z),
             anchors_ranged: visible[k],
+            sigma_x_m: sd.map(|s| s.x),
+            sigma_y_m: sd.map(|s| s.y),
+            sigma_z_m: sd.map(|s| s.z),
         }
     });
     write_rows(path, rows)

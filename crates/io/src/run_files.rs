@@ -77,6 +77,16 @@ pub struct TrajectoryRow {
     pub ref_z: Option<f64>,
     /// Anchors ranged in the step.
     pub anchors_ranged: usize,
+    /// Standard deviation of the estimated position per axis from the method's own
+    /// covariance, m (empty for the methods that state none, and at steps without one).
+    #[serde(default)]
+    pub sigma_x_m: Option<f64>,
+    /// See `sigma_x_m`.
+    #[serde(default)]
+    pub sigma_y_m: Option<f64>,
+    /// See `sigma_x_m`.
+    #[serde(default)]
+    pub sigma_z_m: Option<f64>,
 }
 
 impl TrajectoryRow {
