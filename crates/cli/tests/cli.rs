@@ -814,6 +814,19 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
             }
         }
         assert!(rows.iter().all(|r| r.ref_x.is_none()));
+        // every method here states its position's uncertainty: the filters at every step
+        // with an estimate, multilateration at its fresh fixes only (not where it holds one)
+        let sigma = |r: &TrajectoryRow| {
+            [r.sigma_x_m, r.sigma_y_m, r.sigma_z_m]
+                .iter()
+                .all(|s| s.is_some_and(|s| s > 0.0 && s.is_finite()))
+        };
+        if m.starts_with("uwb-") {
+            assert!(rows.iter().all(|r| sigma(r) == (r.covered == 1)), "{m}");
+        } else {
+            assert!(with_pos.iter().all(|r| sigma(r)), "{m}");
+        }
+        assert!(rows.iter().any(|r| sigma(r)), "{m}");
     }
     // the IMU-driven smoother estimates attitude: its TUM file carries it
     let tum = aoifusion_io::tum::read_tum(&out.join("trajectory_tc-rts.tum")).unwrap();

@@ -273,3 +273,27 @@ fn the_solution_spread_says_when_anchors_at_one_height_leave_the_trajectory_unde
     let s = solution_spread(&simulate(&scenario, 0).unwrap());
     assert!(s.undetermined(), "anchors at one height: {s:?}");
 }
+
+/// On a simulated flight whose sensors the filter models, `tc-rts`'s stated position sigma
+/// fits its error: the mean of e^2 / sigma^2 over the steps and axes near 1 (0.71-1.66 on
+/// seeds 0-4, docs/results/estimators.md), not the several times more of a covariance that
+/// claims too much, nor the fraction of one that claims too little.
+#[test]
+fn on_a_simulated_flight_the_smoothers_stated_sigma_fits_its_error() {
+    let rec = drone("drone-lab", None, 0);
+    let cfg = config_10_hz();
+    let prep = prepare(&rec, &cfg).unwrap();
+    let reference = Reference::of(&rec, &prep.grid).unwrap();
+    let est = run_methods(&rec, &prep, &[Method::TcRts], &cfg).unwrap();
+    let e = &est[0];
+    let z: Vec<f64> = (0..prep.grid.len())
+        .filter_map(|k| {
+            let (p, s, r) = (e.pos_m[k]?, e.pos_sigma_m[k]?, reference.on_grid.at(k)?);
+            Some((0..3).map(move |i| ((p[i] - r[i]) / s[i]).powi(2)))
+        })
+        .flatten()
+        .collect();
+    assert!(z.len() > 1000, "{} axis errors", z.len());
+    let mean = z.iter().sum::<f64>() / z.len() as f64;
+    assert!((0.25..4.0).contains(&mean), "mean e^2/sigma^2 {mean:.2}");
+}
