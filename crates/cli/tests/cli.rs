@@ -826,7 +826,7 @@ fn a_recording_without_reference_runs_every_method_that_can_and_writes_tum_files
         } else {
             assert!(with_pos.iter().all(|r| sigma(r)), "{m}");
         }
-        assert!(rows.iter().any(|r| sigma(r)), "{m}");
+        assert!(rows.iter().any(sigma), "{m}");
     }
     // the IMU-driven smoother estimates attitude: its TUM file carries it
     let tum = aoifusion_io::tum::read_tum(&out.join("trajectory_tc-rts.tum")).unwrap();
