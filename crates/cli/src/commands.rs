@@ -245,6 +245,7 @@ fn estimate(command: Command) -> Result<()> {
                 command: command_line(),
                 quiet: false,
                 models,
+                label: None,
             })?;
             report_outcome(&outcome, &out)?;
         }

@@ -106,6 +106,49 @@ fn simulate_then_validate_prints_a_summary() {
     );
 }
 
+/// A batch runs its recordings side by side, so each of their notes and warnings names the
+/// recording it is about.
+#[test]
+fn a_batch_names_the_recording_in_each_warning() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut recs = Vec::new();
+    for (name, seed) in [("flight-a", "0"), ("flight-b", "1")] {
+        let rec = dir.path().join(name);
+        let o = aoifusion(&[
+            "simulate",
+            "--scenario",
+            "drone-lab",
+            "--seed",
+            seed,
+            "--out",
+            rec.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", text(&o));
+        recs.push(rec.to_str().unwrap().to_string());
+    }
+    let out = dir.path().join("batch");
+    let o = aoifusion(&[
+        "batch",
+        "--recordings",
+        &recs[0],
+        &recs[1],
+        "--methods",
+        "uwb-only,range-ekf",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let printed = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{}", text(&o));
+    // one range a second: multilateration never has a fix, on either recording
+    for name in ["flight-a", "flight-b"] {
+        assert!(
+            printed.contains(&format!("{name}: warning: nothing scored for `uwb-only`")),
+            "{printed}"
+        );
+    }
+    assert!(!printed.contains("\nwarning:"), "{printed}");
+}
+
 #[test]
 fn validate_lists_every_problem_and_fails() {
     let dir = tempfile::tempdir().unwrap();

@@ -146,6 +146,7 @@ fn run_one(req: &BatchRequest, dir: &Path, name: &str) -> BatchEntry {
         command: req.command.clone(),
         quiet: true,
         models: Vec::new(),
+        label: Some(name.to_string()),
     });
     let rows = match outcome {
         Err(e) => Err(format!("{e:#}")),

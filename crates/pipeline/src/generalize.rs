@@ -244,6 +244,7 @@ pub fn generalize(req: &GeneralizeRequest) -> Result<String> {
                 command: "aoifusion generalize".into(),
                 quiet: true,
                 models: usable.clone(),
+                label: None,
             })
             .with_context(|| format!("testing on `{}` seed {seed}", scenario.name))?;
             per_seed.push(crate::run::read_metrics(&out)?);

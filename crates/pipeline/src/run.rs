@@ -48,6 +48,17 @@ pub struct RunRequest {
     /// Trained model folders (`aoifusion train`) evaluated on the test segment beside the
     /// methods, without training, each as `<method>@<folder name>`.
     pub models: Vec<PathBuf>,
+    /// Put before its notes and warnings on the console (a batch names the recording, as its
+    /// runs print side by side); `None`: no prefix.
+    pub label: Option<String>,
+}
+
+/// Prints a `kind: text` line (`note`, `warning`) on stderr, after `label` when there is one.
+fn say(label: Option<&str>, kind: &str, text: &str) {
+    match label {
+        Some(l) => eprintln!("{l}: {kind}: {text}"),
+        None => eprintln!("{kind}: {text}"),
+    }
 }
 
 /// What a run produced.
@@ -156,24 +167,30 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     let prep = &main.prep;
     // the learned methods' targets and the evaluation share one interpolation
     let reference = Reference::with_grid(&rec, main.reference.clone());
+    let label = req.label.as_deref();
     if let Some(why) = &prep.imu_unusable {
-        eprintln!("warning: the IMU cannot be used ({why}); methods that need it will refuse");
+        let text = format!("the IMU cannot be used ({why}); methods that need it will refuse");
+        say(label, "warning", &text);
     }
     if let Some(info) = prep.imu.as_ref().and_then(|i| i.bias_skipped.as_ref()) {
         // the fit corrects the strapdown (lc-akf, the networks' IMU input); the tightly
         // coupled filters estimate their biases in the state either way
-        eprintln!(
-            "note: the strapdown's accelerometer bias fit was skipped ({info}); lc-akf and \
-             the networks' IMU input go without it, the tightly coupled filters estimate the \
+        let text = format!(
+            "the strapdown's accelerometer bias fit was skipped ({info}); lc-akf and the \
+             networks' IMU input go without it, the tightly coupled filters estimate the \
              biases themselves"
         );
+        say(label, "note", &text);
     }
     let (methods, skipped) = runnable_methods(&req.methods, &rec, prep)?;
     for (m, why) in &skipped {
-        eprintln!("      skipping {m}: {why}");
+        match label {
+            Some(l) => eprintln!("{l}: skipping {m}: {why}"),
+            None => eprintln!("      skipping {m}: {why}"),
+        }
     }
     if let Some(note) = rangefinder_note(&rec, &methods, cfg)? {
-        eprintln!("note: {note}");
+        say(label, "note", &note);
     }
     let classical: Vec<Method> = methods.iter().filter_map(|m| m.classical()).collect();
     let learned: Vec<MethodId> = methods.iter().copied().filter(|m| m.is_learned()).collect();
@@ -220,7 +237,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
     }
     for e in &estimates {
         if let Some(spread) = e.info.solution_spread.as_ref().filter(|s| s.undetermined()) {
-            eprintln!("warning: {}", spread_warning(&e.method, spread));
+            say(label, "warning", &spread_warning(&e.method, spread));
         }
     }
     let evaluated = match &reference {
@@ -231,7 +248,7 @@ pub fn run(req: &RunRequest) -> Result<RunOutcome> {
                 "evaluating (absolute and window-relative protocols on the test segment)",
                 &start,
             );
-            Some(evaluate(prep, reference, &estimates, &pcfg))
+            Some(evaluate(prep, reference, &estimates, &pcfg, label))
         }
         None => {
             stage(4, 5, "no evaluation: the recording has no reference (truth.csv), so no metrics are written", &start);
@@ -441,6 +458,7 @@ fn evaluate(
     reference: &Reference,
     estimates: &[Estimate],
     pcfg: &PipelineConfig,
+    label: Option<&str>,
 ) -> Vec<(MetricsRow, Vec<StepError>)> {
     let evaluated = evaluate_all(prep, reference, estimates, pcfg);
     for e in estimates {
@@ -457,11 +475,12 @@ fn evaluate(
         } else {
             "no step of the scored segment has both an estimate and a reference"
         };
-        eprintln!(
-            "warning: nothing scored for `{}` under `{}` ({why}); its rows hold NaN",
+        let text = format!(
+            "nothing scored for `{}` under `{}` ({why}); its rows hold NaN",
             e.method,
             empty.join("`, `")
         );
+        say(label, "warning", &text);
     }
     evaluated
 }
@@ -665,5 +684,6 @@ pub fn reproduce(
         command: command.to_string(),
         quiet: false,
         models: Vec::new(),
+        label: None,
     })
 }

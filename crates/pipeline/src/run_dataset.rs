@@ -183,6 +183,7 @@ pub fn test_entries(t: &TestEntries) -> Result<Vec<DatasetRow>> {
             command: t.command.to_string(),
             quiet: true,
             models: t.models.to_vec(),
+            label: None,
         })
         .with_context(|| e.locate(t.path, Role::Test, i))?;
         rows.extend(read_rows(&out, i + 1, &folder)?);

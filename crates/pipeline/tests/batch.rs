@@ -64,6 +64,7 @@ fn a_batch_summarizes_the_good_recordings_and_reports_the_broken_one() {
             command: "single".into(),
             quiet: true,
             models: Vec::new(),
+            label: None,
         })
         .unwrap();
         // summary.csv holds the single run's metrics.csv lines, digit for digit

@@ -27,6 +27,7 @@ fn aoi_fusionnet_runs_end_to_end_from_the_library() {
         command: "library test".into(),
         quiet: false,
         models: Vec::new(),
+        label: None,
     })
     .unwrap();
     assert!(outcome.evaluated);
