@@ -238,7 +238,8 @@ impl fmt::Display for RecordingSummary {
                 self.gaps.len(),
                 self.gap_threshold_s
             )?;
-            for g in &self.gaps {
+            let shown = longest_gaps(&self.gaps, GAPS_LISTED);
+            for g in &shown {
                 writeln!(
                     f,
                     "    {:.2} s .. {:.2} s ({:.2} s)",
@@ -247,7 +248,43 @@ impl fmt::Display for RecordingSummary {
                     g.to_s - g.from_s
                 )?;
             }
+            if shown.len() < self.gaps.len() {
+                writeln!(
+                    f,
+                    "    and {} shorter ones (the {} longest are listed, in time order)",
+                    self.gaps.len() - shown.len(),
+                    shown.len()
+                )?;
+            }
         }
         Ok(())
+    }
+}
+
+/// How many gaps the summary lists; a sparse recording has one every second or two.
+const GAPS_LISTED: usize = 10;
+
+/// The `n` longest of `gaps`, in time order.
+fn longest_gaps(gaps: &[Gap], n: usize) -> Vec<Gap> {
+    let mut by_length: Vec<&Gap> = gaps.iter().collect();
+    by_length.sort_by(|a, b| (b.to_s - b.from_s).total_cmp(&(a.to_s - a.from_s)));
+    let mut kept: Vec<Gap> = by_length.into_iter().take(n).copied().collect();
+    kept.sort_by(|a, b| a.from_s.total_cmp(&b.from_s));
+    kept
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_longest_gaps_are_kept_in_time_order() {
+        let gap = |from_s: f64, len: f64| Gap {
+            from_s,
+            to_s: from_s + len,
+        };
+        let gaps = [gap(0.0, 1.5), gap(3.0, 4.0), gap(9.0, 1.2), gap(12.0, 2.0)];
+        assert_eq!(longest_gaps(&gaps, 2), vec![gap(3.0, 4.0), gap(12.0, 2.0)]);
+        assert_eq!(longest_gaps(&gaps, 10), gaps.to_vec());
     }
 }
