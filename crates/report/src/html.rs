@@ -110,9 +110,9 @@ fn info_rows(info: &MethodInfo) -> Vec<(String, String)> {
     }
     if let Some(s) = &info.solution_spread {
         rows.push((
-            "smoothed starts fitting about as well (misfit within)".into(),
+            "other smoothed starts fitting about as well".into(),
             format!(
-                "{} of {} others (within {})",
+                "{} of {} (misfit within {})",
                 s.runs_within_margin,
                 s.runs - 1,
                 s.misfit_margin
