@@ -439,8 +439,10 @@ struct Forward {
     reinitializations: usize,
     /// The start kept ([`best_forward`]).
     start: Option<StartReport>,
-    /// The other smoothed starts against the kept one ([`solution_spread`]).
+    /// The other smoothed starts against the kept one ([`solution_spread`]), and per grid
+    /// step the largest distance to them (empty without them).
     spread: Option<SolutionSpread>,
+    spread_steps: Vec<Option<f64>>,
     /// How the rangefinder's readings were used.
     heights: RangeCounts,
     /// How the velocity measurements were used.
@@ -461,6 +463,7 @@ impl Forward {
             reinitializations: 0,
             start: None,
             spread: None,
+            spread_steps: Vec::new(),
             heights: RangeCounts::default(),
             velocity: VelocityCounts::default(),
             start_kept: start,
@@ -1114,7 +1117,10 @@ fn best_run(
         .min_by(f64::total_cmp);
     let spread = (smooth && runs.len() > 1).then(|| solution_spread(&runs, best));
     let (mut fw, mut states) = runs.swap_remove(best);
-    fw.spread = spread;
+    if let Some((summary, steps)) = spread {
+        fw.spread = Some(summary);
+        fw.spread_steps = steps;
+    }
     if !smooth {
         states = fw
             .nodes
@@ -1140,38 +1146,54 @@ fn best_run(
 pub const SPREAD_MISFIT_MARGIN: f64 = 3.0;
 
 /// The smoothed `runs` that fit nearly as well as `runs[best]` (within
-/// [`SPREAD_MISFIT_MARGIN`]) and how far they lie from it, with its stated uncertainty.
-fn solution_spread(runs: &[(Forward, Smoothed)], best: usize) -> SolutionSpread {
+/// [`SPREAD_MISFIT_MARGIN`]) and how far they lie from it, with its stated uncertainty; and
+/// per grid step the largest distance to them (0 without them, `None` where the kept run has
+/// no estimate).
+fn solution_spread(
+    runs: &[(Forward, Smoothed)],
+    best: usize,
+) -> (SolutionSpread, Vec<Option<f64>>) {
     let (kept, kept_states) = &runs[best];
     let kept_score = start_score(kept);
-    let distances = |(fw, states): &(Forward, Smoothed)| -> (f64, f64) {
-        let d: Vec<f64> = kept
-            .grid_node
+    // per grid step: the distance to another run, where both have an estimate
+    let distances = |(fw, states): &(Forward, Smoothed)| -> Vec<Option<f64>> {
+        kept.grid_node
             .iter()
             .zip(&fw.grid_node)
-            .filter_map(|(a, b)| Some((kept_states[(*a)?].0.p - states[(*b)?].0.p).norm()))
-            .collect();
-        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
-        (rms, d.iter().copied().fold(0.0, f64::max))
+            .map(|(a, b)| Some((kept_states[(*a)?].0.p - states[(*b)?].0.p).norm()))
+            .collect()
     };
-    let near: Vec<(f64, f64)> = (0..runs.len())
+    let near: Vec<Vec<Option<f64>>> = (0..runs.len())
         .filter(|&j| j != best && start_score(&runs[j].0) - kept_score <= SPREAD_MISFIT_MARGIN)
         .map(|j| distances(&runs[j]))
         .collect();
+    let summary = |d: &Vec<Option<f64>>| {
+        let d: Vec<f64> = d.iter().flatten().copied().collect();
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len().max(1) as f64).sqrt();
+        (rms, d.iter().copied().fold(0.0, f64::max))
+    };
+    let steps: Vec<Option<f64>> = kept
+        .grid_node
+        .iter()
+        .enumerate()
+        .map(|(k, n)| n.map(|_| near.iter().filter_map(|d| d[k]).fold(0.0, f64::max)))
+        .collect();
+    let near: Vec<(f64, f64)> = near.iter().map(summary).collect();
     let traces: Vec<f64> = kept
         .grid_node
         .iter()
         .flatten()
         .map(|&i| kept_states[i].1.fixed_view::<3, 3>(P, P).trace())
         .collect();
-    SolutionSpread {
+    let spread = SolutionSpread {
         runs: runs.len(),
         misfit_margin: SPREAD_MISFIT_MARGIN,
         runs_within_margin: near.len(),
         rms_distance_m: near.iter().map(|d| d.0).fold(0.0, f64::max),
         max_distance_m: near.iter().map(|d| d.1).fold(0.0, f64::max),
         stated_sigma_m: (traces.iter().sum::<f64>() / traces.len().max(1) as f64).sqrt(),
-    }
+    };
+    (spread, steps)
 }
 
 /// Up to [`EskfConfig::smoother_passes`] smoother passes from the forward pass `fw`: each
@@ -1400,6 +1422,7 @@ fn output(
             })
         })
         .collect();
+    out.estimate.spread_m = fw.spread_steps.clone();
     out
 }
 

@@ -268,6 +268,7 @@ pub fn lc_akf(
         covered,
         attitude: Vec::new(),
         pos_sigma_m: sigma,
+        spread_m: Vec::new(),
         info: Default::default(),
     })
 }

@@ -34,6 +34,11 @@ pub struct Estimate {
     /// method's own covariance; empty for the methods that state none (the learned ones),
     /// `None` at steps without one.
     pub pos_sigma_m: Vec<Option<Vec3>>,
+    /// Per grid step, for a smoother that ran from several starts: the largest distance from
+    /// its position to those of the other smoothed starts that fit the measurements about as
+    /// well ([`aoifusion_core::SolutionSpread`]; 0 where none does), m; empty for the other
+    /// methods.
+    pub spread_m: Vec<Option<f64>>,
     /// What the method reports about itself (estimated biases, counts), for run.json.
     pub info: MethodInfo,
 }

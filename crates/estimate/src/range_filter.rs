@@ -713,6 +713,7 @@ pub(crate) fn tight_output(
             covered,
             attitude: Vec::new(),
             pos_sigma_m: cov_m2.iter().map(|c| c.as_ref().map(axis_sigmas)).collect(),
+            spread_m: Vec::new(),
             info,
         },
         cov_m2,

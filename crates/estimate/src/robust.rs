@@ -223,6 +223,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
             covered,
             attitude: Vec::new(),
             pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
+            spread_m: Vec::new(),
             info: Default::default(),
         },
         fixes,

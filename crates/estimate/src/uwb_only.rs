@@ -45,6 +45,7 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
             covered,
             attitude: Vec::new(),
             pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
+            spread_m: Vec::new(),
             info: Default::default(),
         },
         fixes,

@@ -213,6 +213,7 @@ mod tests {
             covered: vec![true; 10],
             attitude: Vec::new(),
             pos_sigma_m: Vec::new(),
+            spread_m: Vec::new(),
             info: Default::default(),
         };
         let (abs, _) = evaluate(&est, &grid, 4..10, Protocol::Absolute);
@@ -234,6 +235,7 @@ mod tests {
             covered: vec![true; 6],
             attitude: Vec::new(),
             pos_sigma_m: Vec::new(),
+            spread_m: Vec::new(),
             info: Default::default(),
         };
         let errs = step_errors(&est, &grid, 0..6, Protocol::WindowRelative(3));

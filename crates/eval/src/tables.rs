@@ -110,6 +110,7 @@ pub fn write_trajectory_csv(
             sigma_x_m: sd.map(|s| s.x),
             sigma_y_m: sd.map(|s| s.y),
             sigma_z_m: sd.map(|s| s.z),
+            spread_m: est.spread_m.get(k).copied().flatten(),
         }
     });
     write_rows(path, rows)

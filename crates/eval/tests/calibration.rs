@@ -55,6 +55,7 @@ fn both_methods_beat_a_trivial_baseline_and_lc_akf_beats_uwb_only() {
         covered: vec![true; n],
         attitude: Vec::new(),
         pos_sigma_m: Vec::new(),
+        spread_m: Vec::new(),
         info: Default::default(),
     };
     let (base, _) = evaluate(

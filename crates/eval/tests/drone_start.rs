@@ -243,16 +243,28 @@ fn without_a_fix_the_imu_smoother_does_not_depend_on_the_frame() {
     );
 }
 
-/// `tc-rts`'s report on the smoothed starts that fit the measurements nearly as well.
+/// `tc-rts`'s report on the smoothed starts that fit the measurements nearly as well; its
+/// per-step distances hold the report's largest one.
 fn solution_spread(rec: &Recording) -> aoifusion_core::SolutionSpread {
     let cfg = config_10_hz();
     let prep = prepare(rec, &cfg).unwrap();
     let est = run_methods(rec, &prep, &[Method::TcRts], &cfg).unwrap();
-    est[0]
+    let spread = est[0]
         .info
         .solution_spread
         .clone()
-        .expect("a spread report")
+        .expect("a spread report");
+    let steps = &est[0].spread_m;
+    assert_eq!(steps.len(), prep.grid.len());
+    for (d, p) in steps.iter().zip(&est[0].pos_m) {
+        assert_eq!(d.is_some(), p.is_some());
+    }
+    let largest = steps.iter().flatten().copied().fold(0.0, f64::max);
+    assert!(
+        (largest - spread.max_distance_m).abs() < 1e-12,
+        "{largest} {spread:?}"
+    );
+    spread
 }
 
 /// Where the measurements decide the trajectory, the smoother's starts that fit them nearly as

@@ -87,6 +87,11 @@ pub struct TrajectoryRow {
     /// See `sigma_x_m`.
     #[serde(default)]
     pub sigma_z_m: Option<f64>,
+    /// For `tc-rts` from several starts: the largest distance at this step to the other
+    /// smoothed starts that fit the measurements about as well (0 where none does), m; empty
+    /// for the other methods.
+    #[serde(default)]
+    pub spread_m: Option<f64>,
 }
 
 impl TrajectoryRow {
