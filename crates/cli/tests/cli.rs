@@ -149,6 +149,38 @@ fn a_batch_names_the_recording_in_each_warning() {
     assert!(!printed.contains("\nwarning:"), "{printed}");
 }
 
+/// Without a fix `tc-rts` smooths several starts: the run writes how far the others that fit
+/// about as well lie, in run.json, per step in its trajectory, and as a report figure.
+#[test]
+fn a_smoother_from_several_starts_writes_how_far_the_alternatives_lie() {
+    use aoifusion_io::run_files::{read_rows, TrajectoryRow};
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let o = aoifusion(&[
+        "run",
+        "--scenario",
+        "drone-lab",
+        "--seed",
+        "0",
+        "--methods",
+        "tc-rts",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run.json")).unwrap()).unwrap();
+    let spread = &run["method_info"]["tc-rts"]["solution_spread"];
+    assert_eq!(spread["runs"], 8, "{spread}");
+    let rows: Vec<TrajectoryRow> = read_rows(&out.join("trajectory_tc-rts.csv")).unwrap();
+    assert!(rows
+        .iter()
+        .all(|r| r.spread_m.is_some() == r.x.is_some() && r.spread_m.is_none_or(|d| d >= 0.0)));
+    assert!(out.join("report/fig_solution_spread.svg").is_file());
+    // the simulated drone is determined: no warning
+    assert!(!text(&o).contains("undetermined"), "{}", text(&o));
+}
+
 #[test]
 fn validate_lists_every_problem_and_fails() {
     let dir = tempfile::tempdir().unwrap();

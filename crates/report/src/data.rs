@@ -32,6 +32,10 @@ pub struct Track {
     pub reference: Vec<Option<[f64; 3]>>,
     /// Anchors ranged per step.
     pub anchors: Vec<u32>,
+    /// The method's stated 3D position sigma per step, sqrt of the summed axis variances, m.
+    pub sigma_m: Vec<Option<f64>>,
+    /// Distance to the other smoothed starts that fit as well (`tc-rts`), m.
+    pub spread_m: Vec<Option<f64>>,
 }
 
 /// Calibrated IMU per grid step (imu_steps.csv).
@@ -141,6 +145,12 @@ impl RunData {
                 tr.covered.push(r.covered == 1);
                 tr.reference.push(r.reference());
                 tr.anchors.push(r.anchors_ranged as u32);
+                tr.sigma_m
+                    .push(match (r.sigma_x_m, r.sigma_y_m, r.sigma_z_m) {
+                        (Some(x), Some(y), Some(z)) => Some((x * x + y * y + z * z).sqrt()),
+                        _ => None,
+                    });
+                tr.spread_m.push(r.spread_m);
             }
             tracks.push((m.clone(), tr));
         }

@@ -106,6 +106,7 @@ pub fn build(run: &RunData) -> (Vec<Figure>, Vec<(String, String)>) {
     uwb_z_figure(run, &mut figs, &mut skipped);
     imu_figures(run, &mut figs, &mut skipped);
     trajectory_figures(run, &mut figs);
+    spread_figure(run, &mut figs);
     learned_figures(run, &mut figs, &mut skipped);
     skipped.push((
         "residual CDFs real vs generated (diffusion, WGAN-GP, CRMS-GAN) and their deviations"
@@ -253,6 +254,56 @@ fn uwb_z_figure(run: &RunData, figs: &mut Vec<Figure>, skipped: &mut Vec<(String
             "the run has no uwb-only method".into(),
         ));
     }
+}
+
+/// For each smoother run from several starts: per step, how far the other starts that fit
+/// the measurements about as well end, against its own stated 3D sigma.
+fn spread_figure(run: &RunData, figs: &mut Vec<Figure>) {
+    let mut series = Vec::new();
+    for (m, tr) in run
+        .tracks
+        .iter()
+        .filter(|(_, tr)| tr.spread_m.iter().any(Option::is_some))
+    {
+        let t0 = tr.t_s.first().copied().unwrap_or(0.0);
+        let points = |v: &[Option<f64>]| -> Vec<(f64, f64)> {
+            tr.t_s
+                .iter()
+                .zip(v)
+                .filter_map(|(t, d)| Some((t - t0, (*d)?)))
+                .collect()
+        };
+        let color = method_color(m);
+        series.push(Series {
+            name: format!("{m}: distance to the alternatives"),
+            color,
+            points: points(&tr.spread_m),
+            mark: Mark::Line,
+        });
+        series.push(Series {
+            name: format!("{m}: stated sigma (3D)"),
+            color,
+            points: points(&tr.sigma_m),
+            mark: Mark::Dots,
+        });
+    }
+    if series.is_empty() {
+        return;
+    }
+    figs.push(Figure {
+        id: "fig_solution_spread".into(),
+        title: "How far the other solutions lie".into(),
+        caption: "Per step, the largest distance from the estimate to the other smoothed \
+                  starts whose misfit is within 3 of the kept one's (line), against the \
+                  estimate's own stated 3D sigma (dots): where the line is far above the dots, \
+                  the measurements allow another trajectory there."
+            .into(),
+        kind: Kind::Lines {
+            x_label: "time (s)".into(),
+            y_label: "distance (m)".into(),
+            series,
+        },
+    });
 }
 
 /// The calibrated accelerometer and gyroscope.
