@@ -3,7 +3,7 @@
 use std::collections::BTreeSet;
 use std::fmt;
 
-use aoifusion_core::{AnchorId, Recording};
+use aoifusion_core::{AnchorId, Mat3, Recording, Vec3};
 
 /// Statistics of one sensor stream.
 #[derive(Debug, Clone, PartialEq)]
@@ -12,6 +12,62 @@ pub struct StreamStats {
     pub count: usize,
     /// Samples per second over the stream's own span (per anchor for UWB).
     pub rate_hz: f64,
+}
+
+/// The anchors' best-fitting plane (least squares): how far they lie from it against how
+/// far they spread, and where its normal points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AnchorPlane {
+    /// RMS distance of the anchors from the plane, m.
+    pub rms_off_m: f64,
+    /// Largest distance of an anchor from it, m.
+    pub max_off_m: f64,
+    /// Largest distance of an anchor from the anchors' centroid, m.
+    pub radius_m: f64,
+    /// Angle between the plane's normal and the vertical, degrees.
+    pub normal_tilt_deg: f64,
+}
+
+impl AnchorPlane {
+    /// True when the anchors lie within [`COPLANAR_SHARE`] of their radius of one plane (RMS):
+    /// a position's component across the plane is then weakly observed by the ranges near
+    /// it, and its mirror image across the plane fits them about as well.
+    pub fn nearly_coplanar(&self) -> bool {
+        self.rms_off_m < COPLANAR_SHARE * self.radius_m
+    }
+}
+
+/// See [`AnchorPlane::nearly_coplanar`].
+pub const COPLANAR_SHARE: f64 = 0.05;
+
+/// The plane of `anchors`; `None` with fewer than three.
+pub fn anchor_plane(anchors: &[Vec3]) -> Option<AnchorPlane> {
+    if anchors.len() < 3 {
+        return None;
+    }
+    let centre = anchors.iter().sum::<Vec3>() / anchors.len() as f64;
+    let scatter: Mat3 = anchors
+        .iter()
+        .map(|a| (a - centre) * (a - centre).transpose())
+        .sum::<Mat3>()
+        / anchors.len() as f64;
+    let eig = scatter.symmetric_eigen();
+    let (k, &smallest) = eig
+        .eigenvalues
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let normal: Vec3 = eig.eigenvectors.column(k).into_owned();
+    let off = |a: &Vec3| (a - centre).dot(&normal).abs();
+    Some(AnchorPlane {
+        rms_off_m: smallest.max(0.0).sqrt(),
+        max_off_m: anchors.iter().map(off).fold(0.0, f64::max),
+        radius_m: anchors
+            .iter()
+            .map(|a| (a - centre).norm())
+            .fold(0.0, f64::max),
+        normal_tilt_deg: normal.z.abs().min(1.0).acos().to_degrees(),
+    })
 }
 
 /// A span without any UWB range, s.
@@ -40,6 +96,8 @@ pub struct RecordingSummary {
     pub height: StreamStats,
     /// Anchors with their number of ranges.
     pub anchors: Vec<(AnchorId, [f64; 3], usize)>,
+    /// How close the anchors lie to one plane (`None` with fewer than three).
+    pub anchor_plane: Option<AnchorPlane>,
     /// Tags with their lever arm (body frame, m) and number of ranges (empty: one tag at the
     /// body origin).
     pub tags: Vec<(u32, [f64; 3], usize)>,
@@ -122,6 +180,7 @@ pub fn summarize(rec: &Recording, epoch_s: f64) -> RecordingSummary {
         imu: stream(&imu_t),
         truth: stream(&truth_t),
         height: stream(&rec.height.iter().map(|h| h.t_s).collect::<Vec<f64>>()),
+        anchor_plane: anchor_plane(&rec.anchors.iter().map(|a| a.pos_m).collect::<Vec<_>>()),
         anchors,
         tags: rec
             .tags
@@ -203,6 +262,20 @@ impl fmt::Display for RecordingSummary {
                 p[0], p[1], p[2]
             )?;
         }
+        if let Some(plane) = self.anchor_plane.filter(AnchorPlane::nearly_coplanar) {
+            writeln!(
+                f,
+                "    nearly coplanar: within {:.2} m of one plane (RMS {:.2} m, {:.1} % of their \
+                 {:.2} m radius; its normal {:.0} deg from the vertical): near that plane a \
+                 position across it is weakly observed and its mirror image fits the ranges \
+                 about as well (tc-rts' solution_spread says when that happened)",
+                plane.max_off_m,
+                plane.rms_off_m,
+                100.0 * plane.rms_off_m / plane.radius_m,
+                plane.radius_m,
+                plane.normal_tilt_deg
+            )?;
+        }
         for (id, l, n) in &self.tags {
             writeln!(
                 f,
@@ -276,6 +349,38 @@ fn longest_gaps(gaps: &[Gap], n: usize) -> Vec<Gap> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn anchors_at_one_height_are_coplanar_with_a_vertical_normal() {
+        let at = |x: f64, y: f64, z: f64| Vec3::new(x, y, z);
+        let flat = [
+            at(3.0, 3.0, 1.8),
+            at(-3.0, 3.0, 1.8),
+            at(-3.0, -3.0, 1.8),
+            at(3.0, -3.0, 1.8),
+        ];
+        let p = anchor_plane(&flat).unwrap();
+        assert!(p.rms_off_m < 1e-12 && p.max_off_m < 1e-12, "{p:?}");
+        assert!(p.normal_tilt_deg < 1e-6 && (p.radius_m - 18f64.sqrt()).abs() < 1e-12);
+        assert!(p.nearly_coplanar());
+        // one corner 0.2 m up: the best plane tilts and leaves each anchor 0.2 / 4 off it
+        let mut bumped = flat;
+        bumped[0].z += 0.2;
+        let p = anchor_plane(&bumped).unwrap();
+        assert!(
+            (p.rms_off_m - 0.05).abs() < 1e-3 && p.nearly_coplanar(),
+            "{p:?}"
+        );
+        // a room with anchors near the floor and the ceiling
+        let room = [
+            at(3.0, 3.0, 0.2),
+            at(-3.0, 3.0, 3.0),
+            at(-3.0, -3.0, 0.3),
+            at(3.0, -3.0, 3.1),
+        ];
+        assert!(!anchor_plane(&room).unwrap().nearly_coplanar());
+        assert_eq!(anchor_plane(&flat[..2]), None);
+    }
 
     #[test]
     fn the_longest_gaps_are_kept_in_time_order() {
