@@ -439,10 +439,9 @@ struct Forward {
     reinitializations: usize,
     /// The start kept ([`best_forward`]).
     start: Option<StartReport>,
-    /// The other smoothed starts against the kept one ([`solution_spread`]), and per grid
-    /// step the largest distance to them (empty without them).
-    spread: Option<SolutionSpread>,
-    spread_steps: Vec<Option<f64>>,
+    /// The other smoothed starts against the kept one, and per grid step the largest
+    /// distance to them ([`solution_spread`]).
+    spread: Option<(SolutionSpread, Vec<Option<f64>>)>,
     /// How the rangefinder's readings were used.
     heights: RangeCounts,
     /// How the velocity measurements were used.
@@ -463,7 +462,6 @@ impl Forward {
             reinitializations: 0,
             start: None,
             spread: None,
-            spread_steps: Vec::new(),
             heights: RangeCounts::default(),
             velocity: VelocityCounts::default(),
             start_kept: start,
@@ -1117,10 +1115,7 @@ fn best_run(
         .min_by(f64::total_cmp);
     let spread = (smooth && runs.len() > 1).then(|| solution_spread(&runs, best));
     let (mut fw, mut states) = runs.swap_remove(best);
-    if let Some((summary, steps)) = spread {
-        fw.spread = Some(summary);
-        fw.spread_steps = steps;
-    }
+    fw.spread = spread;
     if !smooth {
         states = fw
             .nodes
@@ -1398,7 +1393,7 @@ fn output(
             final_gyro_bias_b_radps: Some([x.bg.x, x.bg.y, x.bg.z]),
             reinitializations: Some(fw.reinitializations),
             start: fw.start.clone(),
-            solution_spread: fw.spread.clone(),
+            solution_spread: fw.spread.as_ref().map(|s| s.0.clone()),
             rangefinder: cfg.rangefinder.map(|_| fw.heights.range_use()),
             learned_motion: (!inp.velocity.is_empty()).then(|| LearnedMotionReport {
                 measurements: inp.velocity.len(),
@@ -1422,7 +1417,7 @@ fn output(
             })
         })
         .collect();
-    out.estimate.spread_m = fw.spread_steps.clone();
+    out.estimate.spread_m = fw.spread.as_ref().map_or(Vec::new(), |s| s.1.clone());
     out
 }
 

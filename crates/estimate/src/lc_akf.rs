@@ -11,6 +11,7 @@ use aoifusion_preprocess::TimeGrid;
 use nalgebra::{SMatrix, SVector};
 
 use crate::multilateration::Fix;
+use crate::range_filter::axis_sigmas;
 use crate::{Estimate, EstimateError};
 
 type Mat9 = SMatrix<f64, 9, 9>;
@@ -256,9 +257,8 @@ pub fn lc_akf(
         }
         pos.push(kf.as_ref().map(|s| Vec3::new(s.x[0], s.x[1], s.x[2])));
         sigma.push(
-            kf.as_ref().map(|s| {
-                Vec3::new(s.p[(0, 0)], s.p[(1, 1)], s.p[(2, 2)]).map(|v| v.max(0.0).sqrt())
-            }),
+            kf.as_ref()
+                .map(|s| axis_sigmas(&s.p.fixed_view::<3, 3>(0, 0).into_owned())),
         );
     }
     let covered = pos.iter().map(Option::is_some).collect();

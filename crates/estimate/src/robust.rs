@@ -20,7 +20,6 @@ use crate::multilateration::{
     initial_guesses, levenberg_marquardt, Fix, MultilaterationConfig, ZPrior,
 };
 use crate::uwb_only::UwbOnly;
-use crate::Estimate;
 
 /// Settings of the robust solver.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -215,19 +214,7 @@ pub fn uwb_robust(grid: &TimeGrid, cfg: &RobustConfig) -> UwbOnly {
         pos.push(held_pos);
         fixes.push(fix);
     }
-    let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly {
-        estimate: Estimate {
-            method: cfg.method_name(),
-            pos_m: pos,
-            covered,
-            attitude: Vec::new(),
-            pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
-            spread_m: Vec::new(),
-            info: Default::default(),
-        },
-        fixes,
-    }
+    UwbOnly::from_fixes(cfg.method_name(), pos, fixes)
 }
 
 /// Constant-velocity prediction at `t` from the recent fixes, with the time since the last

@@ -16,6 +16,30 @@ pub struct UwbOnly {
     pub fixes: Vec<Option<Fix>>,
 }
 
+impl UwbOnly {
+    /// The output of a multilateration method named `method`: the held positions `pos`, and
+    /// the fresh `fixes`, which give the coverage and the stated sigma (none where a fix is
+    /// only held).
+    pub fn from_fixes(
+        method: String,
+        pos: Vec<Option<aoifusion_core::Vec3>>,
+        fixes: Vec<Option<Fix>>,
+    ) -> Self {
+        UwbOnly {
+            estimate: Estimate {
+                method,
+                pos_m: pos,
+                covered: fixes.iter().map(Option::is_some).collect(),
+                attitude: Vec::new(),
+                pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
+                spread_m: Vec::new(),
+                info: Default::default(),
+            },
+            fixes,
+        }
+    }
+}
+
 /// Runs UWB-only multilateration over the grid.
 pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
     let mut fixes = Vec::with_capacity(grid.len());
@@ -37,17 +61,5 @@ pub fn uwb_only(grid: &TimeGrid, cfg: &MultilaterationConfig) -> UwbOnly {
         pos.push(previous);
         fixes.push(fix);
     }
-    let covered = fixes.iter().map(Option::is_some).collect();
-    UwbOnly {
-        estimate: Estimate {
-            method: "uwb-only".into(),
-            pos_m: pos,
-            covered,
-            attitude: Vec::new(),
-            pos_sigma_m: fixes.iter().map(|f| f.as_ref().map(Fix::sigma_m)).collect(),
-            spread_m: Vec::new(),
-            info: Default::default(),
-        },
-        fixes,
-    }
+    UwbOnly::from_fixes("uwb-only".into(), pos, fixes)
 }

@@ -127,20 +127,11 @@ pub fn write_fixes_csv(path: &Path, grid: &TimeGrid, fixes: &[Option<Fix>]) -> s
     for (k, f) in fixes.iter().enumerate() {
         if let Some(f) = f {
             let p = f.pos_m;
-            let sd = |i: usize| f.cov_m2[(i, i)].max(0.0).sqrt();
+            let sd = f.sigma_m();
             writeln!(
                 w,
                 "{k},{},{},{},{},{},{},{},{},{},{}",
-                grid.t_s[k],
-                p.x,
-                p.y,
-                p.z,
-                f.gdop,
-                f.rms_residual_m,
-                f.n_anchors,
-                sd(0),
-                sd(1),
-                sd(2)
+                grid.t_s[k], p.x, p.y, p.z, f.gdop, f.rms_residual_m, f.n_anchors, sd.x, sd.y, sd.z
             )?;
         }
     }
